@@ -1,0 +1,46 @@
+# Robot juggler: every target does its own set-up on a fresh Debian machine with python3 and make.
+SHELL := /bin/bash
+PYTHON ?= python3
+VENV := .venv
+BIN := $(abspath $(VENV))/bin
+STAMP := $(VENV)/.installed
+
+# DDS stays on loopback, and every make invocation gets its own domain (0-101) unless one is given.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+ifndef ROS_DOMAIN_ID
+ROS_DOMAIN_ID := $(shell $(PYTHON) -c "import os, random; print(random.Random(os.getpid()).randrange(1, 100))")
+endif
+export ROS_DOMAIN_ID
+# The ROS 2 wheels install message definitions under the venv's share/: let ament_index find them.
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+export MPLBACKEND := Agg
+export PYTHONDONTWRITEBYTECODE := 1
+
+.PHONY: all venv demo test bench lint clean
+
+all: test
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e ".[dev]"
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/juggler demo --out demo_output
+
+test: $(STAMP)
+	$(BIN)/ruff check src test bench
+	$(BIN)/python -m pytest -q test
+
+bench: $(STAMP)
+	$(BIN)/python bench/run.py --out bench/results
+
+lint: $(STAMP)
+	$(BIN)/ruff check src test bench
+	$(BIN)/ruff format --check src test bench
+
+clean:
+	rm -rf $(VENV) build install log demo_output

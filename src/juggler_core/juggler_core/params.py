@@ -1,0 +1,189 @@
+"""Parameter schemas shared by every interface: the command line, params files and ROS 2.
+
+A system declares its parameters once as a tuple of :class:`ParamSpec`. The same table
+validates ``--set name=value`` on the command line, a ROS 2 params file
+(``node_name: {ros__parameters: {...}}``), and becomes the ROS 2 parameter descriptors of
+a node (see :mod:`juggler_core.ros.parameters`). Values come out as plain Python types:
+``float``, ``int``, ``bool``, ``str`` or a ``tuple`` of floats for vectors.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from juggler_core.errors import ConfigFileError, ParameterError
+
+ParamValue = float | int | bool | str | tuple[float, ...] | None
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: its name, type, default, unit, range and meaning.
+
+    ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``vector``. A vector has
+    ``length`` components. A ``float`` default of ``None`` means "optional, derived when
+    absent" (``kappa0`` is computed from the target apex when not given).
+    """
+
+    name: str
+    kind: str
+    default: ParamValue
+    description: str
+    unit: str = ""
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: bool = False
+    choices: tuple[str, ...] = ()
+    length: int | None = None
+
+    def describe_range(self) -> str:
+        low = "(" if self.exclusive_minimum else "["
+        lo = "-inf" if self.minimum is None else f"{self.minimum:g}"
+        hi = "inf" if self.maximum is None else f"{self.maximum:g}"
+        return f"{low}{lo}, {hi}]"
+
+    def validate(self, value: Any) -> ParamValue:
+        """Convert ``value`` (a string from the command line, or a YAML value) and check it."""
+        if value is None:
+            if self.default is None:
+                return None
+            raise ParameterError(self.name, "a value is required")
+        if self.kind == "str":
+            text = str(value)
+            if self.choices and text not in self.choices:
+                raise ParameterError(
+                    self.name, f"'{text}' is not one of {', '.join(self.choices)}"
+                )
+            return text
+        if self.kind == "bool":
+            if isinstance(value, bool):
+                return value
+            text = str(value).strip().lower()
+            if text in ("true", "1", "yes", "on"):
+                return True
+            if text in ("false", "0", "no", "off"):
+                return False
+            raise ParameterError(self.name, f"'{value}' is not a boolean")
+        if self.kind == "vector":
+            items = _split_vector(value)
+            numbers = tuple(self._number(item) for item in items)
+            if self.length is not None and len(numbers) != self.length:
+                raise ParameterError(
+                    self.name, f"needs {self.length} comma-separated numbers, got {len(numbers)}"
+                )
+            return numbers
+        number = self._number(value)
+        self._check_range(number)
+        if self.kind == "int":
+            if number != int(number):
+                raise ParameterError(self.name, f"'{value}' is not an integer")
+            return int(number)
+        return float(number)
+
+    def _number(self, value: Any) -> float:
+        if isinstance(value, bool):
+            raise ParameterError(self.name, f"'{value}' is not a number")
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise ParameterError(self.name, f"'{value}' is not a number") from None
+        if not math.isfinite(number):
+            raise ParameterError(self.name, f"'{value}' is not a finite number")
+        return number
+
+    def _check_range(self, number: float) -> None:
+        too_low = self.minimum is not None and (
+            number <= self.minimum if self.exclusive_minimum else number < self.minimum
+        )
+        too_high = self.maximum is not None and number > self.maximum
+        if too_low or too_high:
+            unit = f" {self.unit}" if self.unit else ""
+            raise ParameterError(
+                self.name, f"{number:g}{unit} is outside {self.describe_range()}"
+            )
+
+
+def _split_vector(value: Any) -> list[Any]:
+    if isinstance(value, list | tuple):
+        return list(value)
+    text = str(value).strip().strip("[]()")
+    return [item for item in (part.strip() for part in text.split(",")) if item]
+
+
+def spec_table(specs: Iterable[ParamSpec]) -> dict[str, ParamSpec]:
+    """Index a tuple of specs by name (names must be unique)."""
+    table: dict[str, ParamSpec] = {}
+    for spec in specs:
+        if spec.name in table:
+            raise ValueError(f"parameter '{spec.name}' declared twice")
+        table[spec.name] = spec
+    return table
+
+
+def resolve(specs: Iterable[ParamSpec], *layers: Mapping[str, Any]) -> dict[str, ParamValue]:
+    """Defaults, then each layer of overrides in order; every value validated.
+
+    Raises:
+        ParameterError: an unknown name or a bad value, naming the parameter.
+    """
+    table = spec_table(specs)
+    values: dict[str, ParamValue] = {name: spec.default for name, spec in table.items()}
+    for layer in layers:
+        for name, value in layer.items():
+            if name not in table:
+                raise ParameterError(name, "unknown parameter")
+            values[name] = table[name].validate(value)
+    return values
+
+
+def parse_assignments(assignments: Iterable[str]) -> dict[str, str]:
+    """``["restitution=0.8", "initial_position=0.1,0,0.5"]`` → ``{name: text}``."""
+    parsed: dict[str, str] = {}
+    for assignment in assignments:
+        name, sep, value = assignment.partition("=")
+        name = name.strip()
+        if not sep or not name:
+            raise ParameterError(assignment, "expected NAME=VALUE")
+        parsed[name] = value.strip()
+    return parsed
+
+
+def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
+    """Read a params file: ROS 2 form ``node: {ros__parameters: {...}}``, or a flat mapping.
+
+    With ``node_name`` the section of that node (or the wildcard ``/**``) is used; without,
+    all ``ros__parameters`` sections are merged in file order.
+    """
+    path = Path(path)
+    try:
+        document = yaml.safe_load(path.read_text())
+    except FileNotFoundError:
+        raise ConfigFileError(f"{path}: no such params file") from None
+    except (OSError, yaml.YAMLError) as error:
+        first_line = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise ConfigFileError(f"{path}: cannot read params file ({first_line})") from None
+    if document is None:
+        return {}
+    if not isinstance(document, dict):
+        raise ConfigFileError(f"{path}: a params file must be a mapping")
+    sections = {
+        key: value["ros__parameters"]
+        for key, value in document.items()
+        if isinstance(value, dict) and "ros__parameters" in value
+    }
+    if not sections:
+        return dict(document)
+    merged: dict[str, Any] = {}
+    for key, section in sections.items():
+        if not isinstance(section, dict):
+            raise ConfigFileError(f"{path}: '{key}.ros__parameters' must be a mapping")
+        name = key.lstrip("/")
+        if node_name is None or name in ("**", node_name) or name.endswith("/" + node_name):
+            merged.update(section)
+    return merged

@@ -1,0 +1,25 @@
+
+from setuptools import find_packages, setup
+
+package_name = "juggler_sim"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=True,
+    maintainer="Robot juggler maintainers",
+    maintainer_email="juggler@example.org",
+    description="The simulated world of the robot juggler: ball flight, impac",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "sim_node = juggler_sim.sim_node:main",
+        ],
+    },
+)
