@@ -18,7 +18,7 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="The juggler command line: in-process simulations and analyse",
+    description="The juggler command line, launcher, launch file and MCAP bag tools",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="The simulated world of the robot juggler: ball flight, impac",
+    description="Simulated world of the robot juggler: ball flight, impacts, servo dynamics, cameras",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

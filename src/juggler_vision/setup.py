@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="Stereo ball detection, triangulation and a Kalman filter (fi",
+    description="Stereo ball detection, triangulation and a Kalman filter, and the vision node",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
