@@ -1,0 +1,60 @@
+"""Line juggler throughput: a servo run at 1 kHz, the vectorised ideal batch, one ideal run.
+
+Targets (issue 2): servo >= 100 simulated s per wall s; batch >= 1e6 impacts per s.
+Every figure is the median of several repeats.
+"""
+
+from __future__ import annotations
+
+import statistics
+import time
+
+import numpy as np
+from juggler_bringup.systems import line as line_system
+from juggler_core.params import resolve
+
+from juggler_control import line_law
+from juggler_sim import line as line_world
+
+REPEATS = 5
+
+
+def _median_rate(work, repeats: int = REPEATS) -> float:
+    """Median of (amount of work / wall time) over ``repeats`` calls of ``work() -> amount``."""
+    rates = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        amount = work()
+        rates.append(amount / (time.perf_counter() - started))
+    return statistics.median(rates)
+
+
+def run() -> dict:
+    values = resolve(line_system.PARAMS, {"servo_rate": 1000.0})
+    law_config, world_config = line_system.configs(values)
+    controller = line_law.LineMirrorLaw(law_config)
+
+    def servo(coast: bool, seconds: float) -> float:
+        outcome = line_world.run_servo(world_config, controller, None, seconds, coast=coast)
+        return outcome.duration
+
+    def batch() -> float:
+        result = line_law.ideal_batch(law_config, 200, kappa1=np.linspace(0.001, 0.09, 20000),
+                                      min_apex_height=world_config.min_apex_height)
+        return float(np.sum(np.isfinite(result.apex)))
+
+    def ideal() -> float:
+        outcome = line_world.run_ideal(world_config, controller, 20000, None)
+        return float(len(outcome.impacts))
+
+    return {
+        "servo_1khz_sim_s_per_wall_s": _median_rate(lambda: servo(True, 60.0)),
+        "servo_1khz_every_period_sim_s_per_wall_s": _median_rate(lambda: servo(False, 5.0), 3),
+        "ideal_batch_impacts_per_s": _median_rate(batch),
+        "ideal_single_run_impacts_per_s": _median_rate(ideal),
+    }
+
+
+if __name__ == "__main__":
+    for key, value in run().items():
+        print(f"{key:<48} {value:.6g}")

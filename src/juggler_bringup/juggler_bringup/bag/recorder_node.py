@@ -1,0 +1,83 @@
+"""``recorder_node``: the recorder as a node of the graph (``juggler launch --record``).
+
+Takes the flags of ``juggler record`` plus ROS arguments (``--ros-args -r __node:=name``); stops
+cleanly on SIGINT/SIGTERM with a complete, indexed file; exit code 0, 1 after a write error, 2
+for bad arguments or an unwritable path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from juggler_core.errors import BagError
+
+from .select import TopicSelection
+from .writer import COMPRESSIONS
+
+
+def _nonnegative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError("must be >= 0")
+    return value
+
+
+def _nonnegative_float(text: str) -> float:
+    value = float(text)
+    if not value >= 0:
+        raise argparse.ArgumentTypeError("must be >= 0")
+    return value
+
+
+def add_record_arguments(parser: argparse.ArgumentParser) -> None:
+    """The flags of ``juggler record`` (shared by the command and the node)."""
+    parser.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
+    parser.add_argument("--all", "-a", dest="all_topics", action="store_true",
+                        help="record every topic (hidden topics excluded)")
+    parser.add_argument("--regex", "-e", default=None, metavar="R",
+                        help="also record topics matching this regular expression")
+    parser.add_argument("--exclude", "-x", default=None, metavar="R",
+                        help="never record topics matching this regular expression")
+    parser.add_argument("-o", "--output", default=None, metavar="FILE.mcap",
+                        help="bag file to create (default rosbag2_<date>-<time>.mcap); "
+                        "with splitting, FILE_0.mcap, FILE_1.mcap, ...")
+    parser.add_argument("--compression", choices=sorted(COMPRESSIONS), default="none",
+                        help="chunk compression (default none, as rosbag2)")
+    parser.add_argument("--max-bag-size", type=_nonnegative_int, default=0, metavar="BYTES",
+                        help="split when a file reaches BYTES (0: never; minimum 1024)")
+    parser.add_argument("--max-bag-duration", type=_nonnegative_float, default=0.0,
+                        metavar="S", help="split when a file spans S seconds (0: never)")
+
+
+def options_from_args(args: argparse.Namespace) -> object:
+    """argparse namespace -> :class:`~.recorder.RecordOptions`."""
+    from .recorder import RecordOptions
+
+    return RecordOptions(
+        output=args.output,
+        selection=TopicSelection(tuple(args.topics), args.all_topics, args.regex, args.exclude),
+        compression=args.compression, max_bag_size=args.max_bag_size,
+        max_bag_duration=args.max_bag_duration)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``recorder_node`` console script."""
+    from rclpy.utilities import remove_ros_args
+
+    from .recorder import record
+
+    full = list(sys.argv if argv is None else ["recorder_node", *argv])
+    parser = argparse.ArgumentParser(prog="recorder_node", description=__doc__.splitlines()[0])
+    add_record_arguments(parser)
+    args = parser.parse_args(remove_ros_args(full)[1:])
+    try:
+        return record(options_from_args(args), ros_args=full)
+    except BagError as error:
+        print(f"recorder_node: error: {error}", file=sys.stderr)
+        return error.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

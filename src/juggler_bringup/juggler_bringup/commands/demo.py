@@ -1,0 +1,118 @@
+"""``juggler demo``: run the jugglers and write their plots (for now: the line juggler)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+from juggler_core.params import resolve
+
+from juggler_bringup.commands.bifurcation import plot as plot_bifurcation
+from juggler_bringup.systems import line as line_system
+from juggler_control import line_law
+
+HELP = "run the line juggler (ideal and servo tracking) and write its plots"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--out", default="demo_output", metavar="DIR",
+                        help="folder for the plots (created)")
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def line_demo(out: str | Path, impacts: int = 40, bifurcation_steps: int = 400) -> list[str]:
+    """Run the line juggler in both tracking modes, write four PNGs into ``out``.
+
+    Returns the summary, one line per item (the command prints it).
+    """
+    plt = _pyplot()
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    values = resolve(line_system.PARAMS, {})
+    law_config, _ = line_system.configs(values)
+    target = law_config.apex_height
+    summary = [f"line juggler: target apex {target} m, kappa1 {law_config.kappa1} s^2/m^2, "
+               f"restitution {law_config.restitution}"]
+    runs = {}
+    for tracking in ("ideal", "servo"):
+        outcome, _ = line_system.run(values, tracking, impacts, None)
+        runs[tracking] = outcome
+        heights = np.array([impact.apex[-1] for impact in outcome.impacts])
+        summary.append(f"  {tracking:5s}: {len(heights)} impacts, last apex {heights[-1]:.9f} m "
+                       f"(error {heights[-1] - target:+.2e} m), "
+                       f"lost: {outcome.reason if outcome.dropped else 'no'}")
+
+    figure, axes = plt.subplots(figsize=(8, 4.5), dpi=110)
+    for tracking, style in (("ideal", "o-"), ("servo", "x--")):
+        heights = [impact.apex[-1] for impact in runs[tracking].impacts]
+        axes.plot(range(1, len(heights) + 1), heights, style, markersize=4, label=tracking)
+    axes.axhline(target, color="gray", linewidth=0.8, label="target apex")
+    axes.set(xlabel="impact", ylabel="apex height [m]", title="Apex after each impact")
+    axes.legend()
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(out / "line_apex.png")
+    plt.close(figure)
+
+    traced, _ = line_system.run(values, "servo", None, 6.0, trace=True)
+    trace = traced.trace
+    figure, axes = plt.subplots(figsize=(9, 4.5), dpi=110)
+    axes.plot(trace[:, 0], trace[:, 1], label="ball")
+    axes.plot(trace[:, 0], trace[:, 2], label="robot (servo)")
+    axes.axhline(0.0, color="gray", linewidth=0.6, label="mirror plane")
+    axes.set(xlabel="time [s]", ylabel="height [m]", title="Ball and robot, servo tracking")
+    axes.legend()
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(out / "line_heights.png")
+    plt.close(figure)
+
+    figure, axes = plt.subplots(figsize=(6.5, 6), dpi=110)
+    high = line_law.physical_interval(law_config)[1]
+    grid = np.linspace(0.0, min(high, 2.5 * target), 400)
+    axes.plot(grid, line_law.apex_map(law_config, grid), "k-", label="analytic (9)")
+    axes.plot(grid, grid, color="gray", linewidth=0.6)
+    worst = 0.0
+    for start in (0.2, 0.5, 1.5, 2.0):
+        outcome, _ = line_system.run({**values, "initial_height": start}, "ideal", 12, None)
+        measured = np.concatenate([[start], [i.apex[-1] for i in outcome.impacts]])
+        predicted = line_law.apex_map(law_config, measured[:-1])
+        worst = max(worst, float(np.max(np.abs(measured[1:] / predicted - 1.0))))
+        axes.plot(measured[:-1], measured[1:], "o", markersize=4,
+                  label=f"simulated from {start} m")
+    summary.append(f"  return map: simulated vs analytic (9), worst relative error {worst:.1e}")
+    axes.set(xlabel="apex height b̄ₙ [m]", ylabel="next apex height b̄ₙ₊₁ [m]",
+             title="Return map, ideal tracking")
+    axes.legend(fontsize=8)
+    axes.grid(alpha=0.3)
+    figure.tight_layout()
+    figure.savefig(out / "line_return_map.png")
+    plt.close(figure)
+
+    threshold = line_law.period_doubling_threshold(law_config)
+    loss = line_law.loss_threshold(law_config)
+    diagram = line_system.bifurcation(values, "kappa1", 0.0, 1.15 * loss, bifurcation_steps,
+                                      "ideal", "original", 0)
+    plot_bifurcation(diagram, out / "line_bifurcation.png")
+    lost = [v for v, d in zip(diagram["values"], diagram["dropped"], strict=True) if d]
+    summary.append(f"  bifurcation: period doubling at kappa1 = {threshold:.5f}, analytic loss "
+                   f"{loss:.5f}, first lost in the simulation at "
+                   f"{lost[0] if lost else float('nan'):.5f} s^2/m^2")
+    summary.append(f"  plots in {out}/: line_apex.png line_heights.png line_return_map.png "
+                   "line_bifurcation.png")
+    return summary
+
+
+def run(args: argparse.Namespace) -> int:
+    for line in line_demo(args.out):
+        print(line)
+    return 0

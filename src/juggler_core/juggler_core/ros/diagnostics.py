@@ -1,0 +1,103 @@
+"""Helpers to build diagnostic_msgs/DiagnosticArray for /diagnostics.
+
+    array = diagnostic_array(stamp, [
+        status(f"{node_name}: servo loop", OK, "holding 1000 Hz", {"rate_hz": 999.8}),
+    ])
+
+Status names are ``<node name>: <part>`` (what diagnostic_aggregator and Foxglove group by);
+``hardware_id`` is the system (``line``, ``spatial``) or the camera. Values are written with
+``repr``-free formatting: floats with 6 significant digits, booleans as ``true``/``false``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+OK = DiagnosticStatus.OK
+WARN = DiagnosticStatus.WARN
+ERROR = DiagnosticStatus.ERROR
+STALE = DiagnosticStatus.STALE
+
+LEVEL_NAMES = {OK: "OK", WARN: "WARN", ERROR: "ERROR", STALE: "STALE"}
+
+
+def format_value(value: Any) -> str:
+    """A diagnostic value as text: 6 significant digits for floats, true/false for booleans."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:.6g}"
+    return str(value)
+
+
+def status(
+    name: str,
+    level: int,
+    message: str,
+    values: Mapping[str, Any] | None = None,
+    hardware_id: str = "",
+) -> DiagnosticStatus:
+    """One DiagnosticStatus with key/value pairs (``level`` is OK, WARN, ERROR or STALE)."""
+    return DiagnosticStatus(
+        level=bytes([level]),
+        name=name,
+        message=message,
+        hardware_id=hardware_id,
+        values=[KeyValue(key=k, value=format_value(v)) for k, v in (values or {}).items()],
+    )
+
+
+def diagnostic_array(stamp: Time, statuses: Iterable[DiagnosticStatus]) -> DiagnosticArray:
+    """The array published on /diagnostics."""
+    array = DiagnosticArray()
+    array.header.stamp = stamp
+    array.status = list(statuses)
+    return array
+
+
+def level_of(diagnostic_status: DiagnosticStatus) -> int:
+    """The level as an int (the message stores it as one byte)."""
+    level = diagnostic_status.level
+    return level[0] if isinstance(level, bytes | bytearray) else int(level)
+
+
+def values_of(diagnostic_status: DiagnosticStatus) -> dict[str, str]:
+    """The key/value pairs of one status as a dict (for summaries and tests)."""
+    return {kv.key: kv.value for kv in diagnostic_status.values}
+
+
+def find_status(array: DiagnosticArray, name_suffix: str) -> DiagnosticStatus | None:
+    """The first status whose name ends with ``name_suffix``, or None."""
+    for item in array.status:
+        if item.name.endswith(name_suffix):
+            return item
+    return None
+
+
+def loop_values(stats: Any) -> dict[str, Any]:
+    """The servo-loop keys of /diagnostics (docs/interfaces.md) from a paced loop's LoopStats."""
+    return {
+        "rate_hz": stats.rate_hz,
+        "achieved_rate_hz": stats.achieved_rate_hz,
+        "delivered_ratio": stats.delivered_ratio,
+        "ticks": stats.ticks,
+        "missed": stats.missed,
+        "overruns": stats.overruns,
+        "jitter_p99_ms": stats.jitter_p99_ms,
+        "jitter_max_ms": stats.jitter_max_ms,
+        "wake_latency_p99_ms": stats.wake_latency_p99_ms,
+        "tick_duration_p99_ms": stats.tick_duration_p99_ms,
+    }
+
+
+def loop_status(name: str, stats: Any, hardware_id: str = "", minimum_ratio: float = 0.995
+                ) -> DiagnosticStatus:
+    """``<node>: servo loop``: OK while at least ``minimum_ratio`` of the periods are delivered."""
+    level = OK if stats.delivered_ratio >= minimum_ratio else WARN
+    return status(f"{name}: servo loop", level,
+                  f"{stats.achieved_rate_hz:.1f} Hz of {stats.rate_hz:g} Hz",
+                  loop_values(stats), hardware_id)

@@ -1,0 +1,336 @@
+"""The simulated world as a node: ball, arm, servo and impacts in wall-clock time.
+
+Every servo tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_rate`` in its
+own thread) the node
+
+1. publishes ``joint_states`` (sensor_msgs/JointState, stamp = the tick),
+2. takes the newest ``joint_references`` sample (matched by joint name), extrapolates it with
+   its velocity to the tick time; with none younger than ``reference_timeout`` the arm
+   **holds** the position it had when they stopped,
+3. advances the world one servo period (more after a missed period, so the world stays on
+   wall-clock time), resolving impacts exactly inside it,
+4. publishes each impact on ``impacts`` (nav_msgs/Odometry: position at the impact, velocity
+   just after) and the apex of the flight it starts on ``ball/apex`` (PointStamped), and, at
+   their own rates, ``ball/ground_truth`` (Odometry, evaluation only), ``markers``
+   (MarkerArray: ball, paddle, arm) and the stereo camera frames (on a camera thread, stamped
+   with their exposure time).
+
+A lost ball (dropped, below the floor, at rest) is counted and, after ``relaunch_delay``, a new
+ball starts from the initial state while the arm keeps its state.
+
+All topic names are relative (remappable); ``/diagnostics`` is absolute. See
+docs/interfaces.md for the contract.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from juggler_core.joints import JointReference
+from juggler_core.params import ParamSpec
+from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.messages import MarkerSet, fill_odometry, name_order, odometry, xyz
+from juggler_core.ros.node_main import request_stop, run_node
+from juggler_core.ros.paced_loop import PacedLoop
+from juggler_core.ros.parameters import NodeParameters
+from juggler_core.ros.polled import PolledSubscription
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from juggler_sim import sim_parts
+from juggler_sim.sim_parts import WorldSystem, world_system
+
+NODE_NAME = "sim_node"
+
+NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("system", "str", "line", "which juggler world to simulate (fixed at start)",
+              choices=sim_parts.SYSTEM_NAMES),
+    ParamSpec("reference_timeout", "float", 0.05, "older joint references: the arm holds its "
+              "position", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("ground_truth_rate", "float", 200.0, "rate of /ball/ground_truth", "Hz",
+              minimum=0.0, maximum=10000.0, exclusive_minimum=True),
+    ParamSpec("marker_rate", "float", 30.0, "rate of the RViz/Foxglove markers", "Hz",
+              minimum=0.0, maximum=1000.0, exclusive_minimum=True),
+    ParamSpec("cameras_enabled", "bool", True, "render and publish the stereo camera frames"),
+    ParamSpec("relaunch_delay", "float", 1.0, "time after a lost ball before a new one starts",
+              "s", minimum=0.0, maximum=60.0),
+    ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
+              minimum=0.0, maximum=100.0, exclusive_minimum=True),
+    ParamSpec("seed", "int", 0, "seed of the world's and the cameras' random generators",
+              minimum=0),
+)
+
+
+class ReferenceInput:
+    """The newest joint reference, as the servo applies it at a tick (no ROS).
+
+    Position and velocity come from the message; acceleration is the median of the last
+    three finite differences of the velocity (a mirror-law reference's velocity jumps at an
+    impact: the median keeps that one-period spike out of the feed-forward).
+    """
+
+    def __init__(self, joint_count: int, timeout_ns: int) -> None:
+        self.timeout_ns = timeout_ns
+        self.stamp_ns = -1
+        self.position = np.zeros(joint_count)
+        self.velocity = np.zeros(joint_count)
+        self._differences = np.zeros((3, joint_count))
+        self._filled = 0
+        self.acceleration = np.zeros(joint_count)
+        self.holding = True
+        self.hold_position: np.ndarray | None = None
+
+    def update(self, stamp_ns: int, position: np.ndarray, velocity: np.ndarray) -> None:
+        if self.stamp_ns >= 0 and 0 < stamp_ns - self.stamp_ns <= 5 * 10**7:
+            self._differences[self._filled % 3] = (velocity - self.velocity) / (
+                (stamp_ns - self.stamp_ns) * 1e-9)
+            self._filled += 1
+            rows = self._differences[: min(self._filled, 3)]
+            self.acceleration = np.median(rows, axis=0)
+        elif stamp_ns != self.stamp_ns:
+            self._filled = 0
+            self.acceleration = np.zeros_like(velocity)
+        self.stamp_ns, self.position, self.velocity = stamp_ns, position, velocity
+
+    def at(self, now_ns: int, measured_position: np.ndarray) -> JointReference:
+        """The reference for the period starting at ``now_ns``, or a hold."""
+        age = now_ns - self.stamp_ns
+        if self.stamp_ns < 0 or age > self.timeout_ns:
+            if not self.holding or self.hold_position is None:
+                self.hold_position = measured_position.copy()
+            self.holding = True
+            zero = np.zeros_like(measured_position)
+            return JointReference(self.hold_position, zero, zero)
+        self.holding = False
+        elapsed = max(age, 0) * 1e-9
+        position = self.position + self.velocity * elapsed + 0.5 * self.acceleration * elapsed**2
+        velocity = self.velocity + self.acceleration * elapsed
+        return JointReference(position, velocity, self.acceleration)
+
+
+class SimNode(Node):
+    """Declares parameters, converts messages, steps the world in a paced loop."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self.declare_parameter("system", "line")
+        requested = str(self.get_parameter("system").value)
+        self.undeclare_parameter("system")
+        self._system: WorldSystem = world_system(requested)
+        own = {spec.name for spec in NODE_PARAMS}
+        extra = self._system.params + sim_parts.camera_params()
+        specs = NODE_PARAMS + tuple(
+            spec for name, spec in {s.name: s for s in reversed(extra)}.items() if name not in own)
+        self._params = NodeParameters(self, specs, self._system.validate,
+                                      read_only=("servo_rate", "seed"))
+        values = self._params.values
+        self._params.on_change(self._apply)
+        self._values = values
+        self._stamps = stamps.StampClock(self.get_clock())
+        self._rate = float(values["servo_rate"])
+        self._period_ns = round(1e9 / self._rate)
+        self._world = self._system.make(values, None)
+        self._joint_names = list(self._system.joint_names)
+        count = len(self._joint_names)
+        self._reference = ReferenceInput(count, int(values["reference_timeout"] * 1e9))
+        self._name_maps: dict[tuple[str, ...], np.ndarray | None] = {}
+        self._ignored = 0
+        self._impacts = 0
+        self._balls_lost = 0
+        self._last_loss = ""
+        self._apexes: list[float] = []
+        self._lost_at_ns = -1
+        self._world_start_ns = -1
+        self._last_tick_ns = -1
+        self._decimation: dict[str, int] = {}
+        self._counters = {"ground_truth": 0, "markers": 0}
+        self._set_decimation(values)
+        self._references = PolledSubscription(self, JointState, "joint_references",
+                                              qos.SERVO_LATEST)
+        self._joint_pub = self.create_publisher(JointState, "joint_states", qos.SERVO_PUBLISH)
+        self._truth_pub = self.create_publisher(Odometry, "ball/ground_truth", qos.BALL_STATE)
+        self._impact_pub = self.create_publisher(Odometry, "impacts", qos.EVENTS)
+        self._apex_pub = self.create_publisher(PointStamped, "ball/apex", qos.EVENTS)
+        self._marker_pub = self.create_publisher(MarkerArray, "markers", qos.MARKERS)
+        self._diagnostics = self.create_publisher(diagnostics.DiagnosticArray, "/diagnostics",
+                                                  qos.DIAGNOSTICS)
+        self._joint_msg = JointState()
+        self._joint_msg.name = self._joint_names
+        self._truth_msg = odometry("world", "ball")
+        self._markers = MarkerSet("world")
+        self._cameras = (sim_parts.make_cameras(self, values, self._system.gravity(values))
+                         if values["cameras_enabled"] else None)
+        self._loop = PacedLoop(self._rate, self._tick, name="world-loop",
+                               on_failure=self._loop_failed)
+        self._diagnostics_timer = self.create_timer(1.0 / values["diagnostics_rate"],
+                                                    self._publish_diagnostics)
+        self.failure = ""
+        cameras = "with" if self._cameras is not None else "without"
+        self.get_logger().info(f"{self._system.name} world at {self._rate:g} Hz, joints "
+                               f"{', '.join(self._joint_names)}, {cameras} cameras")
+
+    # -- parameters -----------------------------------------------------------------------
+    def _set_decimation(self, values: dict[str, Any]) -> None:
+        for key, name in (("ground_truth", "ground_truth_rate"), ("markers", "marker_rate")):
+            self._decimation[key] = max(1, round(self._rate / float(values[name])))
+
+    def _apply(self, values: dict[str, Any], _built: Any) -> None:
+        self._values = values
+        self._set_decimation(values)
+        self._reference.timeout_ns = int(values["reference_timeout"] * 1e9)
+        self._system.reconfigure(self._world, values)
+        self.destroy_timer(self._diagnostics_timer)
+        self._diagnostics_timer = self.create_timer(1.0 / values["diagnostics_rate"],
+                                                    self._publish_diagnostics)
+
+    # -- the servo tick (paced-loop thread) -------------------------------------------------
+    def _tick(self, deadline_ns: int) -> None:
+        now = self._stamps.ros_ns(deadline_ns)
+        if self._world_start_ns < 0:
+            self._world_start_ns = now - round(self._world.time * 1e9)
+        periods = 1 if self._last_tick_ns < 0 else max(1, round(
+            (now - self._last_tick_ns) / self._period_ns))
+        self._last_tick_ns = now
+        state = self._world.joint_state
+        self._publish_joint_state(now, state)
+        self._take_references()
+        reference = self._reference.at(now, state.position)
+        for _ in range(periods):
+            for impact in self._world.step(reference):
+                self._publish_impact(impact)
+        self._after_step(now)
+
+    def _publish_joint_state(self, now: int, state: Any) -> None:
+        msg = self._joint_msg
+        stamps.to_msg(now, msg.header.stamp)
+        msg.position = state.position.tolist()
+        msg.velocity = state.velocity.tolist()
+        msg.effort = state.effort.tolist()
+        self._joint_pub.publish(msg)
+
+    def _take_references(self) -> None:
+        taken = self._references.take_latest()
+        if taken is None:
+            return
+        msg = taken[0]
+        names = tuple(msg.name)
+        order = self._name_maps.get(names, False)
+        if order is False:
+            order = name_order(names, self._joint_names)
+            self._name_maps[names] = order
+        if order is None or len(msg.position) != len(names) or len(msg.velocity) != len(names):
+            self._ignored += 1
+            return
+        self._reference.update(stamps.from_msg(msg.header.stamp),
+                               np.asarray(msg.position)[order], np.asarray(msg.velocity)[order])
+
+    def _publish_impact(self, impact: Any) -> None:
+        stamp = stamps.to_msg(self._world_start_ns + round(impact.time * 1e9))
+        position = xyz(self._system.axes, impact.ball_position)
+        velocity = xyz(self._system.axes, impact.velocity_out)
+        msg = odometry("world", "ball")
+        msg.header.stamp = stamp
+        fill_odometry(msg, position, velocity)
+        self._impact_pub.publish(msg)
+        apex = PointStamped()
+        apex.header.stamp = stamp
+        apex.header.frame_id = "world"
+        apex.point.x, apex.point.y, apex.point.z = xyz(self._system.axes, impact.apex)
+        self._apex_pub.publish(apex)
+        self._impacts += 1
+        self._apexes.append(float(impact.apex[-1]))
+
+    def _after_step(self, now: int) -> None:
+        world = self._world
+        ball_position = xyz(self._system.axes, world.ball_position)
+        ball_velocity = xyz(self._system.axes, world.ball_velocity)
+        counters = self._counters
+        counters["ground_truth"] += 1
+        if counters["ground_truth"] >= self._decimation["ground_truth"]:
+            counters["ground_truth"] = 0
+            stamps.to_msg(now, self._truth_msg.header.stamp)
+            fill_odometry(self._truth_msg, ball_position, ball_velocity)
+            self._truth_pub.publish(self._truth_msg)
+        counters["markers"] += 1
+        if counters["markers"] >= self._decimation["markers"]:
+            counters["markers"] = 0
+            self._marker_pub.publish(self._markers.update(
+                now, ball_position, self._system.paddle(world), self._system.arm_points(world)))
+        if self._cameras is not None:
+            self._cameras.expose(now, ball_position, ball_velocity,
+                                 self._system.paddle(world), self._period_ns)
+        if self._system.lost(world):
+            self._ball_lost(now)
+
+    def _ball_lost(self, now: int) -> None:
+        if self._lost_at_ns < 0:
+            self._lost_at_ns = now
+            self._balls_lost += 1
+            self._last_loss = self._system.loss_reason(self._world)
+            self.get_logger().warning(f"ball lost: {self._last_loss}")
+        elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
+            self._world = self._system.make(self._values, self._world)
+            self._world_start_ns = now - round(self._world.time * 1e9)
+            self._lost_at_ns = -1
+            self.get_logger().info("new ball")
+
+    def _loop_failed(self, error: BaseException) -> None:
+        self.failure = f"world loop: {error!r}"
+        request_stop()
+
+    # -- lifecycle and diagnostics ----------------------------------------------------------
+    def start(self) -> None:
+        if self._cameras is not None:
+            self._cameras.start()
+        self._loop.start()
+
+    def close(self) -> None:
+        self._loop.stop()
+        if self._cameras is not None:
+            self._cameras.stop()
+        self._publish_diagnostics()
+        time.sleep(0.05)  # let the last diagnostics leave before the node goes
+
+    def _publish_diagnostics(self) -> None:
+        stats = self._loop.stats()
+        name = self.get_name()
+        apexes = np.asarray(self._apexes[-200:])
+        world_values = {
+            "system": self._system.name, "impacts": self._impacts,
+            "balls_lost": self._balls_lost, "last_loss_reason": self._last_loss,
+            "apex_mean_m": float(apexes.mean()) if apexes.size else float("nan"),
+            "apex_std_m": float(apexes.std()) if apexes.size else float("nan"),
+        }
+        reference = self._reference
+        age = ((self._last_tick_ns - reference.stamp_ns) * 1e-6
+               if reference.stamp_ns >= 0 else -1.0)
+        statuses = [
+            diagnostics.loop_status(name, stats, self._system.name),
+            diagnostics.status(f"{name}: world", diagnostics.OK,
+                               f"{self._impacts} impacts, {self._balls_lost} balls lost",
+                               world_values, self._system.name),
+            diagnostics.status(
+                f"{name}: references",
+                diagnostics.WARN if reference.holding else diagnostics.OK,
+                "holding position: no references" if reference.holding else "tracking",
+                {"state": "holding" if reference.holding else "tracking",
+                 "reference_age_ms": age, "ignored_messages": self._ignored},
+                self._system.name),
+        ]
+        if self._cameras is not None:
+            statuses.append(self._cameras.status(name))
+        now_ns = self.get_clock().now().nanoseconds
+        self._diagnostics.publish(diagnostics.diagnostic_array(stamps.to_msg(now_ns), statuses))
+
+
+def main(args: list[str] | None = None) -> int:
+    return run_node(SimNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,533 @@
+"""The spatial juggler's world: a ball in 3-D, the three-joint arm with its paddle, the servo.
+
+Runtime API (what the ROS sim node and the in-process runner use)::
+
+    world = SpatialWorld(SpatialWorldConfig.from_params(values, "servo"), ball_position,
+                         ball_velocity, joint_position)
+    impacts = world.step(reference)      # one servo period; ``None`` holds the position
+    world.time, world.ball_position, world.ball_velocity, world.joint_state, world.impacts,
+    world.dropped, world.reason, world.paddle_pose()
+
+Tracking modes (``SpatialWorldConfig.tracking``):
+
+- ``servo``: three joints with inertia, gravity load on the shoulder, the discrete PD +
+  feed-forward servo of :mod:`juggler_sim.servo` at ``servo_rate`` with torque and velocity
+  limits. The effort is held over a period, so joint angles are quadratic within it.
+- ``ideal``: no dynamics; within a period the joints follow the reference's Taylor quadratic
+  q + q̇ τ + ½ q̈ τ² exactly. :meth:`SpatialWorld.advance_exact` goes further: the joints are
+  *on* the law, ``controller.reference(ball(t))``, at every instant (used by the in-process
+  ideal runs, the return-map checks and the basin).
+
+Impacts are found exactly: the gap (the ball's height above the paddle's plane) is bracketed
+over a period (or over samples of a free flight) and the crossing refined with Brent's
+method to ~1e-15 s. A ball crossing the plane outside the paddle's rectangle is not hit (the
+juggle is lost, the ball falls on). At an impact the ball's velocity relative to the paddle's
+contact point (velocity from all three joint rates) is reflected along the normal and scaled
+by α; its tangential part is kept.
+
+Loss reasons (``reason``, first one kept): the ball missed the paddle, fell to the floor,
+left the workspace, was driven down, came to rest on the paddle, its apex fell below
+``min_apex_height``, or a joint hit its limit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from juggler_core import ballistics
+from juggler_core.errors import ParameterError
+from juggler_core.joints import JointReference, JointState
+from juggler_core.params import ParamSpec
+from juggler_core.records import Impact
+from juggler_core.spatial_arm import (
+    JOINT_NAMES,
+    ArmGeometry,
+    PaddlePose,
+    on_paddle,
+    paddle_coordinates,
+    paddle_frame,
+    paddle_gap,
+    paddle_gap_scalar,
+    paddle_point_velocity,
+    paddle_pose,
+)
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import brentq
+
+from juggler_sim.servo import JointServo, ServoConfig
+
+FloatArray = NDArray[np.float64]
+TRACKINGS = ("ideal", "servo")
+
+WORLD_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("servo_rate", "float", 1000.0, "servo (and controller) rate", "Hz",
+              minimum=10.0, maximum=1e5),
+    ParamSpec("servo_bandwidth", "float", 100.0, "servo closed-loop natural frequency ω",
+              "rad/s", minimum=0.0, maximum=1e4, exclusive_minimum=True),
+    ParamSpec("servo_damping", "float", 1.0, "servo damping ratio ζ", "",
+              minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("joint_inertia", "vector", (0.08, 0.06, 0.004), "inertia of the (yaw, shoulder, "
+              "roll) joints about their axes", "kg·m^2", length=3),
+    ParamSpec("joint_torque_limit", "vector", (20.0, 30.0, 4.0), "torque limits of the "
+              "(yaw, shoulder, roll) actuators", "N·m", length=3),
+    ParamSpec("joint_velocity_limit", "vector", (15.0, 15.0, 15.0), "velocity limits of the "
+              "(yaw, shoulder, roll) joints", "rad/s", length=3),
+    ParamSpec("arm_mass", "float", 1.0, "mass of the arm and paddle (gravity load on the "
+              "shoulder)", "kg", minimum=0.0),
+    ParamSpec("arm_center_of_mass", "float", 0.3, "distance of the arm's centre of mass from "
+              "the shoulder along the arm", "m", minimum=0.0),
+    ParamSpec("min_apex_height", "float", 0.4, "the juggle is lost when an apex is lower "
+              "(world z)", "m", minimum=0.0),
+    ParamSpec("workspace_radius", "float", 2.0, "the ball leaves the workspace beyond this "
+              "horizontal distance from the base", "m", minimum=0.0, exclusive_minimum=True),
+    ParamSpec("workspace_height", "float", 5.0, "the ball leaves the workspace above this",
+              "m", minimum=0.0, exclusive_minimum=True),
+)
+
+#: An impact whose ball leaves the paddle slower than this [m/s] means it came to rest on it.
+MIN_SEPARATION_SPEED = 1e-2
+#: Longest spacing of the gap samples along a free flight in exact ideal mode [s].
+EXACT_SAMPLE_SPACING = 4e-3
+
+
+@dataclass(frozen=True)
+class SpatialWorldConfig:
+    """The world's constants.
+
+    Attributes:
+        arm: geometry and joint limits.
+        gravity: γ [m/s²]; restitution: α [-].
+        tracking: ``ideal`` or ``servo``.
+        servo: rate [Hz], per-joint inertia [kg·m²], bandwidth [rad/s], damping [-], torque
+            limits [N·m], velocity limits [rad/s].
+        arm_mass: [kg]; arm_center_of_mass: distance from the shoulder [m]; gravity load on
+            the shoulder -arm_mass γ arm_center_of_mass cos q1 [N·m].
+        min_apex_height, workspace_radius, workspace_height: loss thresholds [m].
+    """
+
+    arm: ArmGeometry
+    gravity: float
+    restitution: float
+    tracking: str
+    servo: ServoConfig
+    arm_mass: float
+    arm_center_of_mass: float
+    min_apex_height: float
+    workspace_radius: float
+    workspace_height: float
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any], tracking: str) -> SpatialWorldConfig:
+        """From resolved values of the system's table.
+
+        Raises:
+            ParameterError: an unknown tracking mode or non-positive per-joint constants.
+        """
+        if tracking not in TRACKINGS:
+            raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
+        for name in ("joint_inertia", "joint_torque_limit", "joint_velocity_limit"):
+            if min(values[name]) <= 0.0:
+                raise ParameterError(name, "every component must be positive")
+        servo = ServoConfig(rate=float(values["servo_rate"]),
+                            inertia=tuple(values["joint_inertia"]),
+                            bandwidth=float(values["servo_bandwidth"]),
+                            damping=float(values["servo_damping"]),
+                            effort_limit=tuple(values["joint_torque_limit"]),
+                            velocity_limit=tuple(values["joint_velocity_limit"]))
+        return cls(arm=ArmGeometry.from_params(values), gravity=float(values["gravity"]),
+                   restitution=float(values["restitution"]), tracking=tracking, servo=servo,
+                   arm_mass=float(values["arm_mass"]),
+                   arm_center_of_mass=float(values["arm_center_of_mass"]),
+                   min_apex_height=float(values["min_apex_height"]),
+                   workspace_radius=float(values["workspace_radius"]),
+                   workspace_height=float(values["workspace_height"]))
+
+
+class Controller(Protocol):
+    """What :meth:`SpatialWorld.advance_exact` needs of a mirror law."""
+
+    def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference: ...
+
+
+class SpatialWorld:
+    """Ball + arm + servo, advanced one servo period at a time with exact impacts.
+
+    Attributes (read them, do not assign):
+        time: simulated time [s] since the start.
+        ball_position, ball_velocity: shape ``(3,)`` [m, m/s], world frame.
+        impacts: the impacts of the last :meth:`step` (or :meth:`advance_exact`).
+        impact_count: all impacts so far.
+        dropped, reason: whether the juggle is lost and the first reason why.
+    """
+
+    joint_names: tuple[str, ...] = JOINT_NAMES
+
+    def __init__(self, config: SpatialWorldConfig, ball_position: ArrayLike,
+                 ball_velocity: ArrayLike, joint_position: ArrayLike | None = None,
+                 joint_velocity: ArrayLike | None = None) -> None:
+        self.config = config
+        self.servo = JointServo(config.servo, np.zeros(3), np.zeros(3))
+        self._inertia = np.asarray(config.servo.inertia, dtype=float)
+        self._gravity_torque = config.arm_mass * config.gravity * config.arm_center_of_mass
+        self.time = 0.0
+        self.impact_count = 0
+        self.reset(ball_position, ball_velocity, joint_position, joint_velocity)
+
+    # --- state --------------------------------------------------------------------------
+
+    def reset(self, ball_position: ArrayLike, ball_velocity: ArrayLike,
+              joint_position: ArrayLike | None = None,
+              joint_velocity: ArrayLike | None = None) -> None:
+        """Put the ball (and optionally the arm) somewhere new; clears ``dropped``.
+
+        Raises:
+            ParameterError: the ball starts on or below the paddle's plane.
+        """
+        self.ball_position = np.array(ball_position, dtype=float).reshape(3)
+        self.ball_velocity = np.array(ball_velocity, dtype=float).reshape(3)
+        if joint_position is not None:
+            self.servo.position = np.array(joint_position, dtype=float).reshape(3)
+            self.servo.velocity = (np.zeros(3) if joint_velocity is None
+                                   else np.array(joint_velocity, dtype=float).reshape(3))
+        self.servo.acceleration = np.zeros(3)
+        self.impacts: list[Impact] = []
+        self.dropped, self.reason = False, ""
+        self._hold: FloatArray | None = None
+        self._gap = self._gap_now()
+        if self._gap <= 0.0:
+            raise ParameterError("initial_position", "the ball starts on or below the paddle")
+
+    @property
+    def period(self) -> float:
+        """Servo period 1/servo_rate [s]."""
+        return self.config.servo.period
+
+    @property
+    def joint_state(self) -> JointState:
+        """Joint positions [rad], velocities [rad/s] and efforts [N·m], shapes ``(3,)``."""
+        return JointState(self.servo.position.copy(), self.servo.velocity.copy(),
+                          self.servo.effort.copy())
+
+    def paddle_pose(self) -> PaddlePose:
+        """Centre and orientation of the paddle now (for markers)."""
+        return paddle_pose(self.servo.position, self.config.arm)
+
+    def shoulder_load(self, shoulder_angle: float) -> float:
+        """Gravity torque on the shoulder at elevation ``shoulder_angle`` [N·m]."""
+        return -self._gravity_torque * math.cos(shoulder_angle)
+
+    # --- one servo period -----------------------------------------------------------------
+
+    def step(self, reference: JointReference | None) -> list[Impact]:
+        """Advance exactly one servo period; returns (and keeps in ``impacts``) its impacts.
+
+        ``reference`` is sampled at the start of the period (position [rad], velocity [rad/s],
+        acceleration [rad/s²], shapes ``(3,)``); ``None`` holds the position the joints had
+        when references stopped, with zero velocity.
+        """
+        position, velocity, acceleration = self._resolve(reference)
+        if self.config.tracking == "servo":
+            load = np.array([0.0, self.shoulder_load(float(self.servo.position[1])), 0.0])
+            self.servo.command(position, velocity, acceleration, load)
+        else:
+            self._set_ideal(position, velocity, acceleration)
+        self.impacts = []
+        self._advance_period()
+        return self.impacts
+
+    def step_many(self, position: ArrayLike, velocity: ArrayLike,
+                  acceleration: ArrayLike) -> int:
+        """Advance up to ``m`` periods with one reference per period, shapes ``(m, 3)``.
+
+        The same as ``m`` calls of :meth:`step`, but stops right after the first period with
+        an impact or a loss (the references after it were computed for a ball that no longer
+        flies that way). Returns the number of periods advanced; ``impacts`` holds the impacts
+        of the last one. Much faster than :meth:`step` in a loop.
+        """
+        position = np.asarray(position, dtype=float)
+        velocity = np.asarray(velocity, dtype=float)
+        acceleration = np.asarray(acceleration, dtype=float)
+        count = len(position)
+        self._hold = None
+        if self.config.tracking == "servo":
+            starts, rates, accels, efforts, saturated = self._servo_run(
+                position, velocity, acceleration)
+        else:
+            starts, rates, accels = position, velocity, acceleration
+            efforts = accels * self._inertia
+            saturated = np.zeros(count, dtype=bool)
+        dt = self.period
+        ends = starts + rates * dt + 0.5 * accels * dt**2
+        times = dt * np.arange(count + 1)
+        ball, _ = ballistics.flight(self.ball_position, self.ball_velocity, times,
+                                    self.config.gravity)
+        arm = self.config.arm
+        gap_end = paddle_gap(ball[1:], ends, arm)
+        event = gap_end <= 0.0
+        if self.config.tracking == "ideal":
+            gap_start = paddle_gap(ball[:-1], starts, arm)
+            event |= gap_start <= 0.0
+            event |= np.any((starts < arm.lower) | (starts > arm.upper), axis=-1)
+        event |= np.any((ends < arm.lower) | (ends > arm.upper), axis=-1)
+        event |= ball[1:, 2] <= 0.0
+        event |= np.hypot(ball[1:, 0], ball[1:, 1]) > self.config.workspace_radius
+        event |= ball[1:, 2] > self.config.workspace_height
+        hits = np.flatnonzero(event)
+        last = int(hits[0]) if len(hits) else count
+        self.impacts = []
+        if last > 0:
+            # Periods without events: commit them in one go.
+            self.servo.position = ends[last - 1].copy()
+            self.servo.velocity = rates[last - 1] + accels[last - 1] * dt
+            self.servo.acceleration = accels[last - 1].copy()
+            self.servo.effort = efforts[last - 1].copy()
+            self.servo.saturated = bool(saturated[last - 1])
+            self.ball_position = ball[last].copy()
+            self.ball_velocity = self.ball_velocity + ballistics.gravity_vector(
+                self.config.gravity, 3) * times[last]
+            self.time += last * dt
+            self._gap = float(gap_end[last - 1])
+        if last == count:
+            return count
+        # The period with the event, through the exact single-period path.
+        self.step(JointReference(position[last], velocity[last], acceleration[last]))
+        return last + 1
+
+    # --- exact ideal tracking -------------------------------------------------------------
+
+    def advance_exact(self, controller: Controller, max_duration: float) -> list[Impact]:
+        """Ideal tracking on the law itself: fly to the next impact, a loss or ``max_duration``.
+
+        The joints are at ``controller.reference(ball(t))`` at every instant t, so impacts are
+        where the gap of the law's paddle to the free ball crosses zero (bracketed on samples
+        at most 4 ms apart, refined by Brent's method). Time is continuous here, not on the
+        servo grid. Returns the impacts (zero or one).
+        """
+        c = self.config
+        self.impacts = []
+        p, v = self.ball_position, self.ball_velocity
+        # The flight can last at most until the ball reaches the floor (z = 0).
+        floor = (v[2] + math.sqrt(max(v[2] ** 2 + 2.0 * c.gravity * p[2], 0.0))) / c.gravity
+        horizon = min(max_duration, floor)
+        samples = max(2, math.ceil(horizon / EXACT_SAMPLE_SPACING) + 1)
+        times = np.linspace(0.0, horizon, samples)
+        ball, ball_rate = ballistics.flight(p, v, times, c.gravity)
+        joints = controller.reference(ball, ball_rate).position
+        gaps = paddle_gap(ball, joints, c.arm)
+        gaps[0] = max(self._gap, 0.0)
+        outside = np.any((joints < c.arm.lower) | (joints > c.arm.upper), axis=-1)
+        crossing = np.flatnonzero(gaps[1:] <= 0.0)
+        first_limit = np.flatnonzero(outside)
+        end = int(crossing[0]) + 1 if len(crossing) else samples - 1
+        if len(first_limit) and first_limit[0] <= end:
+            self._fly_exact(controller, float(times[first_limit[0]]))
+            self._lose(f"robot hit a limit ({self._limit_name(joints[first_limit[0]])})")
+            return self.impacts
+        if not len(crossing):
+            self._fly_exact(controller, horizon)
+            if horizon == floor and not self.dropped:
+                self._lose("ball fell to the floor")
+            return self.impacts
+        if gaps[end - 1] <= 0.0:
+            self._lose("ball came to rest on the paddle")
+            return self.impacts
+
+        def gap(t: float) -> float:
+            q, r = ballistics.flight(p, v, t, c.gravity)
+            joint = controller.reference(q, r).position
+            return paddle_gap_scalar(joint[0], joint[1], joint[2], q[0], q[1], q[2],
+                                     c.arm.shoulder_height)
+
+        contact = brentq(gap, float(times[end - 1]), float(times[end]), xtol=1e-15,
+                         rtol=4.5e-16, maxiter=200)
+        q, r = ballistics.flight(p, v, contact, c.gravity)
+        reference = controller.reference(q, r)
+        self.time += contact
+        self.ball_position, self.ball_velocity = q, r
+        self._collide(reference.position, reference.velocity)
+        after = controller.reference(self.ball_position, self.ball_velocity)
+        self._set_ideal(after.position, after.velocity, after.acceleration)
+        self._gap = 0.0
+        return self.impacts
+
+    def _fly_exact(self, controller: Controller, span: float) -> None:
+        self.time += span
+        self.ball_position, self.ball_velocity = ballistics.flight(
+            self.ball_position, self.ball_velocity, span, self.config.gravity)
+        reference = controller.reference(self.ball_position, self.ball_velocity)
+        self._set_ideal(reference.position, reference.velocity, reference.acceleration)
+        self._gap = self._gap_now()
+
+    # --- internals --------------------------------------------------------------------------
+
+    def _resolve(self, reference: JointReference | None
+                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if reference is None:
+            if self._hold is None:
+                self._hold = self.servo.position.copy()
+            return self._hold, np.zeros(3), np.zeros(3)
+        self._hold = None
+        return (np.asarray(reference.position, dtype=float),
+                np.asarray(reference.velocity, dtype=float),
+                np.asarray(reference.acceleration, dtype=float))
+
+    def _set_ideal(self, position: ArrayLike, velocity: ArrayLike,
+                   acceleration: ArrayLike) -> None:
+        self.servo.position = np.array(position, dtype=float)
+        self.servo.velocity = np.array(velocity, dtype=float)
+        self.servo.acceleration = np.array(acceleration, dtype=float)
+        self.servo.effort = self._inertia * self.servo.acceleration - np.array(
+            [0.0, self.shoulder_load(float(self.servo.position[1])), 0.0])
+
+    def _gap_now(self) -> float:
+        q, b = self.servo.position, self.ball_position
+        return paddle_gap_scalar(q[0], q[1], q[2], b[0], b[1], b[2],
+                                 self.config.arm.shoulder_height)
+
+    def _joint_at(self, elapsed: float) -> tuple[FloatArray, FloatArray]:
+        s = self.servo
+        return (s.position + s.velocity * elapsed + 0.5 * s.acceleration * elapsed**2,
+                s.velocity + s.acceleration * elapsed)
+
+    def _advance_period(self) -> None:
+        """Move ball and joints one period with the held joint acceleration; exact impacts."""
+        c = self.config
+        dt = self.period
+        h = c.arm.shoulder_height
+        s = self.servo
+        q0, v0, a0 = s.position.copy(), s.velocity.copy(), s.acceleration.copy()
+        p0, w0 = self.ball_position.copy(), self.ball_velocity.copy()
+        gravity = c.gravity
+
+        def gap(t: float) -> float:
+            q = q0 + v0 * t + 0.5 * a0 * t * t
+            z = p0[2] + w0[2] * t - 0.5 * gravity * t * t
+            return paddle_gap_scalar(q[0], q[1], q[2], p0[0] + w0[0] * t, p0[1] + w0[1] * t,
+                                     z, h)
+
+        start = gap(0.0)
+        if self._gap > 0.0 >= start:
+            # Ideal tracking only: the reference jumped through the ball at the period start.
+            self._collide(q0, v0)
+        elif start > 0.0 >= gap(dt):
+            contact = brentq(gap, 0.0, dt, xtol=1e-15, rtol=4.5e-16, maxiter=200)
+            self.ball_position, self.ball_velocity = ballistics.flight(p0, w0, contact, gravity)
+            self.time += contact
+            q, r = self._joint_at(contact)
+            self._collide(q, r)
+            self.time -= contact
+            self.ball_position, self.ball_velocity = ballistics.flight(
+                self.ball_position, self.ball_velocity, -contact, gravity)
+        self.ball_position, self.ball_velocity = ballistics.flight(
+            self.ball_position, self.ball_velocity, dt, gravity)
+        s.advance(dt)
+        self.time += dt
+        self._gap = self._gap_now()
+        self._check_bounds()
+
+    def _collide(self, joint_position: FloatArray, joint_velocity: FloatArray) -> None:
+        """The ball at ``ball_position`` meets the paddle's plane: hit it, or miss the paddle."""
+        c = self.config
+        b, v = self.ball_position, self.ball_velocity
+        along, across, _ = paddle_coordinates(b, joint_position, c.arm)
+        if not on_paddle(along, across, c.arm):
+            self._lose(f"ball missed the paddle ({along:.3f} m along, {across:.3f} m across)")
+            return
+        normal = paddle_frame(joint_position, c.arm).normal
+        surface = paddle_point_velocity(b, joint_position, joint_velocity, c.arm)
+        out = ballistics.collide(v, surface, normal, c.restitution)
+        self.ball_velocity = out
+        apex, _ = ballistics.apex(b, out, c.gravity)
+        impact = Impact(time=self.time, ball_position=tuple(float(x) for x in b),
+                        velocity_out=tuple(float(x) for x in out),
+                        apex=tuple(float(x) for x in apex))
+        self.impacts.append(impact)
+        self.impact_count += 1
+        if float(np.dot(out - surface, normal)) < MIN_SEPARATION_SPEED:
+            self._lose("ball came to rest on the paddle")
+        elif out[2] <= 0.0:
+            self._lose("ball driven down")
+        elif apex[2] < c.min_apex_height:
+            self._lose(f"apex {apex[2]:.3g} m below min_apex_height")
+        elif apex[2] > c.workspace_height:
+            self._lose("ball left the workspace")
+
+    def _check_bounds(self) -> None:
+        c = self.config
+        b = self.ball_position
+        q = self.servo.position
+        if np.any((q < c.arm.lower) | (q > c.arm.upper)):
+            self._lose(f"robot hit a limit ({self._limit_name(q)})")
+        if b[2] <= 0.0:
+            self._lose("ball fell to the floor")
+            self.ball_position[2] = 0.0
+            self.ball_velocity[:] = 0.0
+        elif math.hypot(b[0], b[1]) > c.workspace_radius or b[2] > c.workspace_height:
+            self._lose("ball left the workspace")
+
+    def _limit_name(self, joint_position: FloatArray) -> str:
+        arm = self.config.arm
+        names = [name for name, q, low, high in zip(JOINT_NAMES, joint_position, arm.lower,
+                                                    arm.upper, strict=True)
+                 if not low <= q <= high]
+        return ", ".join(names)
+
+    def _lose(self, reason: str) -> None:
+        if not self.dropped:
+            self.dropped, self.reason = True, reason
+
+    def _servo_run(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
+        """The servo's recursion of :class:`JointServo` over ``m`` periods in plain floats.
+
+        Returns per period the joint position and velocity at its start, the held
+        acceleration, the effort and whether the servo saturated, shapes ``(m, 3)``/``(m,)``.
+        """
+        s = self.servo
+        cfg = self.config.servo
+        dt = cfg.period
+        inertia = [float(x) for x in cfg.inertia]
+        stiffness = [i * cfg.bandwidth**2 for i in inertia]
+        damping = [2.0 * cfg.damping * i * cfg.bandwidth for i in inertia]
+        limit = [float(x) for x in cfg.effort_limit]
+        vlimit = [float(x) for x in cfg.velocity_limit]
+        gravity_torque = self._gravity_torque
+        half_dt_sq = 0.5 * dt**2
+        q = [float(x) for x in s.position]
+        w = [float(x) for x in s.velocity]
+        count = len(position)
+        ref_q, ref_w, ref_a = position.tolist(), velocity.tolist(), acceleration.tolist()
+        starts = [[0.0, 0.0, 0.0] for _ in range(count)]
+        rates = [[0.0, 0.0, 0.0] for _ in range(count)]
+        accels = [[0.0, 0.0, 0.0] for _ in range(count)]
+        efforts = [[0.0, 0.0, 0.0] for _ in range(count)]
+        saturated = [False] * count
+        cos = math.cos
+        for k in range(count):
+            loads = (0.0, -gravity_torque * cos(q[1]), 0.0)
+            rq, rw, ra = ref_q[k], ref_w[k], ref_a[k]
+            start, rate, accel, effort = starts[k], rates[k], accels[k], efforts[k]
+            flag = False
+            for j in range(3):
+                load = loads[j]
+                demand = (inertia[j] * ra[j] + stiffness[j] * (rq[j] - q[j])
+                          + damping[j] * (rw[j] - w[j]) - load)
+                held = min(max(demand, -limit[j]), limit[j])
+                a = (held + load) / inertia[j]
+                end = w[j] + a * dt
+                if abs(end) > vlimit[j]:
+                    a = (min(max(end, -vlimit[j]), vlimit[j]) - w[j]) / dt
+                    held = a * inertia[j] - load
+                    flag = True
+                elif held != demand:
+                    flag = True
+                start[j], rate[j], accel[j], effort[j] = q[j], w[j], a, held
+                q[j] = q[j] + w[j] * dt + a * half_dt_sq
+                w[j] = w[j] + a * dt
+            saturated[k] = flag
+        return (np.array(starts), np.array(rates), np.array(accels), np.array(efforts),
+                np.array(saturated))

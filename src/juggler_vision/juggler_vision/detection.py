@@ -1,0 +1,224 @@
+"""Bright-blob detection in mono8 images: windowed "attention" search and sub-pixel centroids.
+
+Under structured lighting the ball is the brightest thing in the image. A blob is a
+8-connected set of pixels brighter than the local background by ``threshold`` grey levels.
+Its position is the intensity-weighted centroid (sub-pixel) over the blob dilated by one pixel
+(so the anti-aliased rim counts), with weights w = max(I - background, 0):
+
+    u = Σ w·col / Σ w,   v = Σ w·row / Σ w        [px, centre of the top-left pixel = (0, 0)]
+
+While a track exists the search runs only inside an attention window around the predicted
+projection (the Yale system's "attention"), whose size follows the predicted uncertainty, so
+its cost does not depend on the image size; without a track the whole frame is searched.
+Pure numpy/scipy: no rclpy here (the node converts messages with :func:`decode_mono8`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from juggler_core.errors import JugglerError, ParameterError
+from juggler_core.params import ParamSpec, ParamValue
+from numpy.typing import NDArray
+from scipy import ndimage
+
+Image = NDArray[np.uint8]
+
+DETECTION_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "threshold",
+        "float",
+        40.0,
+        "brightness above the background that makes a blob",
+        "grey levels",
+        1.0,
+        255.0,
+    ),
+    ParamSpec("min_blob_area", "int", 3, "smallest blob kept", "px", 1, 1_000_000),
+    ParamSpec("max_blob_area", "int", 40000, "largest blob kept", "px", 1, 100_000_000),
+    ParamSpec("max_candidates", "int", 4, "brightest blobs kept per image", "", 1, 100),
+    ParamSpec(
+        "window_sigmas",
+        "float",
+        5.0,
+        "attention window half-size in standard deviations of the predicted pixel",
+        "",
+        1.0,
+        100.0,
+    ),
+    ParamSpec(
+        "window_min_half_size", "int", 12, "smallest attention window half-size", "px", 2, 10000
+    ),
+    ParamSpec(
+        "window_max_half_size", "int", 80, "largest attention window half-size", "px", 2, 10000
+    ),
+)
+
+
+class BadImageError(JugglerError, ValueError):
+    """An image that cannot be used (wrong encoding, size, type, or non-finite values)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+@dataclass(frozen=True)
+class DetectionConfig:
+    """Blob detection settings (see :data:`DETECTION_PARAMS` for units and ranges)."""
+
+    threshold: float = 40.0
+    min_blob_area: int = 3
+    max_blob_area: int = 40000
+    max_candidates: int = 4
+    window_sigmas: float = 5.0
+    window_min_half_size: int = 12
+    window_max_half_size: int = 80
+
+    @classmethod
+    def from_params(cls, values: dict[str, ParamValue]) -> DetectionConfig:
+        known = {spec.name for spec in DETECTION_PARAMS}
+        config = cls(**{name: value for name, value in values.items() if name in known})
+        if config.window_max_half_size < config.window_min_half_size:
+            raise ParameterError("window_max_half_size", "must be at least window_min_half_size")
+        if config.max_blob_area < config.min_blob_area:
+            raise ParameterError("max_blob_area", "must be at least min_blob_area")
+        return config
+
+
+@dataclass(frozen=True)
+class Blob:
+    """A detected blob: centroid (u, v) [px], pixel count, peak and background grey levels,
+    and flux Σ w [grey levels·px] (an area-equivalent size: flux / (peak - background))."""
+
+    u: float
+    v: float
+    area: int
+    peak: float
+    background: float
+    flux: float
+
+    @property
+    def pixel(self) -> tuple[float, float]:
+        return (self.u, self.v)
+
+    @property
+    def radius(self) -> float:
+        """Radius [px] of the uniform disk with this blob's flux and contrast."""
+        contrast = max(self.peak - self.background, 1e-9)
+        return float(np.sqrt(self.flux / (np.pi * contrast)))
+
+
+@dataclass(frozen=True)
+class Window:
+    """A pixel rectangle: rows [row0, row1), columns [col0, col1)."""
+
+    row0: int
+    row1: int
+    col0: int
+    col1: int
+
+    @classmethod
+    def around(
+        cls, centre: tuple[float, float], half_size: float, shape: tuple[int, int]
+    ) -> Window:
+        """The window of ``half_size`` [px] around ``centre`` (u, v), clipped to ``shape``."""
+        u, v = centre
+        half = int(np.ceil(half_size))
+        row0 = int(np.clip(np.floor(v) - half, 0, shape[0]))
+        row1 = int(np.clip(np.floor(v) + half + 2, 0, shape[0]))
+        col0 = int(np.clip(np.floor(u) - half, 0, shape[1]))
+        col1 = int(np.clip(np.floor(u) + half + 2, 0, shape[1]))
+        return cls(row0, row1, col0, col1)
+
+    @property
+    def empty(self) -> bool:
+        return self.row1 <= self.row0 or self.col1 <= self.col0
+
+
+def decode_mono8(encoding: str, height: int, width: int, step: int, data: bytes | NDArray) -> Image:
+    """The (height, width) uint8 view of a sensor_msgs/Image's fields.
+
+    Raises :class:`BadImageError`.
+
+    Only ``mono8`` is accepted (a colour camera needs a conversion node in front). ``step`` is
+    the row length in bytes (rows may be padded).
+    """
+    if encoding != "mono8":
+        raise BadImageError(f"encoding '{encoding}' is not mono8")
+    if height <= 0 or width <= 0 or step < width:
+        raise BadImageError(f"bad geometry {width}x{height}, step {step}")
+    buffer = (
+        np.frombuffer(data, dtype=np.uint8)
+        if not isinstance(data, np.ndarray)
+        else (data.astype(np.uint8, copy=False).ravel())
+    )
+    if buffer.size < step * height:
+        raise BadImageError(f"{buffer.size} bytes of data for {height} rows of {step} bytes")
+    return buffer[: step * height].reshape(height, step)[:, :width]
+
+
+def check_image(image: object, width: int, height: int) -> Image:
+    """``image`` as a (height, width) uint8 array, or :class:`BadImageError` saying why not."""
+    if not isinstance(image, np.ndarray):
+        raise BadImageError(f"not an array ({type(image).__name__})")
+    if image.ndim != 2:
+        raise BadImageError(f"{image.ndim}-D array, expected 2-D mono")
+    if image.shape != (height, width):
+        raise BadImageError(f"size {image.shape[1]}x{image.shape[0]}, expected {width}x{height}")
+    if image.dtype != np.uint8:
+        if not np.issubdtype(image.dtype, np.number) or not np.all(np.isfinite(image)):
+            raise BadImageError(f"non-finite or non-numeric pixels ({image.dtype})")
+        raise BadImageError(f"pixel type {image.dtype}, expected uint8")
+    return image
+
+
+def background_level(image: Image, stride: int = 1) -> float:
+    """Median grey level of ``image`` sampled every ``stride`` pixels (the ball is a few %)."""
+    sample = image[::stride, ::stride]
+    return float(np.median(sample)) if sample.size else 0.0
+
+
+_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
+
+
+def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = None) -> list[Blob]:
+    """Blobs in ``image`` (or only inside ``window``), brightest flux first, at most
+    ``max_candidates``, centroids in full-image pixel coordinates."""
+    if window is None:
+        region, row_offset, col_offset, stride = image, 0, 0, 8
+    else:
+        if window.empty:
+            return []
+        region = image[window.row0 : window.row1, window.col0 : window.col1]
+        row_offset, col_offset, stride = window.row0, window.col0, 1
+    background = background_level(region, stride)
+    mask = region > background + config.threshold
+    if not mask.any():
+        return []
+    labels, _count = ndimage.label(mask, structure=_EIGHT_CONNECTED)
+    blobs: list[Blob] = []
+    for label, box in enumerate(ndimage.find_objects(labels), start=1):
+        if box is None:
+            continue
+        # the blob's bounding box grown by one pixel (clipped to the region)
+        r0, r1 = max(box[0].start - 1, 0), min(box[0].stop + 1, region.shape[0])
+        c0, c1 = max(box[1].start - 1, 0), min(box[1].stop + 1, region.shape[1])
+        own = labels[r0:r1, c0:c1] == label
+        area = int(own.sum())
+        if not config.min_blob_area <= area <= config.max_blob_area:
+            continue
+        support = ndimage.binary_dilation(own, structure=_EIGHT_CONNECTED)
+        patch = region[r0:r1, c0:c1].astype(float)
+        weights = np.where(support, np.maximum(patch - background, 0.0), 0.0)
+        flux = float(weights.sum())
+        if flux <= 0.0:
+            continue
+        rows = np.arange(r0, r1, dtype=float)[:, None]
+        cols = np.arange(c0, c1, dtype=float)[None, :]
+        u = float((weights * cols).sum() / flux) + col_offset
+        v = float((weights * rows).sum() / flux) + row_offset
+        blobs.append(Blob(u, v, area, float(patch[own].max()), background, flux))
+    blobs.sort(key=lambda blob: -blob.flux)
+    return blobs[: config.max_candidates]

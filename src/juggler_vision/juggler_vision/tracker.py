@@ -1,0 +1,254 @@
+"""The vision pipeline of one stereo frame pair: detect → pair → triangulate → filter.
+
+For every frame pair exposed at time t (both images mono8 of the calibrated size):
+
+1. While a track exists, each image is searched only in an attention window around the
+   predicted projection of the ball; the window's half-size is
+   ``window_sigmas`` · σ_px + r_px + 2, clipped to [window_min_half_size, window_max_half_size],
+   where σ_px² is the largest eigenvalue of J Σ_p Jᵀ + σ_c² (J: the projection Jacobian at the
+   predicted position, Σ_p its covariance, σ_c the centroid noise) and r_px the ball's image
+   radius. Without a track the whole frame is searched (re-acquisition).
+2. Every left/right pair of candidate blobs is triangulated; pairs whose reprojection error
+   exceeds ``max_reprojection_error`` (off the epipolar geometry) are dropped. While acquiring,
+   pairs whose blob radii disagree with the ball's expected image radius by more than
+   ``size_tolerance`` (relative) are dropped too.
+3. The pair with the smallest Mahalanobis distance to the prediction (acquiring: the smallest
+   reprojection error) goes to the filter, which gates it (:mod:`juggler_vision.estimator`).
+
+Bad images (wrong type, size, non-finite) are counted and treated as missing; they never raise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from juggler_core.params import ParamSpec, ParamValue
+from numpy.typing import NDArray
+
+from juggler_vision.detection import (
+    DETECTION_PARAMS,
+    BadImageError,
+    Blob,
+    DetectionConfig,
+    Window,
+    check_image,
+    detect_blobs,
+)
+from juggler_vision.estimator import (
+    ESTIMATOR_PARAMS,
+    BallEstimate,
+    BallFilter,
+    EstimatorConfig,
+    Outcome,
+    PaddleHint,
+    TrackState,
+)
+from juggler_vision.triangulation import StereoGeometry, Triangulation, triangulate
+
+PAIRING_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "ball_radius", "float", 0.02, "radius of the ball", "m", 0.0, 1.0, exclusive_minimum=True
+    ),
+    ParamSpec(
+        "max_reprojection_error",
+        "float",
+        2.0,
+        "largest reprojection error of a stereo pair",
+        "px",
+        0.0,
+        1000.0,
+        exclusive_minimum=True,
+    ),
+    ParamSpec(
+        "size_tolerance",
+        "float",
+        0.35,
+        "relative blob-size mismatch allowed while acquiring",
+        "",
+        0.0,
+        100.0,
+        exclusive_minimum=True,
+    ),
+)
+TRACKER_PARAMS: tuple[ParamSpec, ...] = DETECTION_PARAMS + ESTIMATOR_PARAMS + PAIRING_PARAMS
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Detection, filter and pairing settings (units in :data:`TRACKER_PARAMS`)."""
+
+    detection: DetectionConfig = field(default_factory=DetectionConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    ball_radius: float = 0.02
+    max_reprojection_error: float = 2.0
+    size_tolerance: float = 0.35
+
+    @classmethod
+    def from_params(cls, values: dict[str, ParamValue]) -> TrackerConfig:
+        """Build from resolved :data:`TRACKER_PARAMS` values (other names ignored)."""
+        pairing = {spec.name for spec in PAIRING_PARAMS}
+        return cls(
+            detection=DetectionConfig.from_params(values),
+            estimator=EstimatorConfig.from_params(values),
+            **{name: value for name, value in values.items() if name in pairing},
+        )
+
+
+@dataclass
+class TrackerCounters:
+    """Counts since start: frame pairs processed, bad images, images missing (dropped or bad),
+    pairs without a usable stereo measurement, full-frame searches, windowed searches."""
+
+    frames: int = 0
+    bad_images: int = 0
+    missing_images: int = 0
+    no_measurement: int = 0
+    full_frame_searches: int = 0
+    windowed_searches: int = 0
+    last_bad_reason: str = ""
+
+
+@dataclass(frozen=True)
+class FrameResult:
+    """What one frame pair gave: its time [s], the filter's outcome, the triangulated point
+    used (or ``None``), the estimate at the frame time (``None`` when lost), and whether the
+    search was windowed."""
+
+    time: float
+    outcome: Outcome
+    measurement: Triangulation | None
+    estimate: BallEstimate | None
+    windowed: bool
+
+
+class StereoBallTracker:
+    """Stereo frame pairs in, ball estimates out. Calibration via :meth:`set_geometry`."""
+
+    def __init__(self, config: TrackerConfig, geometry: StereoGeometry | None = None) -> None:
+        self.config = config
+        self.filter = BallFilter(config.estimator)
+        self.counters = TrackerCounters()
+        self.geometry: StereoGeometry | None = None
+        self._focal: tuple[float, float] = (0.0, 0.0)
+        self._centres: tuple[NDArray, NDArray] | None = None
+        if geometry is not None:
+            self.set_geometry(geometry)
+
+    def set_geometry(self, geometry: StereoGeometry) -> None:
+        """Use a (new) calibration; cached quantities are recomputed."""
+        self.geometry = geometry
+        self._focal = (geometry.left.focal_length, geometry.right.focal_length)
+        self._centres = (geometry.left.centre, geometry.right.centre)
+
+    @property
+    def state(self) -> TrackState:
+        return self.filter.state
+
+    def estimate(self, time: float | None = None) -> BallEstimate | None:
+        """The ball's state predicted to ``time`` [s] (latency compensation), ``None`` if lost."""
+        return self.filter.estimate(time)
+
+    def process(
+        self,
+        time: float,
+        left: object | None,
+        right: object | None,
+        paddle: PaddleHint | None = None,
+    ) -> FrameResult:
+        """Process the frame pair exposed at ``time`` [s]; either image may be ``None``."""
+        self.counters.frames += 1
+        images = [self._checked(image, index) for index, image in enumerate((left, right))]
+        predicted = self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
+        windowed = predicted is not None
+        measurement = None
+        if self.geometry is not None and all(image is not None for image in images):
+            candidates = [
+                self._search(image, view, predicted)
+                for image, view in zip(images, range(2), strict=True)
+            ]
+            measurement = self._best_pair(time, candidates, predicted)
+        if measurement is None:
+            self.counters.no_measurement += 1
+            outcome = self.filter.update(time, None, None, paddle)
+        else:
+            outcome = self.filter.update(time, measurement.position, measurement.covariance, paddle)
+        estimate = self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
+        return FrameResult(time, outcome, measurement, estimate, windowed)
+
+    # ----------------------------------------------------------------- internals
+    def _checked(self, image: object | None, index: int) -> NDArray[np.uint8] | None:
+        if image is None:
+            self.counters.missing_images += 1
+            return None
+        if self.geometry is None:
+            return None
+        view = self.geometry.views[index]
+        try:
+            return check_image(image, view.width, view.height)
+        except BadImageError as error:
+            self.counters.bad_images += 1
+            self.counters.missing_images += 1
+            self.counters.last_bad_reason = error.reason
+            return None
+
+    def _search(
+        self, image: NDArray[np.uint8], index: int, predicted: BallEstimate | None
+    ) -> list[Blob]:
+        config = self.config.detection
+        if predicted is None:
+            self.counters.full_frame_searches += 1
+            return detect_blobs(image, config)
+        view = self.geometry.views[index]
+        pixel, depth = view.project(predicted.position)
+        if not depth > 0 or not np.all(np.isfinite(pixel)):
+            return []
+        jacobian = view.jacobian(predicted.position)
+        pixel_covariance = jacobian @ predicted.covariance[:3, :3] @ jacobian.T
+        sigma = np.sqrt(
+            np.linalg.eigvalsh(pixel_covariance).max() + self.config.estimator.pixel_sigma**2
+        )
+        radius = self._image_radius(predicted.position, index)
+        half = np.clip(
+            config.window_sigmas * sigma + radius + 2.0,
+            config.window_min_half_size,
+            config.window_max_half_size,
+        )
+        self.counters.windowed_searches += 1
+        return detect_blobs(image, config, Window.around((pixel[0], pixel[1]), half, image.shape))
+
+    def _image_radius(self, position: NDArray, index: int) -> float:
+        """f R / sqrt(d² - R²) [px]: the ball's image radius at ``position`` in view ``index``."""
+        distance = float(np.linalg.norm(position - self._centres[index]))
+        radius = self.config.ball_radius
+        return self._focal[index] * radius / np.sqrt(max(distance**2 - radius**2, 1e-12))
+
+    def _best_pair(
+        self, time: float, candidates: list[list[Blob]], predicted: BallEstimate | None
+    ) -> Triangulation | None:
+        best: Triangulation | None = None
+        best_score = np.inf
+        sigma = self.config.estimator.pixel_sigma
+        max_error = self.config.max_reprojection_error
+        for left in candidates[0]:
+            for right in candidates[1]:
+                point = triangulate(self.geometry, left.pixel, right.pixel, sigma)
+                if not point.finite or point.reprojection_error > max_error:
+                    continue
+                if predicted is None:
+                    if not self._size_matches(point.position, (left, right)):
+                        continue
+                    score = point.reprojection_error
+                else:
+                    score = self.filter.mahalanobis(time, point.position, point.covariance)
+                if score < best_score:
+                    best, best_score = point, score
+        return best
+
+    def _size_matches(self, position: NDArray, blobs: tuple[Blob, Blob]) -> bool:
+        tolerance = 1.0 + self.config.size_tolerance
+        for index, blob in enumerate(blobs):
+            ratio = blob.radius / self._image_radius(position, index)
+            if not 1.0 / tolerance <= ratio <= tolerance:
+                return False
+        return True
