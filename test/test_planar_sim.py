@@ -62,7 +62,7 @@ def test_a_ball_past_the_tip_is_lost(tracking, law):
 @pytest.mark.parametrize("tracking", system.TRACKINGS)
 def test_an_unstable_gain_loses_the_ball(tracking):
     # Outside the stability region the horizontal error grows until the ball is lost.
-    result = system.simulate(values(kappa10=0.6, kappa11=0.0), tracking, "original", 200,
+    result = system.simulate(values(kappa11=0.8), tracking, "original", 200,
                              None, 0)
     assert result.dropped and result.reason
     assert len(result.impacts) < 200

@@ -17,13 +17,16 @@ Gating: a measurement is accepted when its squared Mahalanobis distance d² = y�
 (y = z - H x⁻, S = H P⁻ Hᵀ + R) is below the chi-square quantile χ²₃(gate_probability).
 Non-finite measurements and measurements that fail the gate are counted and not used.
 
-Impacts break the ballistic model. An impact is assumed (and the velocity covariance of the
-previous posterior inflated by ``impact_velocity_sigma``², then the prediction redone, which
-makes the next innovation a velocity estimate) when either
+Impacts break the ballistic model. An impact is assumed when either
 - the caller's paddle hint says the predicted flight crossed the paddle's plane, or
 - a gated-out measurement looks like a bounce: the predicted ball was falling, the measurement
   is above the prediction and within ``impact_max_jump`` of it (an innovation jump).
-After an impact the track is tentative again until ``confirm_updates`` updates are accepted.
+The measurement is then gated against a prediction whose previous velocity covariance was
+inflated by ``impact_velocity_sigma``² (the bounce as an unknown velocity kick), fused, and the
+velocity re-initialised as unknown (covariance ``impact_velocity_sigma``² I, uncorrelated with
+the position), since the bounce happened at an unknown instant inside the frame interval. The
+next two frames determine the new velocity. After an impact the track is tentative again until
+``confirm_updates`` updates are accepted.
 
 Track states: ``lost`` (no estimate; the next finite measurement initialises the track),
 ``tentative`` (initialised or re-initialised, not yet confirmed), ``tracking``. A track is lost
@@ -50,7 +53,7 @@ FloatArray = NDArray[np.float64]
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gravity", "float", 9.81, "gravitational acceleration", "m/s^2", 0.0, 100.0,
               exclusive_minimum=True),
-    ParamSpec("acceleration_noise", "float", 1e-5,
+    ParamSpec("acceleration_noise", "float", 1e-7,
               "spectral density q of the white-noise acceleration", "m^2/s^3", 0.0, 1e4,
               exclusive_minimum=True),
     ParamSpec("pixel_sigma", "float", 0.15, "standard deviation of a blob centroid", "px",
@@ -98,7 +101,7 @@ class EstimatorConfig:
     """Filter settings (units in :data:`ESTIMATOR_PARAMS`); ``gate`` = χ²₃(gate_probability)."""
 
     gravity: float = 9.81
-    acceleration_noise: float = 1e-5
+    acceleration_noise: float = 1e-7
     pixel_sigma: float = 0.15
     gate_probability: float = 0.9999
     initial_velocity_sigma: float = 4.0
@@ -308,6 +311,13 @@ class BallFilter:
         self._rejections = 0
         self._last_accepted = time
         if impact:
+            # The bounce happened somewhere inside the last interval, so this update's velocity
+            # (displacement / dt) is biased: re-initialise the velocity as unknown (σ_impact),
+            # uncorrelated with the position just measured; the next frames determine it.
+            post = self._posterior
+            post.p[3:, 3:] = self.config.impact_velocity_sigma**2 * np.eye(3)
+            post.p[:3, 3:] = 0.0
+            post.p[3:, :3] = 0.0
             self.counters.impacts += 1
             self.state = TrackState.TENTATIVE
             self._confirmations = 0
