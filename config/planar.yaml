@@ -20,6 +20,7 @@
     servo_damping: 1.0          # [-]
     position_noise: 0.0         # std of the ball position the controller sees (servo mode) [m]
     velocity_noise: 0.0         # ... and of its velocity [m/s]
+    noise_correlation_time: 0.05  # that error's correlation time (Gauss-Markov) [s]
     apex_height: 0.5            # target apex above the pivot, up the incline [m]
     apex_x: 0.4                 # target horizontal apex (and impact) position [m]
     # kappa0 absent: (1 - restitution)/(1 + restitution), fixed point at the target

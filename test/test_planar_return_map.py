@@ -7,9 +7,10 @@ import itertools
 import numpy as np
 import pytest
 from juggler_bringup.systems import planar as system
+from juggler_core.params import resolve
+
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
-from juggler_core.params import resolve
 from juggler_sim import planar as world
 
 
@@ -74,7 +75,7 @@ def test_fixed_point_is_the_target_and_is_fixed(configs):
 
 
 def test_fixed_point_moves_with_kappa0(configs):
-    law_config, world_config = configs
+    law_config, _ = configs
     values = {**resolve(system.PARAMS), "kappa0": law_config.kappa0 + 0.01}
     shifted, _ = system.configs(values)
     point = rm.fixed_point(shifted)
@@ -103,8 +104,7 @@ def test_analytic_jacobian_matches_finite_differences_of_the_simulation(configs,
         np.testing.assert_allclose(analytic, closed, atol=2e-6)
 
 
-def test_stability_conditions_match_the_eigenvalues(configs):
-    law_config, _ = configs
+def test_stability_conditions_match_the_eigenvalues():
     rng = np.random.default_rng(5)
     base = resolve(system.PARAMS)
     agree = 0

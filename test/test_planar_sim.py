@@ -11,6 +11,7 @@ import pytest
 from juggler_bringup.systems import planar as system
 from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
+
 from juggler_sim import planar as world
 
 STARTS = [((0.48, 0.62), (0.0, 0.0)), ((0.33, 0.4), (0.15, 0.5))]

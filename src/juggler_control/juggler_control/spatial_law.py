@@ -15,9 +15,9 @@ on the ball's azimuth, so the ball is always over the roll axis:
     original (13):  yaw = φ_b,  shoulder = -k ε_b + l1(w),               roll = l2(w)
     modified:       yaw = φ_b,  shoulder = -k ε_b + (1 + k) atan2(h(w̄), ρ_h),  roll = l2(w̄)
 
-    l1(w) = κ_r x + κ_ṙ ẋ     [rad]  (``radial_gain`` κ_r [rad/m], ``radial_rate_gain`` κ_ṙ [rad·s/m])
-    l2(w) = κ_l y + κ_l̇ ẏ     [rad]  (``lateral_gain`` κ_l [rad/m], ``lateral_rate_gain`` κ_l̇ [rad·s/m])
-    h(w̄)  = ρ* l1(w̄) / (1 + k)   [m]  (ρ* = ``apex_radius``; w̄ = F^{t_a}(w) the apex (17))
+    l1(w) = κ_r x + κ_ṙ ẋ  [rad] κ_r = ``radial_gain`` [rad/m], κ_ṙ = ``radial_rate_gain`` [s·rad/m]
+    l2(w) = κ_l y + κ_l̇ ẏ   [rad]   κ_l = ``lateral_gain``, κ_l̇ = ``lateral_rate_gain`` (same units)
+    h(w̄) = ρ* l1(w̄)/(1 + k)  [m]   ρ* = ``apex_radius``, w̄ = F^{t_a}(w) the current apex (17)
 
 Positive gains stabilise: a ball beyond the target radius (x > 0) meets a paddle tilted up by
 ≈ l1/(1 + k), whose normal leans back towards the base; a ball ahead in azimuth (y > 0) meets
@@ -168,7 +168,7 @@ def atan2_derivatives(y: FloatArray, y_rate: FloatArray, y_accel: FloatArray, x:
     """
     radius_sq = x * x + y * y
     rate = (x * y_rate - y * x_rate) / radius_sq
-    accel = (x * y_accel - y * x_accel) / radius_sq - 2.0 * rate * (x * x_rate + y * y_rate) / radius_sq
+    accel = ((x * y_accel - y * x_accel) - 2.0 * rate * (x * x_rate + y * y_rate)) / radius_sq
     return np.arctan2(y, x), rate, accel
 
 
@@ -205,7 +205,8 @@ class SpatialMirrorLaw:
         c = self.config
         position = np.asarray(ball_position, dtype=float)
         velocity = np.asarray(ball_velocity, dtype=float)
-        energy = 0.5 * velocity[..., 2] ** 2 + c.gravity * (position[..., 2] - c.arm.shoulder_height)
+        height = position[..., 2] - c.arm.shoulder_height
+        energy = 0.5 * velocity[..., 2] ** 2 + c.gravity * height
         return c.kappa0 + c.kappa1 * (c.target_energy - energy)
 
     def reference(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> JointReference:

@@ -75,6 +75,9 @@ WORLD_PARAMS: tuple[ParamSpec, ...] = (
               "(servo tracking, per servo tick)", unit="m", minimum=0.0, maximum=1.0),
     ParamSpec("velocity_noise", "float", 0.0, "std of the ball velocity the controller sees "
               "(servo tracking, per servo tick)", unit="m/s", minimum=0.0, maximum=10.0),
+    ParamSpec("noise_correlation_time", "float", 0.05, "correlation time of that noise (a "
+              "first-order Gauss-Markov error, like an estimator's); 0 for white noise",
+              unit="s", minimum=0.0, maximum=10.0),
 )
 
 #: Flights shorter than this [s], several in a row, mean the ball came to rest on the bar.
@@ -102,6 +105,7 @@ class PlanarWorldConfig:
     servo: ServoConfig
     position_noise: float = 0.0
     velocity_noise: float = 0.0
+    noise_correlation_time: float = 0.0
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> PlanarWorldConfig:
@@ -124,6 +128,7 @@ class PlanarWorldConfig:
                 velocity_limit=(float(values["servo_velocity_limit"]),)),
             position_noise=float(values["position_noise"]),
             velocity_noise=float(values["velocity_noise"]),
+            noise_correlation_time=float(values["noise_correlation_time"]),
         )
 
 
@@ -168,7 +173,8 @@ class RunOutcome:
 
 def _apex_check(impact: Impact, config: PlanarWorldConfig, short_flights: int) -> str:
     if short_flights >= SHORT_FLIGHTS_TO_REST:
-        return "ball came to rest on the bar"
+        return (f"ball came to rest on the bar ({SHORT_FLIGHTS_TO_REST} flights in a row shorter "
+                f"than {MIN_FLIGHT_TIME:g} s)")
     if impact.apex[-1] < config.min_apex_height:
         return f"apex {impact.apex[-1]:.3g} m below min_apex_height"
     return ""
@@ -332,11 +338,17 @@ def run_servo(world: PlanarWorld, law: PlanarController, impacts: int | None,
     kicks = kicks or {}
     limit = duration if duration is not None else 10.0 + 5.0 * float(impacts or 50)
     short_flights, reason, last_impact = 0, "", 0.0
+    noisy = c.position_noise > 0.0 or c.velocity_noise > 0.0
+    # Gauss-Markov measurement error: e_{k+1} = a e_k + √(1 - a²) σ w_k, stationary std σ.
+    memory = math.exp(-world.period / c.noise_correlation_time) \
+        if c.noise_correlation_time > 0.0 else 0.0
+    sigma = np.array([c.position_noise] * 2 + [c.velocity_noise] * 2)
+    error = rng.normal(0.0, 1.0, 4) * sigma if noisy else np.zeros(4)
     while world.time < limit - 0.5 * world.period:
         seen_p, seen_v = world.ball_position, world.ball_velocity
-        if c.position_noise > 0.0 or c.velocity_noise > 0.0:
-            seen_p = seen_p + rng.normal(0.0, c.position_noise, 2)
-            seen_v = seen_v + rng.normal(0.0, c.velocity_noise, 2)
+        if noisy:
+            seen_p, seen_v = seen_p + error[:2], seen_v + error[2:]
+            error = memory * error + math.sqrt(1.0 - memory**2) * sigma * rng.normal(0, 1, 4)
         new = world.step(law.reference(seen_p, seen_v))
         for offset, impact in enumerate(new):
             index = len(world.impacts) - len(new) + offset

@@ -38,7 +38,6 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-from juggler_core import ballistics
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference, JointState
 from juggler_core.params import ParamSpec
@@ -58,7 +57,9 @@ from juggler_core.spatial_arm import (
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
+from juggler_core import ballistics
 from juggler_sim.servo import JointServo, ServoConfig
+from juggler_sim.spatial_servo import servo_periods
 
 FloatArray = NDArray[np.float64]
 TRACKINGS = ("ideal", "servo")
@@ -172,7 +173,7 @@ class SpatialWorld:
         self.config = config
         self.servo = JointServo(config.servo, np.zeros(3), np.zeros(3))
         self._inertia = np.asarray(config.servo.inertia, dtype=float)
-        self._gravity_torque = config.arm_mass * config.gravity * config.arm_center_of_mass
+        self._shoulder_torque = config.arm_mass * config.gravity * config.arm_center_of_mass
         self.time = 0.0
         self.impact_count = 0
         self.reset(ball_position, ball_velocity, joint_position, joint_velocity)
@@ -218,7 +219,7 @@ class SpatialWorld:
 
     def shoulder_load(self, shoulder_angle: float) -> float:
         """Gravity torque on the shoulder at elevation ``shoulder_angle`` [N·m]."""
-        return -self._gravity_torque * math.cos(shoulder_angle)
+        return -self._shoulder_torque * math.cos(shoulder_angle)
 
     # --- one servo period -----------------------------------------------------------------
 
@@ -254,8 +255,9 @@ class SpatialWorld:
         count = len(position)
         self._hold = None
         if self.config.tracking == "servo":
-            starts, rates, accels, efforts, saturated = self._servo_run(
-                position, velocity, acceleration)
+            starts, rates, accels, efforts, saturated = servo_periods(
+                self.config.servo, self.servo.position, self.servo.velocity, position,
+                velocity, acceleration, self._shoulder_torque)
         else:
             starts, rates, accels = position, velocity, acceleration
             efforts = accels * self._inertia
@@ -267,11 +269,15 @@ class SpatialWorld:
                                     self.config.gravity)
         arm = self.config.arm
         gap_end = paddle_gap(ball[1:], ends, arm)
-        event = gap_end <= 0.0
+        before = np.concatenate([[self._gap], gap_end[:-1]])
         if self.config.tracking == "ideal":
+            # The reference may jump between periods: a jump onto the ball, or a crossing
+            # inside a period, is an event; a ball emerging from behind the paddle is not.
             gap_start = paddle_gap(ball[:-1], starts, arm)
-            event |= gap_start <= 0.0
+            event = ((before > 0.0) & (gap_start <= 0.0)) | ((gap_start > 0.0) & (gap_end <= 0.0))
             event |= np.any((starts < arm.lower) | (starts > arm.upper), axis=-1)
+        else:
+            event = (before > 0.0) & (gap_end <= 0.0)
         event |= np.any((ends < arm.lower) | (ends > arm.upper), axis=-1)
         event |= ball[1:, 2] <= 0.0
         event |= np.hypot(ball[1:, 0], ball[1:, 1]) > self.config.workspace_radius
@@ -318,11 +324,12 @@ class SpatialWorld:
         ball, ball_rate = ballistics.flight(p, v, times, c.gravity)
         joints = controller.reference(ball, ball_rate).position
         gaps = paddle_gap(ball, joints, c.arm)
-        gaps[0] = max(self._gap, 0.0)
         outside = np.any((joints < c.arm.lower) | (joints > c.arm.upper), axis=-1)
-        crossing = np.flatnonzero(gaps[1:] <= 0.0)
+        # Impacts are descending crossings; right after an impact the law's paddle may have
+        # jumped past the ball (k and the PD terms change with its velocity): it emerges.
+        crossing = np.flatnonzero((gaps[:-1] > 0.0) & (gaps[1:] <= 0.0)) + 1
         first_limit = np.flatnonzero(outside)
-        end = int(crossing[0]) + 1 if len(crossing) else samples - 1
+        end = int(crossing[0]) if len(crossing) else samples - 1
         if len(first_limit) and first_limit[0] <= end:
             self._fly_exact(controller, float(times[first_limit[0]]))
             self._lose(f"robot hit a limit ({self._limit_name(joints[first_limit[0]])})")
@@ -332,9 +339,6 @@ class SpatialWorld:
             if horizon == floor and not self.dropped:
                 self._lose("ball fell to the floor")
             return self.impacts
-        if gaps[end - 1] <= 0.0:
-            self._lose("ball came to rest on the paddle")
-            return self.impacts
 
         def gap(t: float) -> float:
             q, r = ballistics.flight(p, v, t, c.gravity)
@@ -343,7 +347,7 @@ class SpatialWorld:
                                      c.arm.shoulder_height)
 
         contact = brentq(gap, float(times[end - 1]), float(times[end]), xtol=1e-15,
-                         rtol=4.5e-16, maxiter=200)
+                         rtol=1e-15, maxiter=200)
         q, r = ballistics.flight(p, v, contact, c.gravity)
         reference = controller.reference(q, r)
         self.time += contact
@@ -351,7 +355,7 @@ class SpatialWorld:
         self._collide(reference.position, reference.velocity)
         after = controller.reference(self.ball_position, self.ball_velocity)
         self._set_ideal(after.position, after.velocity, after.acceleration)
-        self._gap = 0.0
+        self._gap = self._gap_now()
         return self.impacts
 
     def _fly_exact(self, controller: Controller, span: float) -> None:
@@ -410,24 +414,33 @@ class SpatialWorld:
                                      z, h)
 
         start = gap(0.0)
-        if self._gap > 0.0 >= start:
-            # Ideal tracking only: the reference jumped through the ball at the period start.
+        time0 = self.time
+        if self._gap > 0.0 >= start and self._approaching(q0, v0):
+            # Ideal tracking only: the reference jumped onto a ball that was coming down.
             self._collide(q0, v0)
+            self.ball_position, self.ball_velocity = ballistics.flight(
+                self.ball_position, self.ball_velocity, dt, gravity)
         elif start > 0.0 >= gap(dt):
-            contact = brentq(gap, 0.0, dt, xtol=1e-15, rtol=4.5e-16, maxiter=200)
+            contact = brentq(gap, 0.0, dt, xtol=1e-15, rtol=1e-15, maxiter=200)
             self.ball_position, self.ball_velocity = ballistics.flight(p0, w0, contact, gravity)
-            self.time += contact
+            self.time = time0 + contact
             q, r = self._joint_at(contact)
             self._collide(q, r)
-            self.time -= contact
             self.ball_position, self.ball_velocity = ballistics.flight(
-                self.ball_position, self.ball_velocity, -contact, gravity)
-        self.ball_position, self.ball_velocity = ballistics.flight(
-            self.ball_position, self.ball_velocity, dt, gravity)
+                self.ball_position, self.ball_velocity, dt - contact, gravity)
+        else:
+            self.ball_position, self.ball_velocity = ballistics.flight(p0, w0, dt, gravity)
         s.advance(dt)
-        self.time += dt
+        self.time = time0 + dt
         self._gap = self._gap_now()
         self._check_bounds()
+
+    def _approaching(self, joint_position: FloatArray, joint_velocity: FloatArray) -> bool:
+        """Whether the ball moves towards the paddle's face at its current position."""
+        arm = self.config.arm
+        normal = paddle_frame(joint_position, arm).normal
+        surface = paddle_point_velocity(self.ball_position, joint_position, joint_velocity, arm)
+        return float(np.dot(self.ball_velocity - surface, normal)) < 0.0
 
     def _collide(self, joint_position: FloatArray, joint_velocity: FloatArray) -> None:
         """The ball at ``ball_position`` meets the paddle's plane: hit it, or miss the paddle."""
@@ -479,55 +492,3 @@ class SpatialWorld:
     def _lose(self, reason: str) -> None:
         if not self.dropped:
             self.dropped, self.reason = True, reason
-
-    def _servo_run(self, position: FloatArray, velocity: FloatArray, acceleration: FloatArray
-                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_]]:
-        """The servo's recursion of :class:`JointServo` over ``m`` periods in plain floats.
-
-        Returns per period the joint position and velocity at its start, the held
-        acceleration, the effort and whether the servo saturated, shapes ``(m, 3)``/``(m,)``.
-        """
-        s = self.servo
-        cfg = self.config.servo
-        dt = cfg.period
-        inertia = [float(x) for x in cfg.inertia]
-        stiffness = [i * cfg.bandwidth**2 for i in inertia]
-        damping = [2.0 * cfg.damping * i * cfg.bandwidth for i in inertia]
-        limit = [float(x) for x in cfg.effort_limit]
-        vlimit = [float(x) for x in cfg.velocity_limit]
-        gravity_torque = self._gravity_torque
-        half_dt_sq = 0.5 * dt**2
-        q = [float(x) for x in s.position]
-        w = [float(x) for x in s.velocity]
-        count = len(position)
-        ref_q, ref_w, ref_a = position.tolist(), velocity.tolist(), acceleration.tolist()
-        starts = [[0.0, 0.0, 0.0] for _ in range(count)]
-        rates = [[0.0, 0.0, 0.0] for _ in range(count)]
-        accels = [[0.0, 0.0, 0.0] for _ in range(count)]
-        efforts = [[0.0, 0.0, 0.0] for _ in range(count)]
-        saturated = [False] * count
-        cos = math.cos
-        for k in range(count):
-            loads = (0.0, -gravity_torque * cos(q[1]), 0.0)
-            rq, rw, ra = ref_q[k], ref_w[k], ref_a[k]
-            start, rate, accel, effort = starts[k], rates[k], accels[k], efforts[k]
-            flag = False
-            for j in range(3):
-                load = loads[j]
-                demand = (inertia[j] * ra[j] + stiffness[j] * (rq[j] - q[j])
-                          + damping[j] * (rw[j] - w[j]) - load)
-                held = min(max(demand, -limit[j]), limit[j])
-                a = (held + load) / inertia[j]
-                end = w[j] + a * dt
-                if abs(end) > vlimit[j]:
-                    a = (min(max(end, -vlimit[j]), vlimit[j]) - w[j]) / dt
-                    held = a * inertia[j] - load
-                    flag = True
-                elif held != demand:
-                    flag = True
-                start[j], rate[j], accel[j], effort[j] = q[j], w[j], a, held
-                q[j] = q[j] + w[j] * dt + a * half_dt_sq
-                w[j] = w[j] + a * dt
-            saturated[k] = flag
-        return (np.array(starts), np.array(rates), np.array(accels), np.array(efforts),
-                np.array(saturated))

@@ -90,7 +90,9 @@ class DetectionConfig:
 @dataclass(frozen=True)
 class Blob:
     """A detected blob: centroid (u, v) [px], pixel count, peak and background grey levels,
-    and flux Σ w [grey levels·px] (an area-equivalent size: flux / (peak - background))."""
+    flux Σ w [grey levels·px] (an area-equivalent size: flux / (peak - background)), its
+    extent (largest side of its bounding box) [px], and whether it touches the border of the
+    search window inside the image (``clipped``: its centroid is then biased)."""
 
     u: float
     v: float
@@ -98,6 +100,8 @@ class Blob:
     peak: float
     background: float
     flux: float
+    extent: int = 0
+    clipped: bool = False
 
     @property
     def pixel(self) -> tuple[float, float]:
@@ -219,6 +223,32 @@ def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = 
         cols = np.arange(c0, c1, dtype=float)[None, :]
         u = float((weights * cols).sum() / flux) + col_offset
         v = float((weights * rows).sum() / flux) + row_offset
-        blobs.append(Blob(u, v, area, float(patch[own].max()), background, flux))
+        clipped = window is not None and (
+            (box[0].start == 0 and window.row0 > 0)
+            or (box[1].start == 0 and window.col0 > 0)
+            or (box[0].stop == region.shape[0] and window.row1 < image.shape[0])
+            or (box[1].stop == region.shape[1] and window.col1 < image.shape[1])
+        )
+        extent = max(box[0].stop - box[0].start, box[1].stop - box[1].start)
+        blobs.append(Blob(u, v, area, float(patch[own].max()), background, flux, extent, clipped))
     blobs.sort(key=lambda blob: -blob.flux)
     return blobs[: config.max_candidates]
+
+
+def detect_in_window(image: Image, config: DetectionConfig, window: Window) -> list[Blob]:
+    """Windowed detection that re-centres on blobs cut by the window's border.
+
+    A blob touching the window's border (the ball moved more than predicted, e.g. at a bounce)
+    is detected again in a window centred on it and large enough for its extent, so that its
+    centroid is not biased towards the window's inside.
+    """
+    blobs = detect_blobs(image, config, window)
+    result = []
+    for blob in blobs:
+        if blob.clipped:
+            half = max(blob.extent + 4.0, 0.5 * (window.row1 - window.row0))
+            again = detect_blobs(image, config, Window.around(blob.pixel, half, image.shape))
+            if again:
+                blob = min(again, key=lambda b: np.hypot(b.u - blob.u, b.v - blob.v))
+        result.append(blob)
+    return result

@@ -28,6 +28,10 @@ the position), since the bounce happened at an unknown instant inside the frame 
 next two frames determine the new velocity. After an impact the track is tentative again until
 ``confirm_updates`` updates are accepted.
 
+A bounce is not detected twice within ``min_impact_interval``. A tentative track whose
+measurement fails the gate by less than ``impact_max_jump`` is re-initialised at it (position
+measured, velocity kept as a guess with the impact's uncertainty) rather than rejected.
+
 Track states: ``lost`` (no estimate; the next finite measurement initialises the track),
 ``tentative`` (initialised or re-initialised, not yet confirmed), ``tracking``. A track is lost
 after ``max_rejections`` consecutive rejected measurements or ``lost_timeout`` without an
@@ -71,6 +75,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               "", 1, 1000),
     ParamSpec("max_rejections", "int", 4,
               "consecutive rejected measurements that lose the track", "", 1, 1000),
+    ParamSpec("min_impact_interval", "float", 0.1,
+              "shortest time between two impacts (a bounce is not detected twice)", "s",
+              0.0, 10.0),
     ParamSpec("lost_timeout", "float", 0.3,
               "time without an accepted measurement that loses the track", "s", 0.0, 100.0,
               exclusive_minimum=True),
@@ -88,6 +95,7 @@ class Outcome(enum.Enum):
     """What one call of :meth:`BallFilter.update` did."""
 
     INITIALISED = "initialised"
+    REINITIALISED = "reinitialised"
     ACCEPTED = "accepted"
     IMPACT = "impact"
     REJECTED = "rejected"
@@ -109,6 +117,7 @@ class EstimatorConfig:
     impact_max_jump: float = 0.25
     confirm_updates: int = 3
     max_rejections: int = 4
+    min_impact_interval: float = 0.1
     lost_timeout: float = 0.3
 
     @classmethod
@@ -149,6 +158,7 @@ class FilterCounters:
     out_of_order: int = 0
     impacts: int = 0
     initialised: int = 0
+    reinitialised: int = 0
     lost: int = 0
 
 
@@ -193,6 +203,7 @@ class BallFilter:
         self._confirmations = 0
         self._rejections = 0
         self._last_accepted = -np.inf
+        self._last_impact = -np.inf
         self.last_mahalanobis = float("nan")
 
     # ------------------------------------------------------------------ queries
@@ -279,18 +290,32 @@ class BallFilter:
         if self._posterior is None:
             return self._initialise(time, z, r)
 
-        impact_hinted = paddle is not None and self._crosses(time, paddle)
+        may_bounce = time - self._last_impact > self.config.min_impact_interval
+        impact_hinted = may_bounce and paddle is not None and self._crosses(time, paddle)
         inflation = self.config.impact_velocity_sigma**2 if impact_hinted else 0.0
         x_prior, p_prior = self._predicted(time, inflation)
         innovation = z - x_prior[:3]
         d2 = float(innovation @ np.linalg.solve(p_prior[:3, :3] + r, innovation))
         impact = impact_hinted
-        if d2 > self.gate and not impact_hinted and self._looks_like_bounce(x_prior, innovation):
+        if (
+            d2 > self.gate
+            and may_bounce
+            and not impact_hinted
+            and self._looks_like_bounce(x_prior, innovation)
+        ):
             inflation = self.config.impact_velocity_sigma**2
             x_prior, p_prior = self._predicted(time, inflation)
             d2 = float(innovation @ np.linalg.solve(p_prior[:3, :3] + r, innovation))
             impact = True
         self.last_mahalanobis = d2
+        if impact and np.linalg.norm(innovation) > self.config.impact_max_jump:
+            d2 = np.inf  # no bounce moves the ball that far in one frame: an outlier
+        if (
+            d2 > self.gate
+            and self.state == TrackState.TENTATIVE
+            and np.linalg.norm(innovation) <= self.config.impact_max_jump
+        ):
+            return self._reinitialise(time, z, r, x_prior)
         if d2 > self.gate:
             self.counters.rejected += 1
             self._rejections += 1
@@ -319,6 +344,7 @@ class BallFilter:
             post.p[:3, 3:] = 0.0
             post.p[3:, :3] = 0.0
             self.counters.impacts += 1
+            self._last_impact = time
             self.state = TrackState.TENTATIVE
             self._confirmations = 0
         self.counters.accepted += 1
@@ -340,6 +366,22 @@ class BallFilter:
         if self.config.confirm_updates <= 1:
             self.state = TrackState.TRACKING
         return Outcome.INITIALISED
+
+    def _reinitialise(
+        self, time: float, z: FloatArray, r: FloatArray, x_prior: FloatArray
+    ) -> Outcome:
+        """A tentative track that fails the gate by less than ``impact_max_jump`` (its velocity
+        came from biased measurements, e.g. around a bounce): restart it at the measurement,
+        keeping the predicted velocity as a guess with the impact's uncertainty."""
+        p = np.zeros((6, 6))
+        p[:3, :3] = r
+        p[3:, 3:] = self.config.impact_velocity_sigma**2 * np.eye(3)
+        self._posterior = _Posterior(time, np.concatenate([z, x_prior[3:]]), p)
+        self._confirmations = 1
+        self._rejections = 0
+        self._last_accepted = time
+        self.counters.reinitialised += 1
+        return Outcome.REINITIALISED
 
     def _check_timeout(self, time: float) -> None:
         if self._posterior is not None and time - self._last_accepted > self.config.lost_timeout:

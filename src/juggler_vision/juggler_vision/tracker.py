@@ -7,11 +7,15 @@ For every frame pair exposed at time t (both images mono8 of the calibrated size
    ``window_sigmas`` · σ_px + r_px + 2, clipped to [window_min_half_size, window_max_half_size],
    where σ_px² is the largest eigenvalue of J Σ_p Jᵀ + σ_c² (J: the projection Jacobian at the
    predicted position, Σ_p its covariance, σ_c the centroid noise) and r_px the ball's image
-   radius. Without a track the whole frame is searched (re-acquisition).
+   radius. A blob cut by the window's border is detected again in a window centred on it.
+   Without a track, or when the window gave no usable stereo pair while a track exists (a
+   bounce the prediction does not know of yet, an occlusion), the whole frame is searched.
 2. Every left/right pair of candidate blobs is triangulated; pairs whose reprojection error
    exceeds ``max_reprojection_error`` (off the epipolar geometry) are dropped. While acquiring,
    pairs whose blob radii disagree with the ball's expected image radius by more than
-   ``size_tolerance`` (relative) are dropped too.
+   ``size_tolerance`` (relative) are dropped too; always, a pair with a blob showing less than
+   ``min_visible_fraction`` of the expected image area is dropped (the paddle hides part of
+   the ball, so the centroid is biased: at contact, by about 4r/3π, i.e. millimetres).
 3. The pair with the smallest Mahalanobis distance to the prediction (acquiring: the smallest
    reprojection error) goes to the filter, which gates it (:mod:`juggler_vision.estimator`).
 
@@ -34,6 +38,7 @@ from juggler_vision.detection import (
     Window,
     check_image,
     detect_blobs,
+    detect_in_window,
 )
 from juggler_vision.estimator import (
     ESTIMATOR_PARAMS,
@@ -46,31 +51,21 @@ from juggler_vision.estimator import (
 )
 from juggler_vision.triangulation import StereoGeometry, Triangulation, triangulate
 
+# fmt: off
 PAIRING_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec(
-        "ball_radius", "float", 0.02, "radius of the ball", "m", 0.0, 1.0, exclusive_minimum=True
-    ),
-    ParamSpec(
-        "max_reprojection_error",
-        "float",
-        2.0,
-        "largest reprojection error of a stereo pair",
-        "px",
-        0.0,
-        1000.0,
-        exclusive_minimum=True,
-    ),
-    ParamSpec(
-        "size_tolerance",
-        "float",
-        0.35,
-        "relative blob-size mismatch allowed while acquiring",
-        "",
-        0.0,
-        100.0,
-        exclusive_minimum=True,
-    ),
+    ParamSpec("ball_radius", "float", 0.02, "radius of the ball", "m", 0.0, 1.0,
+              exclusive_minimum=True),
+    ParamSpec("max_reprojection_error", "float", 2.0,
+              "largest reprojection error of a stereo pair", "px", 0.0, 1000.0,
+              exclusive_minimum=True),
+    ParamSpec("size_tolerance", "float", 0.2,
+              "relative blob-size mismatch allowed while acquiring", "", 0.0, 100.0,
+              exclusive_minimum=True),
+    ParamSpec("min_visible_fraction", "float", 0.85,
+              "smallest visible fraction of the ball's expected image area (less: occluded, "
+              "its centroid biased, not used)", "", 0.0, 1.0),
 )
+# fmt: on
 TRACKER_PARAMS: tuple[ParamSpec, ...] = DETECTION_PARAMS + ESTIMATOR_PARAMS + PAIRING_PARAMS
 
 
@@ -82,7 +77,8 @@ class TrackerConfig:
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     ball_radius: float = 0.02
     max_reprojection_error: float = 2.0
-    size_tolerance: float = 0.35
+    size_tolerance: float = 0.2
+    min_visible_fraction: float = 0.85
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> TrackerConfig:
@@ -98,7 +94,8 @@ class TrackerConfig:
 @dataclass
 class TrackerCounters:
     """Counts since start: frame pairs processed, bad images, images missing (dropped or bad),
-    pairs without a usable stereo measurement, full-frame searches, windowed searches."""
+    pairs without a usable stereo measurement, full-frame searches, windowed searches, blobs
+    set aside as partly occluded."""
 
     frames: int = 0
     bad_images: int = 0
@@ -106,6 +103,7 @@ class TrackerCounters:
     no_measurement: int = 0
     full_frame_searches: int = 0
     windowed_searches: int = 0
+    occluded_blobs: int = 0
     last_bad_reason: str = ""
 
 
@@ -168,6 +166,14 @@ class StereoBallTracker:
                 for image, view in zip(images, range(2), strict=True)
             ]
             measurement = self._best_pair(time, candidates, predicted)
+            if measurement is None and predicted is not None:
+                # the ball is not where predicted (a bounce, a long occlusion): search it all
+                windowed = False
+                candidates = [
+                    self._search(image, view, None)
+                    for image, view in zip(images, range(2), strict=True)
+                ]
+                measurement = self._best_pair(time, candidates, predicted)
         if measurement is None:
             self.counters.no_measurement += 1
             outcome = self.filter.update(time, None, None, paddle)
@@ -215,7 +221,9 @@ class StereoBallTracker:
             config.window_max_half_size,
         )
         self.counters.windowed_searches += 1
-        return detect_blobs(image, config, Window.around((pixel[0], pixel[1]), half, image.shape))
+        return detect_in_window(
+            image, config, Window.around((pixel[0], pixel[1]), half, image.shape)
+        )
 
     def _image_radius(self, position: NDArray, index: int) -> float:
         """f R / sqrt(d² - R²) [px]: the ball's image radius at ``position`` in view ``index``."""
@@ -235,6 +243,8 @@ class StereoBallTracker:
                 point = triangulate(self.geometry, left.pixel, right.pixel, sigma)
                 if not point.finite or point.reprojection_error > max_error:
                     continue
+                if self._occluded(point.position, (left, right)):
+                    continue
                 if predicted is None:
                     if not self._size_matches(point.position, (left, right)):
                         continue
@@ -244,6 +254,16 @@ class StereoBallTracker:
                 if score < best_score:
                     best, best_score = point, score
         return best
+
+    def _occluded(self, position: NDArray, blobs: tuple[Blob, Blob]) -> bool:
+        """Whether a blob shows less than ``min_visible_fraction`` of the ball's image area
+        (r_blob / r_expected)² at ``position``: the paddle hides part of it."""
+        for index, blob in enumerate(blobs):
+            visible = (blob.radius / self._image_radius(position, index)) ** 2
+            if visible < self.config.min_visible_fraction:
+                self.counters.occluded_blobs += 1
+                return True
+        return False
 
     def _size_matches(self, position: NDArray, blobs: tuple[Blob, Blob]) -> bool:
         tolerance = 1.0 + self.config.size_tolerance

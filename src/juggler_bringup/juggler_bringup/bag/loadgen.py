@@ -78,8 +78,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--best-effort", action="store_true")
     parser.add_argument("--transient-local", action="store_true")
     parser.add_argument("--depth", type=int, default=1000)
-    parser.add_argument("--subscribers", type=int, default=1,
-                        help="wait for this many matched subscriptions per topic")
+    parser.add_argument("--subscribers", default="1",
+                        help="wait for this many matched subscriptions per topic (one number, "
+                        "or one per --topic, comma-separated)")
     parser.add_argument("--wait", type=float, default=20.0, help="give up waiting after S")
     parser.add_argument("--linger", type=float, default=0.5,
                         help="stay up S seconds after the last message (reliable delivery)")
@@ -105,9 +106,11 @@ def main(argv: Sequence[str] | None = None) -> int:
                                                           name, qos))
                   for name, type_name in args.topic]
     published = {name: 0 for name, _, _ in publishers}
+    wanted = [int(n) for n in args.subscribers.split(",")]
+    wanted = wanted * len(publishers) if len(wanted) == 1 else wanted
     deadline = time.monotonic() + args.wait
-    while not stop and any(p.get_subscription_count() < args.subscribers
-                           for _, _, p in publishers):
+    while not stop and any(p.get_subscription_count() < n
+                           for (_, _, p), n in zip(publishers, wanted, strict=True)):
         if time.monotonic() > deadline:
             print(json.dumps({"published": published, "seconds": 0.0,
                               "error": "no subscriber"}), flush=True)

@@ -10,6 +10,7 @@ record by record from the start: every complete chunk is used, the incomplete ta
 
 from __future__ import annotations
 
+import heapq
 import io
 import os
 import struct
@@ -18,13 +19,25 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
+import lz4.frame
 import yaml
+import zstandard
 from juggler_core.errors import BagError
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
 from mcap.reader import SeekingReader
-from mcap.records import Channel, Chunk, Footer, Header, Message, MessageIndex, Metadata, Schema
+from mcap.records import (
+    Channel,
+    Chunk,
+    ChunkIndex,
+    Footer,
+    Header,
+    Message,
+    MessageIndex,
+    Metadata,
+    Schema,
+)
 from mcap.stream_reader import CRCValidationError, breakup_chunk
 
 from .qos import OfferedQos, parse_qos_yaml
@@ -180,6 +193,8 @@ class BagReader:
         self.start_time = stats.message_start_time if stats.message_count else None
         self.end_time = stats.message_end_time if stats.message_count else None
         self.chunk_count = len(summary.chunk_indexes)
+        self._chunk_indexes = sorted(summary.chunk_indexes,
+                                     key=lambda c: (c.message_start_time, c.chunk_start_offset))
         self.compression = sorted({c.compression or "none" for c in summary.chunk_indexes})
         try:
             for index in summary.metadata_indexes:
@@ -329,11 +344,16 @@ class BagReader:
         wanted = None if topics is None else set(topics)
         try:
             if self.indexed:
-                iterator = self._mcap.iter_messages(
-                    topics=None if wanted is None else sorted(wanted), start_time=start_time,
-                    end_time=end_time, log_time_order=True)
-                for _schema, channel, message in iterator:
-                    yield self._message(channel.id, message)
+                if not self._chunk_indexes or any(c.message_index_length == 0
+                                                  for c in self._chunk_indexes):
+                    # No chunks (an unchunked file) or chunks without message indexes.
+                    iterator = self._mcap.iter_messages(
+                        topics=None if wanted is None else sorted(wanted),
+                        start_time=start_time, end_time=end_time, log_time_order=True)
+                    for _schema, channel, message in iterator:
+                        yield self._message(channel.id, message)
+                    return
+                yield from self._indexed_messages(wanted, start_time, end_time)
                 return
             for opcode, offset, length in self._segments:
                 self._file.seek(offset + 9)
@@ -358,6 +378,86 @@ class BagReader:
         except _READ_ERRORS as error:
             raise BagError(f"{self.path}: corrupt data while reading messages: {error}") \
                 from None
+
+    def _indexed_messages(self, wanted: set[str] | None, start_time: int | None,
+                          end_time: int | None) -> Iterator[BagMessage]:
+        """Lazy log_time-ordered reading through chunk and message indexes.
+
+        A chunk is read and decompressed when the merge reaches its start time; its messages
+        are parsed one at a time in the order of its message indexes (only the wanted
+        channels), so the cost per message is even (a player's timing depends on it).
+        """
+        channels = {cid for cid, info in self._channel_topic.items()
+                    if wanted is None or info.name in wanted}
+        lower = -1 if start_time is None else start_time
+        upper = 1 << 64 if end_time is None else end_time
+        chunks = [c for c in self._chunk_indexes
+                  if c.message_end_time >= lower and c.message_start_time < upper
+                  and channels.intersection(c.message_index_offsets)]
+        heap: list[tuple[int, int, int, BagMessage, Iterator[BagMessage]]] = []
+        admitted = 0
+        sequence = 0
+        while heap or admitted < len(chunks):
+            while admitted < len(chunks) and (
+                    not heap or chunks[admitted].message_start_time <= heap[0][0]):
+                iterator = self._chunk_messages(chunks[admitted], channels, lower, upper)
+                first = next(iterator, None)
+                if first is not None:
+                    heapq.heappush(heap, (first.log_time, admitted, sequence, first, iterator))
+                    sequence += 1
+                admitted += 1
+            if not heap:
+                break
+            _, rank, _, message, iterator = heapq.heappop(heap)
+            yield message
+            following = next(iterator, None)
+            if following is not None:
+                heapq.heappush(heap, (following.log_time, rank, sequence, following, iterator))
+                sequence += 1
+
+    def _chunk_messages(self, index: ChunkIndex, channels: set[int], lower: int,
+                        upper: int) -> Iterator[BagMessage]:
+        self._file.seek(index.chunk_start_offset)
+        record = self._file.read(index.chunk_length)
+        if len(record) != index.chunk_length or record[0] != Opcode.CHUNK:
+            raise BagError(f"{self.path}: no chunk at byte {index.chunk_start_offset} "
+                           "where the summary says one is")
+        chunk = Chunk.read(ReadDataStream(io.BytesIO(record[9:])))
+        data = chunk.data
+        if chunk.compression == "zstd":
+            data = zstandard.decompress(data, chunk.uncompressed_size)
+        elif chunk.compression == "lz4":
+            data = lz4.frame.decompress(data)
+        elif chunk.compression:
+            raise BagError(f"{self.path}: unsupported chunk compression '{chunk.compression}'")
+        if self._validate and chunk.uncompressed_crc and zlib.crc32(data) != \
+                chunk.uncompressed_crc:
+            raise BagError(f"{self.path}: corrupt chunk at byte {index.chunk_start_offset} "
+                           "(CRC mismatch)")
+        entries: list[tuple[int, int]] = []
+        for channel_id, offset in index.message_index_offsets.items():
+            if channel_id not in channels:
+                continue
+            self._file.seek(offset)
+            head = self._file.read(15)
+            if len(head) != 15 or head[0] != Opcode.MESSAGE_INDEX:
+                raise BagError(f"{self.path}: no message index at byte {offset}")
+            size = struct.unpack_from("<I", head, 11)[0]
+            entries.extend(struct.iter_unpack("<QQ", self._file.read(size)))
+        entries.sort()
+        info_of = self._channel_topic
+        view = memoryview(data)
+        for log_time, offset in entries:
+            if log_time < lower or log_time >= upper:
+                continue
+            length, channel_id, _seq, log, publish = struct.unpack_from("<QHIQQ", data,
+                                                                        offset + 1)
+            if data[offset] != Opcode.MESSAGE or log != log_time:
+                raise BagError(f"{self.path}: message index of the chunk at byte "
+                               f"{index.chunk_start_offset} does not match its data")
+            info = info_of[channel_id]
+            yield BagMessage(info.name, info.type, bytes(view[offset + 31:offset + 9 + length]),
+                             log, publish)
 
     def _message(self, channel_id: int, message: Message) -> BagMessage:
         info = self._channel_topic.get(channel_id)

@@ -3,22 +3,24 @@
 Topics are discovered as they appear (``get_topic_names_and_types`` every ``discovery_period``);
 a selected topic is subscribed once it has a publisher, with the QoS rosbag2 would request
 (reliable only when every publisher offers reliable, transient-local only when every publisher
-offers it) and a deep history. Callbacks receive the CDR bytes exactly as they crossed the wire
-(``raw=True``) and the rmw message info: ``log_time`` = the reception timestamp, ``publish_time``
-= the source timestamp (ns). Nothing is deserialized on the hot path.
+offers it) and a deep history. Messages are taken as the CDR bytes exactly as they crossed the
+wire (``raw=True``) together with the rmw message info: ``log_time`` = the reception timestamp,
+``publish_time`` = the source timestamp (ns). Nothing is deserialized on the hot path.
 
-:func:`record` is the whole process (used by ``juggler record`` and ``recorder_node``): rclpy up,
-the executor (EventsExecutor by default) spinning in a daemon thread, SIGINT/SIGTERM finishing
-the bag from the main thread (so an executor stuck at shutdown cannot cost the summary), then a
-bounded shutdown that ends the process even when the executor does not return.
+No executor: :meth:`Recorder.spin_once` waits on a wait set of the recorder's subscriptions and
+drains every ready subscription with ``take_message`` (the pattern of
+``rclpy.wait_for_message``). This takes ~30k small messages/s on one core with both timestamps,
+where the EventsExecutor of rclpy 7.1.6 cannot deliver message info (its two-argument callbacks
+fail) and can hang at shutdown, and the SingleThreadedExecutor manages ~3.6k/s. The loop returns
+to Python at least every ``timeout``, so SIGINT/SIGTERM handlers always run.
+
+:func:`record` is the whole process (``juggler record``, ``recorder_node``).
 """
 
 from __future__ import annotations
 
 import importlib
-import os
 import signal
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -79,34 +81,39 @@ def request_qos(offers: tuple[OfferedQos, ...], depth: int) -> object:
 class Recorder:
     """Records the selected topics of ``node``'s graph into ``writer``.
 
+    Drive it with :meth:`spin_once` (or :meth:`spin`) from one thread, then :meth:`stop`.
+
     Args:
-        node: an rclpy node (its logger reports topics and problems).
+        node: an rclpy node (its logger reports topics and problems); it needs no executor.
         writer: an open :class:`BagWriter`; the recorder closes it in :meth:`stop`.
         selection: which topics.
         discovery_period: seconds between topic-list polls.
         flush_interval: seconds between completions of the open chunk (0: only full chunks),
             bounding what a SIGKILL can lose.
         depth: subscription history depth (keep last).
+        batch: at most this many messages taken from one subscription per wake-up.
     """
 
     def __init__(self, node: object, writer: BagWriter, selection: TopicSelection, *,
                  discovery_period: float = 0.1, flush_interval: float = 1.0,
-                 depth: int = 1000) -> None:
+                 depth: int = 1000, batch: int = 500) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
         self._depth = depth
+        self._batch = batch
+        self._discovery_period = discovery_period
+        self._flush_interval = flush_interval
         self._lock = threading.Lock()
         self._schemas = SchemaLibrary()
         self._subscriptions: dict[str, object] = {}
+        self._wait_set: object | None = None
         self.skipped: dict[str, str] = {}  # topic -> why it is not recorded
         self.error: str | None = None
-        self.on_error: Callable[[str], None] | None = None
         self._stopped = False
-        self._timers = [node.create_timer(discovery_period, self.discover)]
-        if flush_interval > 0:
-            self._timers.append(node.create_timer(flush_interval, self._flush))
-        self.discover()
+        now = time.monotonic()
+        self._next_discovery = now
+        self._next_flush = now + flush_interval
 
     @property
     def counts(self) -> dict[str, int]:
@@ -117,6 +124,11 @@ class Recorder:
     def topics(self) -> list[str]:
         """The subscribed topics."""
         return sorted(self._subscriptions)
+
+    @property
+    def stopped(self) -> bool:
+        """True after :meth:`stop` or a write error."""
+        return self._stopped
 
     def discover(self) -> None:
         """Subscribe to selected topics that appeared since the last call."""
@@ -148,28 +160,70 @@ class Recorder:
                 self.skipped[name] = str(error)
                 node.get_logger().warning(f"not recording {name}: {error}")
                 continue
-            qos = request_qos(offers, self._depth)
             self._subscriptions[name] = node.create_subscription(
-                msg_class, name, self._callback_for(name), qos, raw=True)
+                msg_class, name, lambda _msg: None, request_qos(offers, self._depth), raw=True)
+            self._wait_set = None
             node.get_logger().info(f"subscribed to {name} ({type_name})")
 
-    def _callback_for(self, topic: str) -> Callable[[bytes, dict], None]:
-        write = self._writer.write
-        lock = self._lock
-        clock = time.time_ns
+    def spin_once(self, timeout: float = 0.05) -> int:
+        """Wait up to ``timeout`` s for messages, store every ready one; return how many.
 
-        def callback(data: bytes, info: dict) -> None:
-            received = info.get("received_timestamp") or clock()
-            source = info.get("source_timestamp") or received
-            with lock:
-                if self._stopped:
-                    return
+        Also runs discovery and the periodic chunk flush when they are due.
+        """
+        now = time.monotonic()
+        if now >= self._next_discovery:
+            self._next_discovery = now + self._discovery_period
+            self.discover()
+        if self._flush_interval > 0 and now >= self._next_flush:
+            self._next_flush = now + self._flush_interval
+            self._flush()
+        if self._stopped:
+            return 0
+        timeout = max(0.0, min(timeout, self._next_discovery - now))
+        if not self._subscriptions:
+            time.sleep(timeout)
+            return 0
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+
+        subscriptions = list(self._subscriptions.items())
+        if self._wait_set is None:
+            self._wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0,
+                                            self._node.context.handle)
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for _, subscription in subscriptions:
+            wait_set.add_subscription(subscription.handle)
+        with self._node.context.handle:
+            wait_set.wait(int(timeout * 1e9))
+        ready = set(wait_set.get_ready_entities("subscription"))
+        taken = 0
+        for topic, subscription in subscriptions:
+            if subscription.handle.pointer in ready:
+                taken += self._drain(topic, subscription)
+        return taken
+
+    def _drain(self, topic: str, subscription: object) -> int:
+        write = self._writer.write
+        handle, msg_type = subscription.handle, subscription.msg_type
+        taken = 0
+        with self._lock, handle:
+            while taken < self._batch and not self._stopped:
+                result = handle.take_message(msg_type, True)
+                if result is None:
+                    break
+                data, info = result
+                received = info.get("received_timestamp") or time.time_ns()
                 try:
-                    write(topic, data, received, source)
+                    write(topic, data, received, info.get("source_timestamp") or received)
                 except BagError as error:
                     self._fail(str(error))
+                taken += 1
+        return taken
 
-        return callback
+    def spin(self, stop: threading.Event, timeout: float = 0.05) -> None:
+        """:meth:`spin_once` until ``stop`` is set or a write error happens."""
+        while not stop.is_set() and not self._stopped:
+            self.spin_once(timeout)
 
     def _flush(self) -> None:
         with self._lock:
@@ -185,22 +239,20 @@ class Recorder:
             self.error = message
             self._stopped = True
             self._node.get_logger().error(message)
-            if self.on_error is not None:
-                self.on_error(message)
 
     def stop(self) -> None:
-        """Stop taking messages and finish the bag (summary, index). Idempotent."""
+        """Stop taking messages, destroy the subscriptions, finish the bag. Idempotent."""
         with self._lock:
-            if self._stopped and self._writer.closed:
-                return
             self._stopped = True
             try:
                 self._writer.close()
             except BagError as error:
                 if self.error is None:
                     self.error = str(error)
-        for timer in self._timers:
-            timer.cancel()
+            for subscription in self._subscriptions.values():
+                self._node.destroy_subscription(subscription)
+            self._subscriptions = {}
+            self._wait_set = None
 
 
 @dataclass
@@ -216,8 +268,6 @@ class RecordOptions:
     flush_interval: float = 1.0
     discovery_period: float = 0.1
     node_name: str = "juggler_recorder"
-    executor: str = "events"  # events | single
-    shutdown_timeout: float = 3.0
 
 
 def default_output() -> str:
@@ -227,11 +277,10 @@ def default_output() -> str:
 
 def record(options: RecordOptions, ros_args: list[str] | None = None,
            report: Callable[[str], None] | None = None) -> int:
-    """Run a recorder until SIGINT/SIGTERM; return 0, or 1 after a write error.
+    """Run a recorder until SIGINT/SIGTERM; return 0 (BagError after a write error).
 
     ``report`` receives the summary lines (counts per topic) at the end. The bag is complete
-    (summary, index, metadata) before the executor is shut down; if the executor does not stop
-    within ``shutdown_timeout`` the process exits with ``os._exit``.
+    (summary, index, metadata) before rclpy is shut down.
     """
     if options.selection.empty:
         raise BagError("nothing to record: name topics, or give --all or --regex")
@@ -242,70 +291,39 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
     writer.open()  # an unwritable path fails here, before ROS starts
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.experimental.events_executor import EventsExecutor
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
-    rclpy.init(args=ros_args, context=context, signal_handler_options=rclpy.SignalHandlerOptions.NO)
-    node = rclpy.create_node(options.node_name, context=context)
-    logger = node.get_logger()
     recorder = None
     try:
+        rclpy.init(args=ros_args, context=context,
+                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        node = rclpy.create_node(options.node_name, context=context,
+                                 start_parameter_services=False)
+        logger = node.get_logger()
         writer._on_split = lambda old, new: logger.info(f"split: closed {old}, writing {new}")
         recorder = Recorder(node, writer, options.selection,
                             discovery_period=options.discovery_period,
                             flush_interval=options.flush_interval)
-        recorder.on_error = lambda _message: stop.set()
-        executor = (EventsExecutor(context=context) if options.executor == "events"
-                    else SingleThreadedExecutor(context=context))
-        executor.add_node(node)
-        spinner = threading.Thread(target=executor.spin, name="recorder-spin", daemon=True)
-        spinner.start()
         logger.info(f"recording to {Path(output).resolve()}")
-        while not stop.wait(0.2):
-            pass
+        recorder.spin(stop)
         recorder.stop()
         lines = [f"{topic}: {count} messages" for topic, count in sorted(recorder.counts.items())]
         lines += [f"{topic}: skipped ({why})" for topic, why in sorted(recorder.skipped.items())]
         lines.append("bag: " + ", ".join(str(p) for p in writer.paths))
         for line in lines:
             logger.info(line)
-        if report is not None:
-            for line in lines:
+            if report is not None:
                 report(line)
-        failed = recorder.error is not None
-        _bounded_shutdown(executor, node, context, spinner, options.shutdown_timeout,
-                          1 if failed else 0)
-        if failed:
+        node.destroy_node()
+        if recorder.error is not None:
             raise BagError(recorder.error)
         return 0
     finally:
         if recorder is None:
             writer.close()
+        context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-
-
-def _bounded_shutdown(executor: object, node: object, context: object, spinner: threading.Thread,
-                      timeout: float, exit_code: int) -> None:
-    """Shut rclpy down; if the executor thread does not end in time, leave the process."""
-    def shutdown() -> None:
-        try:
-            executor.shutdown(timeout_sec=timeout)
-            node.destroy_node()
-            context.try_shutdown()
-        except Exception:  # at shutdown every rclpy error means the same: carry on
-            pass
-
-    closer = threading.Thread(target=shutdown, name="recorder-shutdown", daemon=True)
-    closer.start()
-    closer.join(timeout)
-    spinner.join(timeout=max(0.1, timeout / 3))
-    if closer.is_alive() or spinner.is_alive():
-        # The bag is already complete; the EventsExecutor is known to hang here (rclpy 7.1.6).
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(exit_code)

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from juggler_core.errors import BagError
 
 
-def _compile(pattern: str | None, what: str) -> re.Pattern[str] | None:
+def compile_pattern(pattern: str | None, what: str) -> re.Pattern[str] | None:
+    """``re.compile(pattern)`` (None for no pattern); BagError naming ``what`` when invalid."""
     if not pattern:
         return None
     try:
@@ -50,8 +51,8 @@ class TopicSelection:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "topics", tuple(self.topics))
-        object.__setattr__(self, "_include", _compile(self.regex, "--regex"))
-        object.__setattr__(self, "_exclude", _compile(self.exclude, "--exclude"))
+        object.__setattr__(self, "_include", compile_pattern(self.regex, "--regex"))
+        object.__setattr__(self, "_exclude", compile_pattern(self.exclude, "--exclude"))
         for name in self.topics:
             if not name.startswith("/"):
                 raise BagError(f"topic '{name}' must be a fully qualified name (start with /)")

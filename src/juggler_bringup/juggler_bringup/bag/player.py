@@ -1,0 +1,280 @@
+"""The player: republishes a bag's serialized messages with the recorded QoS and timing.
+
+Each message is published as the stored CDR bytes (``publish(bytes)`` = ``publish_raw``: the
+exact size that was recorded, nothing re-serialized) at ``wall start + (log_time - first
+log_time) / rate``, waiting on absolute deadlines (sleep until 0.3 ms before, then spin). Each
+topic gets the QoS rosbag2's player would offer (:func:`~.qos.playback_qos`). Topics whose type
+is not installed, or whose encoding is not CDR, are named and skipped. ``/clock``
+(rosgraph_msgs/Clock, best effort, depth 1) can be published at a fixed wall rate with the bag
+time. No executor is needed: publishing does not spin.
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from juggler_core.errors import BagError
+
+from .qos import INFINITE_NS, OfferedQos, playback_qos
+from .reader import BagReader
+from .recorder import import_message_type
+from .select import compile_pattern, is_hidden
+
+_SPIN_WINDOW = 0.0003  # s: sleep until this close to a deadline, then busy-wait
+
+
+@dataclass
+class PlayOptions:
+    """What ``juggler play`` takes (times in seconds, rates in Hz).
+
+    ``topics`` empty plays every topic (service-event topics only when named); ``remap`` maps
+    recorded topic names to published ones.
+    """
+
+    rate: float = 1.0
+    loop: bool = False
+    topics: tuple[str, ...] = ()
+    exclude: str | None = None
+    start_offset: float = 0.0
+    playback_duration: float | None = None
+    delay: float = 0.0
+    clock_hz: float | None = None
+    remap: dict[str, str] = field(default_factory=dict)
+    node_name: str = "juggler_player"
+
+    def check(self) -> None:
+        """Raise BagError for values a user got wrong."""
+        if not self.rate > 0:
+            raise BagError("--rate must be positive")
+        if self.start_offset < 0:
+            raise BagError("--start-offset must be >= 0")
+        if self.playback_duration is not None and not self.playback_duration > 0:
+            raise BagError("--playback-duration must be positive")
+        if self.delay < 0:
+            raise BagError("--delay must be >= 0")
+        if self.clock_hz is not None and not self.clock_hz > 0:
+            raise BagError("--clock HZ must be positive")
+
+
+@dataclass
+class PlayResult:
+    """What a playback did.
+
+    Attributes:
+        published: messages published per recorded topic name.
+        skipped: topic -> why it was not played.
+        lateness_ns: per message, publish time minus its deadline (ns, >= 0 mostly).
+        clock_ticks: /clock messages published.
+        loops: complete passes over the bag.
+        truncated: the bag had no usable summary (played from a scan).
+        problem: why, when truncated.
+    """
+
+    published: dict[str, int] = field(default_factory=dict)
+    skipped: dict[str, str] = field(default_factory=dict)
+    lateness_ns: list[int] = field(default_factory=list)
+    clock_ticks: int = 0
+    loops: int = 0
+    truncated: bool = False
+    problem: str | None = None
+
+    def lateness_percentile(self, q: float) -> float:
+        """The ``q`` quantile (0..1) of the lateness, milliseconds (0 when nothing played)."""
+        if not self.lateness_ns:
+            return 0.0
+        ordered = sorted(self.lateness_ns)
+        return ordered[min(len(ordered) - 1, int(q * len(ordered)))] / 1e6
+
+
+def parse_remaps(items: list[str] | tuple[str, ...]) -> dict[str, str]:
+    """``["/a:=/b", ...]`` -> ``{"/a": "/b"}``; BagError on a malformed item."""
+    remaps = {}
+    for item in items:
+        source, sep, target = item.partition(":=")
+        if not sep or not source or not target:
+            raise BagError(f"--remap '{item}' is not FROM:=TO")
+        remaps[source] = target
+    return remaps
+
+
+def to_rclpy_qos(qos: OfferedQos) -> object:
+    """:class:`OfferedQos` -> rclpy ``QoSProfile`` (unknown policies -> defaults)."""
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    def duration(ns: int) -> Duration:
+        return Duration() if ns >= INFINITE_NS or ns <= 0 else Duration(nanoseconds=ns)
+
+    def policy(kind: type, value: int, default: object) -> object:
+        try:
+            return kind(value)
+        except ValueError:
+            return default
+
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_LAST, depth=max(1, qos.depth),
+        reliability=policy(ReliabilityPolicy, qos.reliability if qos.reliability in (1, 2) else 1,
+                           ReliabilityPolicy.RELIABLE),
+        durability=policy(DurabilityPolicy, qos.durability if qos.durability in (1, 2) else 2,
+                          DurabilityPolicy.VOLATILE),
+        deadline=duration(qos.deadline_ns), lifespan=duration(qos.lifespan_ns),
+        liveliness=policy(LivelinessPolicy, qos.liveliness if qos.liveliness in (1, 3) else 0,
+                          LivelinessPolicy.SYSTEM_DEFAULT),
+        liveliness_lease_duration=duration(qos.liveliness_lease_duration_ns),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
+
+
+def _wait_until(deadline: float, stop: threading.Event) -> bool:
+    """Wait for monotonic time ``deadline`` (s); False when ``stop`` was set meanwhile."""
+    while True:
+        remaining = deadline - time.monotonic()
+        if remaining <= 0:
+            return True
+        if stop.is_set():
+            return False
+        if remaining > _SPIN_WINDOW:
+            time.sleep(min(remaining - _SPIN_WINDOW, 0.05))
+
+
+class Player:
+    """Plays one bag through ``node``'s publishers.
+
+    ``Player(node, "run.mcap", PlayOptions(rate=2.0)).play()``; :attr:`result` is filled while
+    playing (``play`` returns it). ``log`` receives one line per skipped topic and warnings.
+    """
+
+    def __init__(self, node: object, path: str | Path, options: PlayOptions,
+                 log: Callable[[str], None] | None = None) -> None:
+        options.check()
+        self._node = node
+        self._options = options
+        self._log = log or (lambda line: node.get_logger().info(line))
+        self._reader = BagReader(path)
+        self.result = PlayResult(truncated=self._reader.truncated, problem=self._reader.problem)
+        if self._reader.truncated:
+            self._log(f"warning: {path} is truncated ({self._reader.problem}); playing the "
+                      "complete chunks")
+        exclude = compile_pattern(options.exclude, "--exclude")
+        for topic in options.topics:
+            if topic not in self._reader.topics:
+                self._log(f"warning: {topic} is not in the bag")
+        self._publishers: dict[str, object] = {}
+        for name, info in sorted(self._reader.topics.items()):
+            if options.topics and name not in options.topics:
+                continue
+            if exclude is not None and exclude.search(name):
+                continue
+            reason = None
+            if not options.topics and is_hidden(name):
+                reason = "hidden topic (service events play only when named with --topics)"
+            elif info.serialization_format != "cdr":
+                reason = f"message encoding '{info.serialization_format}' is not cdr"
+            if reason is None:
+                try:
+                    msg_class = import_message_type(info.type)
+                except BagError:
+                    reason = f"type {info.type or '(none)'} is not installed"
+            if reason is not None:
+                self.result.skipped[name] = reason
+                self._log(f"skipping {name}: {reason}")
+                continue
+            qos = to_rclpy_qos(playback_qos(info.offered_qos))
+            self._publishers[name] = node.create_publisher(
+                msg_class, options.remap.get(name, name), qos)
+            self.result.published[name] = 0
+        self._clock = None
+        if options.clock_hz:
+            from juggler_core.ros.qos import CLOCK
+            from rosgraph_msgs.msg import Clock
+
+            self._clock = node.create_publisher(Clock, "/clock", CLOCK)
+            self._clock_message = Clock()
+
+    def close(self) -> None:
+        """Destroy the publishers and close the bag. Idempotent."""
+        for publisher in self._publishers.values():
+            self._node.destroy_publisher(publisher)
+        self._publishers = {}
+        if self._clock is not None:
+            self._node.destroy_publisher(self._clock)
+            self._clock = None
+        self._reader.close()
+
+    def _publish_clock(self, bag_time: int) -> None:
+        sec, nsec = divmod(bag_time, 1_000_000_000)
+        self._clock_message.clock.sec, self._clock_message.clock.nanosec = sec, nsec
+        self._clock.publish(self._clock_message)
+        self.result.clock_ticks += 1
+
+    def play(self, stop: threading.Event | None = None) -> PlayResult:
+        """Play (and loop, if asked) until the end or until ``stop`` is set."""
+        stop = stop or threading.Event()
+        options, reader = self._options, self._reader
+        if reader.start_time is None or not self._publishers:
+            self._log("nothing to play")
+            return self.result
+        begin = reader.start_time + round(options.start_offset * 1e9)
+        end = None if options.playback_duration is None else \
+            begin + round(options.playback_duration * 1e9)
+        if not _wait_until(time.monotonic() + options.delay, stop):
+            return self.result
+        topics = sorted(self._publishers)
+        clock_period = 1.0 / options.clock_hz if options.clock_hz else None
+        while not stop.is_set():
+            wall0 = time.monotonic()
+            next_clock = wall0
+            for message in reader.messages(topics, begin, end):
+                deadline = wall0 + (message.log_time - begin) * 1e-9 / options.rate
+                while clock_period is not None and next_clock <= deadline:
+                    if not _wait_until(next_clock, stop):
+                        return self.result
+                    self._publish_clock(begin + round((next_clock - wall0) * 1e9 * options.rate))
+                    next_clock += clock_period
+                if not _wait_until(deadline, stop):
+                    return self.result
+                self._publishers[message.topic].publish(message.data)
+                self.result.lateness_ns.append(round((time.monotonic() - deadline) * 1e9))
+                self.result.published[message.topic] += 1
+            self.result.loops += 1
+            if not options.loop:
+                break
+        return self.result
+
+
+def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = None,
+         log: Callable[[str], None] | None = None) -> PlayResult:
+    """Run a player process: rclpy up, play, rclpy down; SIGINT/SIGTERM stop it cleanly."""
+    options.check()
+    BagReader(path).close()  # a missing or corrupt file fails before ROS starts
+    import rclpy
+
+    stop = threading.Event()
+    previous = {sig: signal.signal(sig, lambda *_: stop.set())
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    context = rclpy.Context()
+    try:
+        rclpy.init(args=ros_args, context=context,
+                   signal_handler_options=rclpy.SignalHandlerOptions.NO)
+        node = rclpy.create_node(options.node_name, context=context,
+                                 start_parameter_services=False)
+        player = Player(node, path, options, log)
+        try:
+            return player.play(stop)
+        finally:
+            player.close()
+            node.destroy_node()
+    finally:
+        context.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)

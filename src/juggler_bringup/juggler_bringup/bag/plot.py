@@ -1,0 +1,198 @@
+"""``juggler plot FILE --out DIR``: figures of a recorded run (PNG, matplotlib Agg).
+
+- ``ball_height.png``: ball height z [m] of the estimate (/ball/state) and the ground truth
+  (/ball/ground_truth), both nav_msgs/Odometry, against their stamps [s from the first].
+- ``apex.png``: apex height per impact (/ball/apex, geometry_msgs/PointStamped; else the
+  local maxima of the ground truth, else of the estimate).
+- ``return_map.png``: apex k+1 against apex k, with the line juggler's analytic apex map (9)
+  overlaid when the bag's /parameter_events carry the line system's parameters.
+- ``joints.png``: /joint_references against /joint_states (sensor_msgs/JointState), position
+  per joint, matched by name.
+
+Messages are decoded with mcap_ros2 from the schemas in the bag: no ROS type support needed.
+A missing topic skips its figure (or curve) with a note; notes are returned, not printed.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable
+from pathlib import Path
+
+import numpy as np
+
+from .reader import BagReader
+
+LINE_KEYS = ("gravity", "restitution", "apex_height", "kappa1", "kappa0")
+
+
+def _decoded(bag: BagReader, topic: str) -> Iterable[tuple[int, object]]:
+    from mcap_ros2._dynamic import generate_dynamic
+
+    info = bag.topics[topic]
+    decode = generate_dynamic(info.type, info.schema_text)[info.type]
+    for message in bag.messages([topic]):
+        yield message.log_time, decode(message.data)
+
+
+def _stamp(msg: object, log_time: int) -> float:
+    header = getattr(msg, "header", None)
+    if header is not None and (header.stamp.sec or header.stamp.nanosec):
+        return header.stamp.sec + header.stamp.nanosec * 1e-9
+    return log_time * 1e-9
+
+
+def _series(bag: BagReader, topic: str, value) -> tuple[np.ndarray, np.ndarray]:
+    times, values = [], []
+    for log_time, msg in _decoded(bag, topic):
+        times.append(_stamp(msg, log_time))
+        values.append(value(msg))
+    return np.asarray(times, dtype=float), np.asarray(values, dtype=float)
+
+
+def _local_maxima(times: np.ndarray, heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    if len(heights) < 3:
+        return times[:0], heights[:0]
+    inner = (heights[1:-1] > heights[:-2]) & (heights[1:-1] >= heights[2:])
+    index = np.nonzero(inner)[0] + 1
+    return times[index], heights[index]
+
+
+def parameters_from_events(bag: BagReader) -> dict[str, object]:
+    """Parameter values announced on /parameter_events (new and changed), last one wins."""
+    values: dict[str, object] = {}
+    if "/parameter_events" not in bag.topics or not bag.topics["/parameter_events"].schema_text:
+        return values
+    fields = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value"}
+    for _, event in _decoded(bag, "/parameter_events"):
+        for parameter in list(event.new_parameters) + list(event.changed_parameters):
+            kind = parameter.value.type
+            if kind in fields:
+                values[parameter.name] = getattr(parameter.value, fields[kind])
+    return values
+
+
+def _line_apex_map(parameters: dict[str, object]):
+    """The line juggler's apex map from the recorded parameters, or None with the reason."""
+    system = parameters.get("system", "line")
+    if system != "line":
+        return None, f"no analytic apex map for the {system} system (line only)"
+    missing = [k for k in LINE_KEYS[:4] if k not in parameters]
+    if missing:
+        return None, "analytic apex map not drawn: the bag does not record " + ", ".join(missing)
+    from juggler_control import line_law
+
+    values = {k: parameters.get(k) for k in LINE_KEYS}
+    if values["kappa0"] is not None and float(values["kappa0"]) < 0:
+        values["kappa0"] = None  # the nodes' "default" sentinel
+    values.update(initial_height=float(values["apex_height"]), robot_lower_limit=-1e3,
+                  robot_upper_limit=1e3)
+    config = line_law.LineConfig.from_params(values)
+    return (lambda apex: line_law.apex_map(config, apex)), None
+
+
+def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> tuple[list[Path], list[str]]:
+    """Write the figures of ``path`` into ``out_dir``; return (files written, notes)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    notes: list[str] = []
+    with BagReader(path) as bag:
+        if bag.truncated:
+            notes.append(f"the bag is truncated ({bag.problem}); plotting the complete chunks")
+        start = None if bag.start_time is None else bag.start_time * 1e-9
+
+        def have(topic: str) -> bool:
+            if topic in bag.topics and bag.topics[topic].message_count:
+                return True
+            notes.append(f"{topic} is not in the bag: skipped")
+            return False
+
+        height = {}
+        for topic, label in (("/ball/state", "estimate"), ("/ball/ground_truth", "ground truth")):
+            if have(topic):
+                height[topic] = (label, *_series(bag, topic, lambda m: m.pose.pose.position.z))
+        origin = min([s[1][0] for s in height.values() if len(s[1])] or [start or 0.0])
+        if height:
+            fig, ax = plt.subplots(figsize=(9, 4))
+            for label, t, z in height.values():
+                ax.plot(t - origin, z, label=label, lw=1.0)
+            ax.set(xlabel="time [s]", ylabel="ball height z [m]", title="Ball height")
+            ax.legend()
+            written.append(_save(fig, out / "ball_height.png"))
+
+        apex_t, apex_z, source = np.zeros(0), np.zeros(0), ""
+        if "/ball/apex" in bag.topics and bag.topics["/ball/apex"].message_count:
+            apex_t, apex_z = _series(bag, "/ball/apex", lambda m: m.point.z)
+            source = "/ball/apex"
+        else:
+            for topic in ("/ball/ground_truth", "/ball/state"):
+                if topic in height:
+                    apex_t, apex_z = _local_maxima(height[topic][1], height[topic][2])
+                    source = f"maxima of {topic}"
+                    notes.append(f"/ball/apex is not in the bag: apexes are the {source}")
+                    break
+        if len(apex_z):
+            fig, ax = plt.subplots(figsize=(9, 4))
+            ax.plot(np.arange(len(apex_z)), apex_z, "o-", ms=3)
+            ax.set(xlabel="impact k", ylabel="apex height [m]", title=f"Apex per impact ({source})")
+            written.append(_save(fig, out / "apex.png"))
+        if len(apex_z) >= 2:
+            fig, ax = plt.subplots(figsize=(5.5, 5))
+            ax.plot(apex_z[:-1], apex_z[1:], "o", ms=4, label="measured")
+            low, high = float(apex_z.min()), float(apex_z.max())
+            span = max(high - low, 0.05 * max(high, 1e-3))
+            grid = np.linspace(max(low - span, 1e-4), high + span, 200)
+            ax.plot(grid, grid, "k:", lw=0.8, label="identity")
+            apex_map, why = _line_apex_map(parameters_from_events(bag))
+            if apex_map is not None:
+                ax.plot(grid, apex_map(grid), "r-", lw=1.2, label="analytic apex map (9)")
+            else:
+                notes.append(why)
+            ax.set(xlabel="apex k [m]", ylabel="apex k+1 [m]", title="Return map")
+            ax.legend()
+            written.append(_save(fig, out / "return_map.png"))
+        elif source:
+            notes.append("fewer than two apexes: no return map")
+        else:
+            notes.append("no apex data: no apex or return-map figure")
+
+        joints = {}
+        for topic in ("/joint_references", "/joint_states"):
+            if have(topic):
+                rows: dict[str, tuple[list[float], list[float]]] = {}
+                for log_time, msg in _decoded(bag, topic):
+                    stamp = _stamp(msg, log_time)
+                    for name, position in zip(msg.name, msg.position, strict=False):
+                        rows.setdefault(name, ([], []))
+                        rows[name][0].append(stamp)
+                        rows[name][1].append(position)
+                joints[topic] = rows
+        names = sorted({name for rows in joints.values() for name in rows})
+        if names:
+            fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.6 * len(names)), squeeze=False)
+            for ax, name in zip(axes[:, 0], names, strict=True):
+                for topic, style in (("/joint_references", "--"), ("/joint_states", "-")):
+                    if name in joints.get(topic, {}):
+                        t, q = joints[topic][name]
+                        ax.plot(np.asarray(t) - origin, q, style, lw=1.0, label=topic)
+                ax.set(ylabel=f"{name} [m or rad]")
+                ax.legend(loc="upper right")
+            axes[-1, 0].set_xlabel("time [s]")
+            axes[0, 0].set_title("Joint references vs joint states")
+            written.append(_save(fig, out / "joints.png"))
+    return written, notes
+
+
+def _save(fig: object, path: Path) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

@@ -1,0 +1,103 @@
+"""``juggler stability SYSTEM``: the fixed point, its Jacobian, and where the gains make it stable.
+
+Calls ``system.stability(values, law, grid, seed) -> dict``. The dict this command draws:
+
+- ``panels``: a list of slices, each ``{"title", "x_name", "y_name", "x": [nx], "y": [ny],
+  "spectral_radius": [[nx] * ny] (-1 where there is no fixed point), "point": [x, y] (the
+  configured gains), "boundaries": [{"label", "x": [...], "y": [...]}] (analytic lines)}``;
+- ``summary``: flat ``name: number`` figures, printed one a line;
+- anything else (``jacobian``, ``eigenvalues``, ``proof_outline`` ...) is kept in the JSON and the
+  flat numeric entries of ``proof_outline`` are printed too.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+from juggler_core.errors import ParameterError
+
+from juggler_bringup import systems
+from juggler_bringup.options import add_param_options, resolve_values
+
+HELP = "stability of a juggler's fixed point over its gains, from its return map (PNG)"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("system", help="planar | spatial")
+    parser.add_argument("--law", default=None, help="mirror law: original | modified")
+    parser.add_argument("--grid", type=int, default=41, help="grid points per gain axis")
+    parser.add_argument("--out", required=True, metavar="FILE.png", help="the region plot")
+    add_param_options(parser)
+    parser.add_argument("--json", action="store_true", help="write the data as JSON to stdout")
+
+
+def plot(result: dict[str, Any], path: str | Path) -> None:
+    """Draw every panel: spectral radius as colour, the |λ| = 1 contour, boundaries, the gains."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    panels = result["panels"]
+    figure, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), dpi=110,
+                                squeeze=False)
+    for ax, panel in zip(axes[0], panels, strict=True):
+        x, y = np.array(panel["x"]), np.array(panel["y"])
+        radius = np.array(panel["spectral_radius"], dtype=float)
+        radius = np.where(radius < 0, np.nan, radius)
+        mesh = ax.pcolormesh(x, y, np.minimum(radius, 2.0), shading="auto", cmap="viridis_r",
+                             vmin=0.0, vmax=2.0)
+        if np.nanmin(radius) < 1.0 < np.nanmax(radius):
+            ax.contour(x, y, radius, levels=[1.0], colors="white", linewidths=1.5)
+        for line in panel.get("boundaries", []):
+            ax.plot(line["x"], line["y"], "--", linewidth=1, label=line["label"])
+        ax.plot(*panel["point"], "r*", markersize=11, label="configured gains")
+        ax.set_xlim(x[0], x[-1])
+        ax.set_ylim(y[0], y[-1])
+        ax.set_xlabel(panel["x_name"])
+        ax.set_ylabel(panel["y_name"])
+        ax.set_title(panel["title"], fontsize=10)
+        ax.legend(fontsize=7, loc="upper right")
+        figure.colorbar(mesh, ax=ax, label="spectral radius of DΦ (white: = 1)")
+    figure.suptitle(f"{result['system']} juggler, {result['law']} law: stable where the "
+                    "spectral radius < 1")
+    figure.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(path)
+    plt.close(figure)
+
+
+def run(args: argparse.Namespace) -> int:
+    system = systems.load(args.system)
+    analysis = getattr(system, "stability", None)
+    if analysis is None:
+        raise ParameterError("system", f"'{args.system}' has no stability analysis")
+    law = args.law or system.LAWS[0]
+    if law not in system.LAWS:
+        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    if not 3 <= args.grid <= 400:
+        raise ParameterError("grid", "must be between 3 and 400")
+    values = resolve_values(system.PARAMS, args)
+    result = analysis(values, law, args.grid, args.seed)
+    plot(result, args.out)
+    if args.json:
+        json.dump(result, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    print(f"{result['system']} juggler, {law} law: fixed point "
+          f"{'stable' if result.get('stable') else 'unstable'}; wrote {args.out}")
+    for name, value in result.get("summary", {}).items():
+        print(f"  {name:<40} {value:.6g}" if isinstance(value, float) else f"  {name:<40} {value}")
+    outline = result.get("proof_outline") or {}
+    if outline:
+        print("  proof outline (measured):")
+        for name, value in outline.items():
+            if isinstance(value, float | int | bool):
+                print(f"    {name:<44} {value:.6g}" if isinstance(value, float)
+                      else f"    {name:<44} {value}")
+    return 0

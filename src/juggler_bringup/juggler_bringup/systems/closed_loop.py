@@ -1,0 +1,289 @@
+"""The spatial juggler closed through the cameras and the ball estimator, in-process.
+
+Per servo period the mirror law sees only what vision gives it: the world
+(:class:`juggler_sim.spatial.SpatialWorld`) moves the ball and the arm; the stereo rig
+(:mod:`juggler_sim.cameras`) renders each exposure; the tracker
+(:mod:`juggler_vision.tracker`) turns image pairs into a ball estimate; the controller
+(:mod:`juggler_control.spatial_law`) evaluates the law on the estimate predicted to the tick
+time (latency compensation), or holds its safe pose while the track is lost.
+
+    rendered images → detection → triangulation → Kalman filter → mirror law → world
+
+Timing: frame k is exposed at t_k = exposure_offset + k / frame_rate and its estimate is
+available ``vision_latency`` later (processing + transport; < one frame period). The ball at
+t_k is exact: the world is stepped one period at a time around an exposure, and the ball's
+state is flown ballistically to t_k from whichever side of that period no impact separates
+it from. Between frames the world runs many periods at once (``step_many``), with references
+from the ballistically propagated estimate, which is what the per-tick loop would compute.
+
+The only ground truth used in the loop is what the cameras see. The paddle hint given to
+the filter (its plane, from the joint positions) is what a real controller knows.
+
+As a system module: ``juggler sim closed_loop --law original --duration 60``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from juggler_core.errors import ParameterError
+from juggler_core.joints import JointReference
+from juggler_core.params import ParamSpec
+from juggler_core.records import RunResult
+from juggler_core.spatial_arm import (
+    ARM_PARAMS,
+    SPATIAL_PHYSICS_PARAMS,
+    paddle_corners,
+    paddle_frame,
+)
+from juggler_sim.cameras import CAMERA_PARAMS, CameraRigConfig, StereoRig
+from juggler_vision.estimator import PaddleHint, TrackState
+from juggler_vision.tracker import TRACKER_PARAMS, StereoBallTracker, TrackerConfig
+from juggler_vision.triangulation import StereoGeometry
+
+from juggler_control import spatial_law
+from juggler_core import ballistics
+from juggler_sim import spatial
+
+NAME = "closed_loop"
+LAWS = spatial_law.LAWS
+TRACKINGS = spatial.TRACKINGS
+
+LOOP_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec(
+        "initial_position", "vector", (0.5, 0.02, 0.8), "ball's start (world frame)", "m", length=3
+    ),
+    ParamSpec(
+        "initial_velocity", "vector", (0.0, 0.0, 0.0), "ball's start velocity", "m/s", length=3
+    ),
+    ParamSpec("vision_latency", "float", 0.004, "exposure to estimate available", "s", 0.0, 1.0),
+    ParamSpec("use_paddle_hint", "bool", True, "tell the filter where the paddle's plane is"),
+)
+
+
+def _merge(*tables: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
+    """Concatenate spec tables; a name already present (gravity, ball_radius) is kept once."""
+    merged: dict[str, ParamSpec] = {}
+    for table in tables:
+        for spec in table:
+            merged.setdefault(spec.name, spec)
+    return tuple(merged.values())
+
+
+PARAMS: tuple[ParamSpec, ...] = _merge(
+    SPATIAL_PHYSICS_PARAMS,
+    ARM_PARAMS,
+    spatial.WORLD_PARAMS,
+    spatial_law.LAW_PARAMS,
+    LOOP_PARAMS,
+    CAMERA_PARAMS,
+    TRACKER_PARAMS,
+)
+
+
+@dataclass
+class VisionLog:
+    """Per processed frame (n frames): exposure time (n,) [s], truth position / velocity (n, 3)
+    [m, m/s], estimate at the exposure (n, 3) (NaN when lost), its covariance (n, 6, 6),
+    the triangulated measurement used (n, 3) (NaN when none), the track state names (n,)."""
+
+    time: list[float] = field(default_factory=list)
+    truth_position: list[np.ndarray] = field(default_factory=list)
+    truth_velocity: list[np.ndarray] = field(default_factory=list)
+    estimate_position: list[np.ndarray] = field(default_factory=list)
+    estimate_velocity: list[np.ndarray] = field(default_factory=list)
+    estimate_covariance: list[np.ndarray] = field(default_factory=list)
+    measurement: list[np.ndarray] = field(default_factory=list)
+    state: list[str] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything as numpy arrays (see the class docstring for shapes)."""
+        return {name: np.asarray(value) for name, value in self.__dict__.items()}
+
+
+@dataclass
+class ClosedLoopResult:
+    """A run: the impacts and loss (``run``), the vision log, the tracker and filter counters,
+    and the fraction of servo ticks that had a ball estimate (``tracked_fraction``)."""
+
+    run: RunResult
+    log: VisionLog
+    tracker: StereoBallTracker
+    tracked_ticks: int = 0
+    ticks: int = 0
+
+    @property
+    def tracked_fraction(self) -> float:
+        return self.tracked_ticks / max(self.ticks, 1)
+
+
+def _check(values: Mapping[str, Any], tracking: str, law: str) -> None:
+    if tracking not in TRACKINGS:
+        raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
+    if law not in LAWS:
+        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    if values["vision_latency"] >= 1.0 / values["frame_rate"]:
+        raise ParameterError("vision_latency", "must be shorter than one frame period")
+
+
+class _Loop:
+    """The wiring of one run (state between frames); see the module docstring."""
+
+    def __init__(self, values: Mapping[str, Any], tracking: str, law: str, seed: int) -> None:
+        self.values = values
+        self.controller = spatial_law.make_controller(
+            spatial_law.SpatialLawConfig.from_params(values, law)
+        )
+        start_p, start_v = values["initial_position"], values["initial_velocity"]
+        spatial_law.check_start(self.controller, start_p, start_v)
+        self.world = spatial.SpatialWorld(
+            spatial.SpatialWorldConfig.from_params(values, tracking),
+            start_p,
+            start_v,
+            self.controller.safe_pose(),
+        )
+        self.arm = self.world.config.arm
+        self.rig = StereoRig(CameraRigConfig.from_params(values), seed)
+        infos = self.rig.camera_infos()
+        geometry = StereoGeometry.from_camera_infos(
+            *infos, self.rig.left.position, self.rig.left.pose_quaternion()
+        )
+        self.tracker = StereoBallTracker(TrackerConfig.from_params(values), geometry)
+        self.log = VisionLog()
+        self.ticks = 0
+        self.tracked_ticks = 0
+        self.impacts = []
+        safe = self.controller.safe_pose()
+        self._hold = JointReference(safe, np.zeros(3), np.zeros(3))
+
+    def _references(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """References (count, 3) for the next ticks from the estimate (or the safe pose)."""
+        times = self.world.time + self.world.period * np.arange(count)
+        estimate = self.tracker.estimate(self.world.time)
+        if estimate is None:
+            hold = np.broadcast_to(self._hold.position, (count, 3))
+            return hold, np.zeros((count, 3)), np.zeros((count, 3))
+        position, velocity = ballistics.flight(
+            estimate.position, estimate.velocity, times - estimate.time, self.world.config.gravity
+        )
+        reference = self.controller.reference(position, velocity)
+        lower, upper = self.controller.joint_limits
+        return np.clip(reference.position, lower, upper), reference.velocity, reference.acceleration
+
+    def run_until(self, time: float) -> None:
+        """Step the world (many periods at once) until the next period would end after ``time``."""
+        while not self.world.dropped:
+            count = int(np.floor((time - self.world.time) / self.world.period + 1e-9))
+            if count <= 0:
+                return
+            tracked = self.tracker.state != TrackState.LOST
+            advanced = self.world.step_many(*self._references(count))
+            self._count(advanced, tracked)
+            self.impacts.extend(self.world.impacts)
+
+    def _count(self, ticks: int, tracked: bool) -> None:
+        self.ticks += ticks
+        self.tracked_ticks += ticks if tracked else 0
+
+    def expose(self, index: int) -> tuple[float, Any, np.ndarray, np.ndarray, PaddleHint | None]:
+        """Step through the period containing exposure ``index``; the frame and the truth."""
+        exposure = self.rig.exposure_time(index)
+        self.run_until(exposure)
+        before = (self.world.time, self.world.ball_position.copy(), self.world.ball_velocity.copy())
+        joints = self.world.joint_state.position
+        self._count(1, self.tracker.state != TrackState.LOST)
+        position, velocity, acceleration = self._references(1)
+        self.world.step(JointReference(position[0], velocity[0], acceleration[0]))
+        self.impacts.extend(self.world.impacts)
+        gravity = self.world.config.gravity
+        if any(impact.time <= exposure for impact in self.world.impacts):
+            truth = ballistics.flight(
+                self.world.ball_position,
+                self.world.ball_velocity,
+                exposure - self.world.time,
+                gravity,
+            )
+        else:
+            truth = ballistics.flight(before[1], before[2], exposure - before[0], gravity)
+        frame = self.rig.capture(index, truth[0], paddle_corners(joints, self.arm))
+        hint = None
+        if self.values["use_paddle_hint"]:
+            hint = PaddleHint(self.arm.shoulder, paddle_frame(joints, self.arm).normal)
+        return exposure, frame, truth[0], truth[1], hint
+
+    def process(
+        self,
+        exposure: float,
+        frame: Any,
+        truth_p: np.ndarray,
+        truth_v: np.ndarray,
+        hint: PaddleHint | None,
+    ) -> None:
+        result = self.tracker.process(exposure, frame.left, frame.right, hint)
+        log = self.log
+        log.time.append(exposure)
+        log.truth_position.append(truth_p)
+        log.truth_velocity.append(truth_v)
+        estimate = result.estimate
+        nan3 = np.full(3, np.nan)
+        log.estimate_position.append(nan3 if estimate is None else estimate.position)
+        log.estimate_velocity.append(nan3 if estimate is None else estimate.velocity)
+        log.estimate_covariance.append(
+            np.full((6, 6), np.nan) if estimate is None else estimate.covariance
+        )
+        used = result.measurement
+        log.measurement.append(nan3 if used is None else used.position)
+        log.state.append(self.tracker.state.value)
+
+
+def run_closed_loop(
+    values: Mapping[str, Any],
+    tracking: str = "servo",
+    law: str = "original",
+    duration: float = 60.0,
+    seed: int = 0,
+) -> ClosedLoopResult:
+    """Juggle for ``duration`` simulated seconds (or until the ball is lost) through vision.
+
+    ``values``: resolved :data:`PARAMS` (``juggler_core.params.resolve(PARAMS, overrides)``).
+    """
+    _check(values, tracking, law)
+    loop = _Loop(values, tracking, law, seed)
+    latency = float(values["vision_latency"])
+    index = loop.rig.frames_between(0.0, 0.0).start
+    while not loop.world.dropped and loop.rig.exposure_time(index) + latency <= duration:
+        exposure, frame, truth_p, truth_v, hint = loop.expose(index)
+        loop.run_until(exposure + latency)
+        if loop.world.dropped:
+            break
+        loop.process(exposure, frame, truth_p, truth_v, hint)
+        index += 1
+    if not loop.world.dropped:
+        loop.run_until(duration)
+    world = loop.world
+    run = RunResult(
+        system=NAME,
+        params=dict(values),
+        impacts=loop.impacts,
+        dropped=world.dropped,
+        reason=world.reason,
+        duration=world.time,
+    )
+    return ClosedLoopResult(run, loop.log, loop.tracker, loop.tracked_ticks, loop.ticks)
+
+
+def simulate(
+    values: Mapping[str, Any],
+    tracking: str,
+    law: str,
+    impacts: int | None,
+    duration: float | None,
+    seed: int,
+) -> RunResult:
+    """The system API: ``duration`` [s] (default: 50 impacts' worth, about 30 s)."""
+    if duration is None:
+        duration = 0.6 * (impacts or 50)
+    return run_closed_loop(values, tracking, law, duration, seed).run

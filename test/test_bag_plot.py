@@ -1,0 +1,115 @@
+"""``juggler plot``: figures from a synthetic line-juggler bag, notes for missing topics."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from juggler_bringup.bag.plot import parameters_from_events, plot_bag
+from juggler_bringup.bag.qos import OfferedQos
+from juggler_bringup.bag.reader import BagReader
+from juggler_bringup.bag.schemas import SchemaLibrary
+from juggler_bringup.bag.writer import BagWriter
+
+from juggler_bringup import cli
+
+PARAMS = {"gravity": 9.81, "restitution": 0.7, "apex_height": 1.0, "kappa1": 0.02}
+
+
+def _header(t: float) -> dict:
+    sec = int(t)
+    return {"stamp": {"sec": sec, "nanosec": int(round((t - sec) * 1e9))}, "frame_id": "world"}
+
+
+def _odometry(t: float, z: float, vz: float) -> dict:
+    zero6 = [0.0] * 36
+    return {"header": _header(t), "child_frame_id": "ball",
+            "pose": {"pose": {"position": {"x": 0.0, "y": 0.0, "z": z},
+                              "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}},
+                     "covariance": zero6},
+            "twist": {"twist": {"linear": {"x": 0.0, "y": 0.0, "z": vz},
+                                "angular": {"x": 0.0, "y": 0.0, "z": 0.0}},
+                      "covariance": zero6}}
+
+
+def _parameter_event(t: float) -> dict:
+    def value(v: float) -> dict:
+        return {"type": 3, "bool_value": False, "integer_value": 0, "double_value": v,
+                "string_value": "", "byte_array_value": [], "bool_array_value": [],
+                "integer_array_value": [], "double_array_value": [], "string_array_value": []}
+
+    return {"stamp": _header(t)["stamp"], "node": "/mirror_law_node",
+            "new_parameters": [{"name": k, "value": value(v)} for k, v in PARAMS.items()],
+            "changed_parameters": [], "deleted_parameters": []}
+
+
+def _line_run(path, with_apex: bool = True, with_joints: bool = True) -> list[float]:
+    library = SchemaLibrary()
+    enc = {t: library.encoder(t) for t in ("nav_msgs/msg/Odometry",
+                                            "geometry_msgs/msg/PointStamped",
+                                            "sensor_msgs/msg/JointState",
+                                            "rcl_interfaces/msg/ParameterEvent")}
+    g, alpha, kappa0 = 9.81, 0.7, 0.3 / 1.7
+    apexes = [0.5]
+    for _ in range(7):  # the analytic map itself: the measured points lie on the curve
+        a = apexes[-1]
+        k = kappa0 + 0.02 * g * (1.0 - a)
+        apexes.append((alpha + (1 + alpha) * k) ** 2 * a)
+    t0 = 1_700_000_000.0
+    with BagWriter(path) as bag:
+        bag.add_topic("/parameter_events", "rcl_interfaces/msg/ParameterEvent", [OfferedQos()])
+        bag.add_topic("/ball/state", "nav_msgs/msg/Odometry", [OfferedQos()])
+        bag.add_topic("/ball/ground_truth", "nav_msgs/msg/Odometry", [OfferedQos()])
+        if with_apex:
+            bag.add_topic("/ball/apex", "geometry_msgs/msg/PointStamped", [OfferedQos()])
+        if with_joints:
+            bag.add_topic("/joint_references", "sensor_msgs/msg/JointState", [OfferedQos()])
+            bag.add_topic("/joint_states", "sensor_msgs/msg/JointState", [OfferedQos()])
+        ns = round(t0 * 1e9)
+        bag.write("/parameter_events", enc["rcl_interfaces/msg/ParameterEvent"](
+            _parameter_event(t0)), ns, ns)
+        t = t0
+        for apex in apexes:  # one flight: up from the plane to the apex and back down
+            flight = 2 * np.sqrt(2 * apex / g)
+            if with_apex:
+                ns = round(t * 1e9)
+                bag.write("/ball/apex", enc["geometry_msgs/msg/PointStamped"](
+                    {"header": _header(t), "point": {"x": 0.0, "y": 0.0, "z": apex}}), ns, ns)
+            for s in np.arange(0.0, flight, 0.01):
+                v0 = np.sqrt(2 * g * apex)
+                z, vz = v0 * s - 0.5 * g * s * s, v0 - g * s
+                ns = round((t + s) * 1e9)
+                for topic, noise in (("/ball/ground_truth", 0.0), ("/ball/state", 0.003)):
+                    bag.write(topic, enc["nav_msgs/msg/Odometry"](
+                        _odometry(t + s, z + noise, vz)), ns, ns)
+                if with_joints:
+                    for topic, lag in (("/joint_references", 0.0), ("/joint_states", 0.002)):
+                        bag.write(topic, enc["sensor_msgs/msg/JointState"](
+                            {"header": _header(t + s), "name": ["robot"],
+                             "position": [-0.18 * z + lag], "velocity": [0.0], "effort": []}),
+                            ns + 1, ns)
+            t += flight
+    return apexes
+
+
+@pytest.mark.timeout(60)
+def test_plot_writes_every_figure_with_the_analytic_map(tmp_path, capsys):
+    apexes = _line_run(tmp_path / "run.mcap")
+    with BagReader(tmp_path / "run.mcap") as bag:
+        assert parameters_from_events(bag) == PARAMS
+    assert cli.main(["plot", str(tmp_path / "run.mcap"), "--out", str(tmp_path / "fig")]) == 0
+    out = capsys.readouterr().out
+    for name in ("ball_height", "apex", "return_map", "joints"):
+        png = tmp_path / "fig" / f"{name}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+        assert str(png) in out
+    assert "analytic" not in out and "note:" not in out
+    assert len(apexes) == 8
+
+
+@pytest.mark.timeout(60)
+def test_plot_skips_missing_topics_with_a_note(tmp_path):
+    _line_run(tmp_path / "partial.mcap", with_apex=False, with_joints=False)
+    written, notes = plot_bag(tmp_path / "partial.mcap", tmp_path / "fig")
+    assert {p.name for p in written} == {"ball_height.png", "apex.png", "return_map.png"}
+    assert any("/joint_states is not in the bag" in n for n in notes)
+    assert any("/ball/apex is not in the bag" in n for n in notes)

@@ -1,0 +1,263 @@
+"""Recorder and player over DDS (loopback, this session's domain): round trip, flags, SIGKILL."""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from juggler_bringup.bag.loadgen import expected_index, make_message
+from juggler_bringup.bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
+from juggler_bringup.bag.reader import BagReader
+from juggler_bringup.bag.schemas import MessageDefinition, SchemaLibrary
+from juggler_bringup.bag.writer import BagWriter
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+
+from juggler_bringup import cli
+
+pytestmark = pytest.mark.ros
+JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
+LOADGEN = [sys.executable, "-m", "juggler_bringup.bag.loadgen"]
+REAL_BAGS = sorted(Path("/work/shared/bags/rosbag2").glob("*.mcap"))
+TYPES = {"/rt/js": "sensor_msgs/msg/JointState", "/rt/str": "std_msgs/msg/String",
+         "/rt/odom": "nav_msgs/msg/Odometry"}
+
+
+def _end(process: subprocess.Popen, sig: int = signal.SIGINT, timeout: float = 8.0) -> None:
+    if process.poll() is None:
+        process.send_signal(sig)
+        try:
+            process.wait(timeout)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+
+
+@pytest.fixture
+def spawn():
+    """Start processes; every one is ended (SIGINT, then SIGKILL) even when the test fails."""
+    started: list[subprocess.Popen] = []
+
+    def start(args: list[str], cwd: Path | None = None) -> subprocess.Popen:
+        process = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                   text=True, cwd=cwd)
+        started.append(process)
+        return process
+
+    yield start
+    for process in started:
+        _end(process)
+
+
+def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
+    _end(process)
+    out, err = process.communicate(timeout=10)
+    return process.returncode, out, err
+
+
+def _decoded(path: Path) -> dict[str, list]:
+    by_topic: dict[str, list] = {}
+    with open(path, "rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        for _, channel, message, ros in reader.iter_decoded_messages(log_time_order=True):
+            by_topic.setdefault(channel.topic, []).append((message, ros))
+    return by_topic
+
+
+@pytest.mark.timeout(90)
+def test_record_round_trip_and_every_record_flag(tmp_path, spawn):
+    recorders = {
+        "a": spawn([*JUGGLER, "record", "/rt/js", "/rt/str", "/rt/odom", "-o", "a.mcap",
+                    "--compression", "zstd"], cwd=tmp_path),
+        "b": spawn([*JUGGLER, "record", "--all", "--exclude", "str", "-o", "b.mcap",
+                    "--compression", "lz4"], cwd=tmp_path),
+        "c": spawn([*JUGGLER, "record", "--regex", "^/rt/(js|str)$", "-o", "c.mcap",
+                    "--max-bag-size", "40000"], cwd=tmp_path),
+        "d": spawn([*JUGGLER, "record", "-e", "^/rt/", "-x", "odom", "-o", "d.mcap",
+                    "--max-bag-duration", "0.5"], cwd=tmp_path),
+    }
+    count = 600
+    load = spawn(LOADGEN + [arg for name, type_name in TYPES.items()
+                            for arg in ("--topic", name, type_name)]
+                 + ["--count", str(count), "--rate", "1200", "--subscribers", "4,3,2"])
+    out, err = load.communicate(timeout=60)
+    assert load.returncode == 0, err
+    assert yaml.safe_load(out)["published"] == dict.fromkeys(TYPES, count)
+    time.sleep(0.3)
+    results = {key: _stop(process) for key, process in recorders.items()}
+    for key, (code, _out, err) in results.items():
+        assert code == 0, f"recorder {key}: {err}"
+    assert "/rt/js: 600 messages" in results["a"][1]
+
+    # a: every message identical to what was published, decoded by mcap_ros2.
+    schemas = SchemaLibrary()
+    decoded = _decoded(tmp_path / "a.mcap")
+    assert set(decoded) == set(TYPES)
+    for topic, type_name in TYPES.items():
+        encode = schemas.encoder(type_name)
+        assert [expected_index(type_name, ros) for _, ros in decoded[topic]] == list(range(count))
+        for i, (message, ros) in enumerate(decoded[topic]):
+            reference = make_message(type_name, i)
+            if type_name == "sensor_msgs/msg/JointState":
+                assert list(ros.name) == list(reference.name)
+                assert list(ros.position) == list(reference.position)
+                assert ros.header.stamp.nanosec == reference.header.stamp.nanosec
+                exact = encode({"header": {"stamp": {"sec": ros.header.stamp.sec,
+                                                     "nanosec": ros.header.stamp.nanosec},
+                                           "frame_id": "world"}, "name": list(ros.name),
+                                "position": list(ros.position), "velocity": list(ros.velocity),
+                                "effort": []})
+                # The wire bytes: at most the 4-byte alignment padding after the CDR payload
+                # (serialize_message in these wheels leaves 4 to 8 bytes of garbage instead).
+                assert 0 <= len(message.data) - len(exact) <= 3
+            elif type_name == "std_msgs/msg/String":
+                assert ros.data == reference.data
+                assert 0 <= len(message.data) - len(encode({"data": ros.data})) <= 3
+            else:
+                assert ros.child_frame_id == "ball" and ros.twist.twist.linear.z == -i
+            assert message.publish_time <= message.log_time  # source before reception
+    with BagReader(tmp_path / "a.mcap") as bag:
+        assert bag.profile == "ros2" and bag.compression == ["zstd"] and bag.indexed
+        for topic, type_name in TYPES.items():
+            info = bag.topics[topic]
+            assert info.type == type_name and info.schema_encoding == "ros2msg"
+            assert info.schema_text == schemas.definition(type_name).text
+            assert info.type_hash == schemas.type_hash(type_name)
+            assert [q.reliability for q in info.offered_qos] == [1]
+            assert parse_qos_yaml(info.offered_qos_text)[0].history == 3
+        assert bag.metadata["topics_with_message_count"][0]["message_count"] == count
+    # b: --all minus the exclusion, lz4.
+    with BagReader(tmp_path / "b.mcap") as bag:
+        assert {"/rt/js", "/rt/odom"} <= set(bag.topics) and "/rt/str" not in bag.topics
+        assert bag.compression == ["lz4"] and bag.topics["/rt/js"].message_count == count
+    # c: split by size; d: split by duration; together every message once.
+    for stem, topics in (("c", ("/rt/js", "/rt/str")), ("d", ("/rt/js", "/rt/str"))):
+        parts = sorted(tmp_path.glob(f"{stem}_*.mcap"))
+        assert len(parts) >= 2, stem
+        totals: dict[str, int] = {}
+        for part in parts:
+            with BagReader(part) as bag:
+                assert bag.indexed and set(bag.topics) == set(topics)
+                for topic in topics:
+                    totals[topic] = totals.get(topic, 0) + bag.topics[topic].message_count
+        assert totals == dict.fromkeys(topics, count), stem
+
+
+@pytest.mark.timeout(60)
+def test_sigkilled_recorder_leaves_a_readable_truncated_file(tmp_path, spawn, capsys):
+    recorder = spawn([*JUGGLER, "record", "/k/js", "-o", "k.mcap"], cwd=tmp_path)
+    load = spawn([*LOADGEN, "--topic", "/k/js", "sensor_msgs/msg/JointState", "--count",
+                  "4000", "--rate", "1000"])
+    deadline = time.monotonic() + 20
+    while not (tmp_path / "k.mcap").exists() or (tmp_path / "k.mcap").stat().st_size < 300_000:
+        assert time.monotonic() < deadline, "recorder wrote nothing"
+        time.sleep(0.1)
+    recorder.send_signal(signal.SIGKILL)
+    recorder.wait(10)
+    _end(load)
+    path = tmp_path / "k.mcap"
+    with BagReader(path) as bag:
+        assert bag.truncated and not bag.indexed and bag.chunk_count >= 1
+        indices = [round(m.log_time) for m in bag.messages()]
+        assert len(indices) == bag.message_count >= 500
+    decoded = [expected_index("sensor_msgs/msg/JointState", d)
+               for d in _decoded_truncated(path)]
+    assert decoded == list(range(len(decoded)))  # a gap-free prefix of what was published
+    assert cli.main(["info", str(path)]) == 0
+    captured = capsys.readouterr()
+    assert "TRUNCATED" in captured.out and "truncated" in captured.err
+    assert cli.main(["play", str(path), "--rate", "50", "--topics", "/k/js"]) == 0
+    captured = capsys.readouterr()
+    assert "truncated" in captured.err and f"/k/js: {len(decoded)} messages" in captured.out
+
+
+def _decoded_truncated(path: Path) -> list:
+    from mcap_ros2._dynamic import generate_dynamic
+
+    with BagReader(path) as bag:
+        topic = bag.topics["/k/js"]
+        decode = generate_dynamic(topic.type, topic.schema_text)[topic.type]
+        return [decode(m.data) for m in bag.messages()]
+
+
+def _play_bag(path: Path) -> None:
+    strings = SchemaLibrary().encoder("std_msgs/msg/String")
+    arrays = SchemaLibrary().encoder("std_msgs/msg/Float64MultiArray")
+    start = 1_700_000_000 * 10**9
+    with BagWriter(path) as bag:
+        bag.add_topic("/p/a", "std_msgs/msg/String", [OfferedQos()])
+        bag.add_topic("/p/b", "std_msgs/msg/Float64MultiArray",
+                      [OfferedQos(reliability=RELIABILITY_BEST_EFFORT)])
+        bag.add_topic("/p/alien", "test_msgs/msg/Nothing", [OfferedQos()],
+                      definition=MessageDefinition("ros2msg", "int32 x\n"), type_hash="")
+        for i in range(200):  # 100 Hz for 2 s, /p/b at 50 Hz
+            t = start + i * 10_000_000
+            bag.write("/p/a", strings({"data": f"message {i}"}), t, t)
+            if i % 2 == 0:
+                bag.write("/p/b", arrays({"layout": {"dim": [], "data_offset": 0},
+                                          "data": [float(i), 1.0, 2.0]}), t + 1, t)
+            bag.write("/p/alien", b"\x00\x01\x00\x00\x07\x00\x00\x00", t + 2, t)
+
+
+@pytest.mark.timeout(90)
+def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    recorder = spawn([*JUGGLER, "record", "--regex", "^/(p|q)/|^/clock$", "-o", "out1.mcap"],
+                     cwd=tmp_path)
+    player = spawn([*JUGGLER, "play", str(bag), "--rate", "2", "--topics", "/p/a", "/p/b",
+                    "/p/alien", "--remap", "/p/b:=/q/b", "--clock", "20", "--delay", "1.5"])
+    out, err = player.communicate(timeout=30)
+    assert player.returncode == 0, err
+    assert "/p/a: 200 messages published" in out and "/p/b -> /q/b: 100 messages" in out
+    assert "/p/alien: skipped (type test_msgs/msg/Nothing is not installed)" in out
+    time.sleep(0.3)
+    assert _stop(recorder)[0] == 0
+    with BagReader(tmp_path / "out1.mcap") as played:
+        assert set(played.topics) == {"/p/a", "/q/b", "/clock"}
+        assert played.topics["/q/b"].offered_qos[0].reliability == RELIABILITY_BEST_EFFORT
+        assert played.topics["/p/a"].offered_qos[0].reliability == 1
+        times = [m.log_time for m in played.messages(["/p/a"])]
+        assert played.topics["/clock"].message_count >= 10
+    assert len(times) == 200
+    span = (times[-1] - times[0]) / 1e9
+    assert 0.7 < span < 1.5  # 1.99 s of bag at rate 2
+    decoded = _decoded(tmp_path / "out1.mcap")
+    assert [ros.data for _, ros in decoded["/p/a"]] == [f"message {i}" for i in range(200)]
+    assert [round(ros.data[0]) for _, ros in decoded["/q/b"]] == list(range(0, 200, 2))
+    clock = [ros.clock.sec + ros.clock.nanosec * 1e-9 for _, ros in decoded["/clock"]]
+    assert clock == sorted(clock) and 1_700_000_000 <= clock[0] < 1_700_000_002
+
+    recorder = spawn([*JUGGLER, "record", "--regex", "^/p/", "-o", "out2.mcap"], cwd=tmp_path)
+    player = spawn([*JUGGLER, "play", str(bag), "--start-offset", "0.5",
+                    "--playback-duration", "1.0", "--exclude", "^/p/b$", "--loop",
+                    "--delay", "1.5"])
+    time.sleep(4.5)
+    code, out, err = _stop(player)
+    assert code == 0, err
+    time.sleep(0.3)
+    assert _stop(recorder)[0] == 0
+    decoded = _decoded(tmp_path / "out2.mcap")
+    assert set(decoded) == {"/p/a"}
+    indices = [int(ros.data.split()[1]) for _, ros in decoded["/p/a"]]
+    assert len(indices) >= 200 and set(indices) == set(range(50, 150))  # two loops or more
+    assert indices[:100] == list(range(50, 150))
+
+
+@pytest.mark.timeout(90)
+@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.name for b in REAL_BAGS])
+def test_play_every_real_bag(bag, capsys):
+    assert cli.main(["play", str(bag), "--rate", "20"]) == 0
+    captured = capsys.readouterr()
+    with BagReader(bag) as reader:
+        for name, info in reader.topics.items():
+            if info.type.startswith(("test_msgs/", "example_interfaces/", "rosbag2_")):
+                assert f"{name}: skipped" in captured.out
+                assert "not installed" in captured.out or "hidden" in captured.out
+            elif not name.endswith("/_service_event"):
+                assert f"{name}: {info.message_count} messages published" in captured.out
