@@ -17,7 +17,7 @@ PARAMS = {"gravity": 9.81, "restitution": 0.7, "apex_height": 1.0, "kappa1": 0.0
 
 def _header(t: float) -> dict:
     sec = int(t)
-    return {"stamp": {"sec": sec, "nanosec": int(round((t - sec) * 1e9))}, "frame_id": "world"}
+    return {"stamp": {"sec": sec, "nanosec": round((t - sec) * 1e9)}, "frame_id": "world"}
 
 
 def _odometry(t: float, z: float, vz: float) -> dict:

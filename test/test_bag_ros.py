@@ -185,6 +185,15 @@ def _decoded_truncated(path: Path) -> list:
         return [decode(m.data) for m in bag.messages()]
 
 
+def _count(path: Path, topic: str) -> int:
+    """Messages of ``topic`` in the complete chunks of a bag that may still be written."""
+    try:
+        with BagReader(path) as bag:
+            return bag.topics[topic].message_count if topic in bag.topics else 0
+    except Exception:  # not created yet, or caught between two writes: try again later
+        return 0
+
+
 def _play_bag(path: Path) -> None:
     strings = SchemaLibrary().encoder("std_msgs/msg/String")
     arrays = SchemaLibrary().encoder("std_msgs/msg/Float64MultiArray")
@@ -237,7 +246,9 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
     player = spawn([*JUGGLER, "play", str(bag), "--start-offset", "0.5",
                     "--playback-duration", "1.0", "--exclude", "^/p/b$", "--loop",
                     "--delay", "1.5"])
-    time.sleep(4.5)
+    deadline = time.monotonic() + 30  # until the recording (read as it grows) has two loops
+    while time.monotonic() < deadline and _count(tmp_path / "out2.mcap", "/p/a") < 200:
+        time.sleep(0.25)
     code, out, err = _stop(player)
     assert code == 0, err
     time.sleep(0.3)

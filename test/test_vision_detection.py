@@ -80,7 +80,8 @@ def test_windowed_detection_matches_full_frame_and_ignores_what_is_outside() -> 
     full = detect_blobs(image, DetectionConfig())
     assert len(full) == 2  # ball and clutter
     pixel = rig.left.project(position)[0]
-    (windowed,) = detect_blobs(image, DetectionConfig(), Window.around(tuple(pixel), 15, image.shape))
+    window = Window.around(tuple(pixel), 15, image.shape)
+    (windowed,) = detect_blobs(image, DetectionConfig(), window)
     ball = min(full, key=lambda blob: np.hypot(blob.u - pixel[0], blob.v - pixel[1]))
     assert windowed.pixel == pytest.approx(ball.pixel, abs=0.05)
     clutter_pixel = rig.left.project(rig.config.clutter_position)[0]
@@ -101,7 +102,8 @@ def test_paddle_occludes_the_ball_only_when_in_front() -> None:
     rig = StereoRig(CameraRigConfig(pixel_noise=0.0), seed=3)
     ball = np.array([0.45, 0.0, 0.55])
     camera = rig.left
-    toward = (np.asarray(camera.position) - ball) / np.linalg.norm(np.asarray(camera.position) - ball)
+    toward = np.asarray(camera.position) - ball
+    toward /= np.linalg.norm(toward)
     side = np.cross(toward, [0.0, 0.0, 1.0])
     side /= np.linalg.norm(side)
     up = np.cross(side, toward)

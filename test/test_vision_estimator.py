@@ -183,10 +183,10 @@ def test_impacts_are_detected_and_the_velocity_recovers(hinted: bool) -> None:
 
 
 def test_far_jump_is_an_outlier_not_an_impact() -> None:
-    filt = BallFilter(EstimatorConfig(impact_max_jump=0.2))
+    filt = BallFilter(EstimatorConfig(max_velocity_change=8.0))
     p0, v0 = np.array([0.4, 0.0, 1.0]), np.array([0.0, 0.0, -1.0])
     for k in range(1, 10):
         filt.update(k * FRAME, flight(p0, v0, k * FRAME, GRAVITY)[0], R)
-    above = flight(p0, v0, 10 * FRAME, GRAVITY)[0] + [0.0, 0.0, 0.5]
+    above = flight(p0, v0, 10 * FRAME, GRAVITY)[0] + [0.0, 0.0, 0.5]  # bound: 8 m/s × 1/60 s
     assert filt.update(10 * FRAME, above, R) == Outcome.REJECTED
     assert filt.counters.impacts == 0

@@ -55,6 +55,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               choices=("original", "modified")),
     ParamSpec("servo_rate", "float", 1000.0, "rate of the reference loop (read-only)", "Hz",
               minimum=10.0, maximum=10000.0),
+    ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
+              "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
     ParamSpec("estimate_timeout", "float", 0.1, "an older ball estimate sends the arm to its "
               "safe pose", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("joint_state_timeout", "float", 0.2, "older joint states (arm gone) send it to its "
@@ -81,22 +83,46 @@ def _line() -> LawSystem:
     from juggler_control import line_law
 
     def build(values: Mapping[str, Any], law: str) -> Any:
-        return line_law.LineMirrorLaw(line_law.LineConfig.from_params(values))
+        controller = line_law.LineMirrorLaw(line_law.LineConfig.from_params(values))
+        apex = float(values["apex_height"])
+        check_gain_range(lambda h: controller.config.gain(h, 0.0), 0.0, 2.0 * apex)
+        return controller
 
     return LawSystem("line", line_law.LINE_LAW_PARAMS, ("original",), (2,), build)
 
 
 def _spatial() -> LawSystem:
     from juggler_control import spatial_law
+    from juggler_core import spatial_arm
 
     def build(values: Mapping[str, Any], law: str) -> Any:
-        return spatial_law.make_controller(values, law)
+        config = spatial_law.SpatialLawConfig.from_params(values, law)
+        controller = spatial_law.make_controller(config)
+        target = config.target_apex
+        check_gain_range(
+            lambda h: controller.gain(np.array([target[0], target[1], h]), np.zeros(3)),
+            config.arm.shoulder_height, 2.0 * config.apex_height - config.arm.shoulder_height)
+        return controller
 
-    return LawSystem("spatial", tuple(spatial_law.CONTROL_PARAMS), tuple(spatial_law.LAWS),
-                     (0, 1, 2), build)
+    params = (spatial_arm.SPATIAL_PHYSICS_PARAMS + spatial_arm.ARM_PARAMS
+              + spatial_law.LAW_PARAMS)
+    return LawSystem("spatial", params, tuple(spatial_law.LAWS), (0, 1, 2), build)
 
 
 _SYSTEMS: dict[str, Callable[[], LawSystem]] = {"line": _line, "spatial": _spatial}
+
+
+def check_gain_range(gain_at_rest: Callable[[float], Any], low: float, high: float) -> None:
+    """Refuse gains for which k(w) leaves (-1, 1) for a ball at rest at heights ``low`` to
+    ``high`` [m] (k is linear in the energy, so the two ends decide). The mirror law assumes
+    -1 < k(w) < 1 (docs/conventions.md) for every state of a juggle: from the mirror plane to
+    twice the target apex above it."""
+    for height in (low, high):
+        gain = float(gain_at_rest(height))
+        if not -1.0 < gain < 1.0:
+            raise ParameterError("kappa1", f"k(w) = {gain:.4g} for a ball at rest at "
+                                 f"{height:.3g} m is outside (-1, 1): the mirror law's "
+                                 "assumption k(w) < 1 breaks")
 
 
 def law_system(name: str) -> LawSystem:
@@ -112,9 +138,14 @@ def law_system(name: str) -> LawSystem:
 
 
 def limits_of(controller: Any) -> tuple[np.ndarray, np.ndarray]:
-    """(lower, upper) joint position limits, from ``limits`` or ``position_limits``."""
-    limits = getattr(controller, "position_limits", None) or getattr(controller, "limits", None)
-    lower, upper = limits
+    """(lower, upper) joint position limits of a controller."""
+    for name in ("joint_limits", "position_limits", "limits"):
+        limits = getattr(controller, name, None)
+        if limits is not None:
+            lower, upper = limits
+            break
+    else:
+        raise AttributeError(f"{type(controller).__name__} has no joint limits")
     return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
 
 
@@ -237,7 +268,8 @@ class MirrorLawNode(Node):
         self._system = law_system(requested)
         specs = NODE_PARAMS + tuple(s for s in self._system.params
                                     if s.name not in {n.name for n in NODE_PARAMS})
-        self._params = NodeParameters(self, specs, self._build, read_only=("servo_rate",))
+        self._params = NodeParameters(self, specs, self._build,
+                                      read_only=("servo_rate", "servo_priority"))
         values = self._params.values
         self._stamps = stamps.StampClock(self.get_clock())
         rate = float(values["servo_rate"])
@@ -256,10 +288,12 @@ class MirrorLawNode(Node):
         self._message = JointState()
         self._message.name = list(self._core.controller.joint_names)
         self._loop = PacedLoop(rate, self._tick, name="reference-loop",
-                               on_failure=self._loop_failed)
+                               on_failure=self._loop_failed,
+                               priority=int(values["servo_priority"]))
         self._diagnostics_timer = self.create_timer(
             1.0 / float(values["diagnostics_rate"]), self._publish_diagnostics)
         self.failure = ""
+        self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         self.get_logger().info(
             f"{self._system.name} juggler, {values['law']} law, {rate:g} Hz, joints "
             f"{', '.join(self._message.name)}")

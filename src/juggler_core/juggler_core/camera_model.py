@@ -103,6 +103,20 @@ class CameraInfoData:
     d: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0, 0.0)
     distortion_model: str = "plumb_bob"
 
+    @classmethod
+    def from_message(cls, message: object) -> CameraInfoData:
+        """From any object with a sensor_msgs/CameraInfo's fields (duck-typed: no ROS import)."""
+        return cls(
+            width=int(message.width),
+            height=int(message.height),
+            frame_id=str(message.header.frame_id),
+            k=tuple(float(x) for x in message.k),
+            r=tuple(float(x) for x in message.r),
+            p=tuple(float(x) for x in message.p),
+            d=tuple(float(x) for x in message.d),
+            distortion_model=str(message.distortion_model),
+        )
+
     @property
     def k_matrix(self) -> FloatArray:
         return np.asarray(self.k, dtype=float).reshape(3, 3)

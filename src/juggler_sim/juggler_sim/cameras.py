@@ -260,7 +260,7 @@ class StereoRig:
             config.image_width,
             config.image_height,
             config.focal_length,
-            frame_id="camera_left_optical_frame",
+            frame_id="stereo_left_optical",
         )
         self.right = PinholeCamera.looking_at(
             centre + half,
@@ -268,7 +268,7 @@ class StereoRig:
             config.image_width,
             config.image_height,
             config.focal_length,
-            frame_id="camera_right_optical_frame",
+            frame_id="stereo_right_optical",
         )
         self._rng = np.random.default_rng(seed)
         shape = (config.image_height + NOISE_BANK_MARGIN, config.image_width + NOISE_BANK_MARGIN)

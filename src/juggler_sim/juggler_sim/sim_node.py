@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped
+from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
@@ -50,6 +51,8 @@ NODE_NAME = "sim_node"
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("system", "str", "line", "which juggler world to simulate (fixed at start)",
               choices=sim_parts.SYSTEM_NAMES),
+    ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
+              "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
     ParamSpec("reference_timeout", "float", 0.05, "older joint references: the arm holds its "
               "position", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("ground_truth_rate", "float", 200.0, "rate of /ball/ground_truth", "Hz",
@@ -127,7 +130,7 @@ class SimNode(Node):
         specs = NODE_PARAMS + tuple(
             spec for name, spec in {s.name: s for s in reversed(extra)}.items() if name not in own)
         self._params = NodeParameters(self, specs, self._system.validate,
-                                      read_only=("servo_rate", "seed"))
+                                      read_only=("servo_rate", "seed", "servo_priority"))
         values = self._params.values
         self._params.on_change(self._apply)
         self._values = values
@@ -166,10 +169,12 @@ class SimNode(Node):
         self._cameras = (sim_parts.make_cameras(self, values, self._system.gravity(values))
                          if values["cameras_enabled"] else None)
         self._loop = PacedLoop(self._rate, self._tick, name="world-loop",
-                               on_failure=self._loop_failed)
+                               on_failure=self._loop_failed,
+                               priority=int(values["servo_priority"]))
         self._diagnostics_timer = self.create_timer(1.0 / values["diagnostics_rate"],
                                                     self._publish_diagnostics)
         self.failure = ""
+        self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         cameras = "with" if self._cameras is not None else "without"
         self.get_logger().info(f"{self._system.name} world at {self._rate:g} Hz, joints "
                                f"{', '.join(self._joint_names)}, {cameras} cameras")
@@ -261,9 +266,9 @@ class SimNode(Node):
             counters["markers"] = 0
             self._marker_pub.publish(self._markers.update(
                 now, ball_position, self._system.paddle(world), self._system.arm_points(world)))
-        if self._cameras is not None:
-            self._cameras.expose(now, ball_position, ball_velocity,
-                                 self._system.paddle(world), self._period_ns)
+        cameras = self._cameras
+        if cameras is not None and cameras.due(now, self._period_ns):
+            cameras.expose(now, ball_position, ball_velocity, self._system.paddle(world))
         if self._system.lost(world):
             self._ball_lost(now)
 
@@ -274,7 +279,11 @@ class SimNode(Node):
             self._last_loss = self._system.loss_reason(self._world)
             self.get_logger().warning(f"ball lost: {self._last_loss}")
         elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
-            self._world = self._system.make(self._values, self._world)
+            try:
+                self._world = self._system.make(self._values, self._world)
+            except ParameterError as error:  # the arm is in the way: try again next tick
+                self._last_loss = f"cannot relaunch: {error.reason}"
+                return
             self._world_start_ns = now - round(self._world.time * 1e9)
             self._lost_at_ns = -1
             self.get_logger().info("new ball")

@@ -72,7 +72,47 @@ def _line() -> WorldSystem:
         gravity=lambda values: float(values["gravity"]))
 
 
-_SYSTEMS: dict[str, Callable[[], WorldSystem]] = {"line": _line}
+SPATIAL_START_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("initial_position", "vector", (0.5, 0.0, 0.8), "where each new ball starts "
+              "(x, y, z), world frame (default: the default target apex)", "m", length=3),
+    ParamSpec("initial_velocity", "vector", (0.0, 0.0, 0.0), "each new ball's start velocity "
+              "(x, y, z)", "m/s", length=3),
+)
+
+
+def _spatial() -> WorldSystem:
+    from juggler_core import spatial_arm
+    from juggler_sim import spatial
+
+    def validate(values: Mapping[str, Any]) -> Any:
+        return spatial.SpatialWorldConfig.from_params(values, "servo")
+
+    def make(values: Mapping[str, Any], previous: Any) -> Any:
+        position = np.array(values["initial_position"], dtype=float)
+        velocity = np.array(values["initial_velocity"], dtype=float)
+        if previous is None:
+            return spatial.SpatialWorld(validate(values), position, velocity, np.zeros(3))
+        previous.reset(position, velocity)
+        return previous
+
+    def arm_points(world: Any) -> np.ndarray:
+        arm = world.config.arm
+        reach = spatial_arm.axis_point(world.servo.position, arm.paddle_outer_radius, arm)
+        return np.array([(0.0, 0.0, 0.0), tuple(arm.shoulder), tuple(reach)])
+
+    return WorldSystem(
+        name="spatial",
+        params=(spatial_arm.SPATIAL_PHYSICS_PARAMS + spatial_arm.ARM_PARAMS
+                + spatial.WORLD_PARAMS + SPATIAL_START_PARAMS),
+        joint_names=tuple(spatial_arm.JOINT_NAMES), axes=(0, 1, 2), validate=validate,
+        make=make,
+        paddle=lambda world: spatial_arm.paddle_corners(world.servo.position, world.config.arm),
+        arm_points=arm_points, lost=lambda world: bool(world.dropped),
+        loss_reason=lambda world: str(world.reason),
+        gravity=lambda values: float(values["gravity"]))
+
+
+_SYSTEMS: dict[str, Callable[[], WorldSystem]] = {"line": _line, "spatial": _spatial}
 
 
 def world_system(name: str) -> WorldSystem:
@@ -121,14 +161,17 @@ class CameraThread:
         self._queue.put(None) if not self._queue.full() else None
         self._thread.join(timeout=0.5)
 
-    def expose(self, now_ns: int, position: tuple, velocity: tuple,
-               paddle: np.ndarray | None, period_ns: int) -> None:
+    def due(self, now_ns: int, period_ns: int) -> bool:
+        """Whether an exposure falls inside the period starting at ``now_ns``."""
         if self._start_ns < 0:
             self._start_ns = now_ns + self._offset_ns
-        exposure = self._start_ns + self._next_index * self._frame_ns
-        if exposure >= now_ns + period_ns:
-            return
+        return self._start_ns + self._next_index * self._frame_ns < now_ns + period_ns
+
+    def expose(self, now_ns: int, position: tuple, velocity: tuple,
+               paddle: np.ndarray | None) -> None:
+        """Queue the exposure that :meth:`due` found, the ball propagated to its instant."""
         index = self._next_index
+        exposure = self._start_ns + index * self._frame_ns
         self._next_index = max(index + 1, (now_ns - self._start_ns) // self._frame_ns + 1)
         elapsed = max(0, exposure - now_ns) * 1e-9
         ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity), elapsed,

@@ -184,6 +184,15 @@ def background_level(image: Image, stride: int = 1) -> float:
     return float(np.median(sample)) if sample.size else 0.0
 
 
+def border_level(region: Image) -> float:
+    """Median grey level of the outermost rows and columns of a window: the background around
+    a ball inside it, however much of the window the ball fills."""
+    if region.shape[0] < 3 or region.shape[1] < 3:
+        return background_level(region)
+    ring = np.concatenate([region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])
+    return float(np.median(ring))
+
+
 _EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
 
 
@@ -196,8 +205,8 @@ def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = 
         if window.empty:
             return []
         region = image[window.row0 : window.row1, window.col0 : window.col1]
-        row_offset, col_offset, stride = window.row0, window.col0, 1
-    background = background_level(region, stride)
+        row_offset, col_offset, stride = window.row0, window.col0, 1  # noqa: F841
+    background = background_level(region, stride) if window is None else border_level(region)
     mask = region > background + config.threshold
     if not mask.any():
         return []

@@ -20,7 +20,8 @@ Non-finite measurements and measurements that fail the gate are counted and not 
 Impacts break the ballistic model. An impact is assumed when either
 - the caller's paddle hint says the predicted flight crossed the paddle's plane, or
 - a gated-out measurement looks like a bounce: the predicted ball was falling, the measurement
-  is above the prediction and within ``impact_max_jump`` of it (an innovation jump).
+  is above the prediction and not farther from it than ``max_velocity_change`` times the time
+  since the last accepted update, plus 2 cm (an innovation jump; farther is an outlier).
 The measurement is then gated against a prediction whose previous velocity covariance was
 inflated by ``impact_velocity_sigma``² (the bounce as an unknown velocity kick), fused, and the
 velocity re-initialised as unknown (covariance ``impact_velocity_sigma``² I, uncorrelated with
@@ -29,7 +30,7 @@ next two frames determine the new velocity. After an impact the track is tentati
 ``confirm_updates`` updates are accepted.
 
 A bounce is not detected twice within ``min_impact_interval``. A tentative track whose
-measurement fails the gate by less than ``impact_max_jump`` is re-initialised at it (position
+measurement fails the gate by less than that bound is re-initialised at it (position
 measured, velocity kept as a guess with the impact's uncertainty) rather than rejected.
 
 Track states: ``lost`` (no estimate; the next finite measurement initialises the track),
@@ -69,8 +70,10 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               "m/s", 0.0, 100.0, exclusive_minimum=True),
     ParamSpec("impact_velocity_sigma", "float", 3.0, "velocity uncertainty added at an impact",
               "m/s", 0.0, 100.0, exclusive_minimum=True),
-    ParamSpec("impact_max_jump", "float", 0.25,
-              "largest innovation still taken as a bounce (beyond: an outlier)", "m", 0.0, 10.0),
+    ParamSpec("max_velocity_change", "float", 8.0,
+              "largest velocity change of a bounce: an innovation beyond this times the time "
+              "since the last accepted update (+ 2 cm) is an outlier, not a bounce", "m/s",
+              0.0, 100.0),
     ParamSpec("confirm_updates", "int", 3, "accepted updates that confirm a tentative track",
               "", 1, 1000),
     ParamSpec("max_rejections", "int", 4,
@@ -114,7 +117,7 @@ class EstimatorConfig:
     gate_probability: float = 0.9999
     initial_velocity_sigma: float = 4.0
     impact_velocity_sigma: float = 3.0
-    impact_max_jump: float = 0.25
+    max_velocity_change: float = 8.0
     confirm_updates: int = 3
     max_rejections: int = 4
     min_impact_interval: float = 0.1
@@ -301,19 +304,19 @@ class BallFilter:
             d2 > self.gate
             and may_bounce
             and not impact_hinted
-            and self._looks_like_bounce(x_prior, innovation)
+            and self._looks_like_bounce(time, x_prior, innovation)
         ):
             inflation = self.config.impact_velocity_sigma**2
             x_prior, p_prior = self._predicted(time, inflation)
             d2 = float(innovation @ np.linalg.solve(p_prior[:3, :3] + r, innovation))
             impact = True
         self.last_mahalanobis = d2
-        if impact and np.linalg.norm(innovation) > self.config.impact_max_jump:
+        if impact and np.linalg.norm(innovation) > self._max_jump(time):
             d2 = np.inf  # no bounce moves the ball that far in one frame: an outlier
         if (
             d2 > self.gate
             and self.state == TrackState.TENTATIVE
-            and np.linalg.norm(innovation) <= self.config.impact_max_jump
+            and np.linalg.norm(innovation) <= self._max_jump(time)
         ):
             return self._reinitialise(time, z, r, x_prior)
         if d2 > self.gate:
@@ -370,7 +373,7 @@ class BallFilter:
     def _reinitialise(
         self, time: float, z: FloatArray, r: FloatArray, x_prior: FloatArray
     ) -> Outcome:
-        """A tentative track that fails the gate by less than ``impact_max_jump`` (its velocity
+        """A tentative track that fails the gate by less than the bounce bound (its velocity
         came from biased measurements, e.g. around a bounce): restart it at the measurement,
         keeping the predicted velocity as a guess with the impact's uncertainty."""
         p = np.zeros((6, 6))
@@ -387,14 +390,17 @@ class BallFilter:
         if self._posterior is not None and time - self._last_accepted > self.config.lost_timeout:
             self.reset()
 
-    def _looks_like_bounce(self, x_prior: FloatArray, innovation: FloatArray) -> bool:
+    def _max_jump(self, time: float) -> float:
+        """Farthest a bounce can put the ball from the prediction [m]: the largest velocity
+        change times the time since the last accepted update, plus 2 cm."""
+        return self.config.max_velocity_change * (time - self._last_accepted) + 0.02
+
+    def _looks_like_bounce(self, time: float, x_prior: FloatArray, innovation: FloatArray) -> bool:
         """Innovation jump of a bounce: the ball was predicted falling, it is seen above the
-        prediction, and not farther than ``impact_max_jump`` from it."""
+        prediction, and not farther from it than a bounce can put it."""
         falling = self._posterior.x[5] < 0.0 or x_prior[5] < 0.0
         return bool(
-            falling
-            and innovation[2] > 0.0
-            and np.linalg.norm(innovation) <= self.config.impact_max_jump
+            falling and innovation[2] > 0.0 and np.linalg.norm(innovation) <= self._max_jump(time)
         )
 
     def _crosses(self, time: float, paddle: PaddleHint) -> bool:

@@ -272,3 +272,38 @@ class StereoBallTracker:
             if not 1.0 / tolerance <= ratio <= tolerance:
                 return False
         return True
+
+
+class FramePairer:
+    """Pairs left and right images by exposure stamp (integer ns).
+
+    :meth:`add` stores an image (or ``None`` for a bad one) of ``side`` 0 (left) or 1 (right);
+    when the other side holds an image whose stamp is within ``tolerance_ns``, both are
+    returned as ``(stamp_ns, left, right)`` (the left stamp) and every older image still
+    waiting is discarded (counted in ``unpaired``: its partner was lost). At most ``depth``
+    images wait per side.
+    """
+
+    def __init__(self, tolerance_ns: int, depth: int = 4) -> None:
+        self.tolerance_ns = int(tolerance_ns)
+        self.depth = depth
+        self._pending: tuple[dict[int, object], dict[int, object]] = ({}, {})
+        self.unpaired = 0
+
+    def add(self, side: int, stamp_ns: int, image: object) -> tuple[int, object, object] | None:
+        other = self._pending[1 - side]
+        match = min(other, key=lambda s: abs(s - stamp_ns), default=None)
+        if match is not None and abs(match - stamp_ns) <= self.tolerance_ns:
+            partner = other.pop(match)
+            for pending in self._pending:
+                for stamp in [s for s in pending if s <= max(match, stamp_ns)]:
+                    del pending[stamp]
+                    self.unpaired += 1
+            left, right = (image, partner) if side == 0 else (partner, image)
+            return (stamp_ns if side == 0 else match), left, right
+        own = self._pending[side]
+        own[stamp_ns] = image
+        while len(own) > self.depth:
+            del own[min(own)]
+            self.unpaired += 1
+        return None

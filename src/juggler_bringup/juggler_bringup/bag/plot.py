@@ -126,14 +126,14 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> tuple[list[
             ax.legend()
             written.append(_save(fig, out / "ball_height.png"))
 
-        apex_t, apex_z, source = np.zeros(0), np.zeros(0), ""
+        apex_z, source = np.zeros(0), ""
         if "/ball/apex" in bag.topics and bag.topics["/ball/apex"].message_count:
-            apex_t, apex_z = _series(bag, "/ball/apex", lambda m: m.point.z)
+            apex_z = _series(bag, "/ball/apex", lambda m: m.point.z)[1]
             source = "/ball/apex"
         else:
             for topic in ("/ball/ground_truth", "/ball/state"):
                 if topic in height:
-                    apex_t, apex_z = _local_maxima(height[topic][1], height[topic][2])
+                    apex_z = _local_maxima(height[topic][1], height[topic][2])[1]
                     source = f"maxima of {topic}"
                     notes.append(f"/ball/apex is not in the bag: apexes are the {source}")
                     break

@@ -277,7 +277,7 @@ def default_output() -> str:
 
 def record(options: RecordOptions, ros_args: list[str] | None = None,
            report: Callable[[str], None] | None = None) -> int:
-    """Run a recorder until SIGINT/SIGTERM; return 0 (BagError after a write error).
+    """Run a recorder until SIGINT/SIGTERM; return 0 (raise BagError after a write error).
 
     ``report`` receives the summary lines (counts per topic) at the end. The bag is complete
     (summary, index, metadata) before rclpy is shut down.
@@ -303,7 +303,7 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         node = rclpy.create_node(options.node_name, context=context,
                                  start_parameter_services=False)
         logger = node.get_logger()
-        writer._on_split = lambda old, new: logger.info(f"split: closed {old}, writing {new}")
+        writer.on_split = lambda old, new: logger.info(f"split: closed {old}, writing {new}")
         recorder = Recorder(node, writer, options.selection,
                             discovery_period=options.discovery_period,
                             flush_interval=options.flush_interval)

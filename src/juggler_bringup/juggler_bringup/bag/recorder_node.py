@@ -1,8 +1,8 @@
 """``recorder_node``: the recorder as a node of the graph (``juggler launch --record``).
 
 Takes the flags of ``juggler record`` plus ROS arguments (``--ros-args -r __node:=name``); stops
-cleanly on SIGINT/SIGTERM with a complete, indexed file; exit code 0, 1 after a write error, 2
-for bad arguments or an unwritable path.
+cleanly on SIGINT/SIGTERM with a complete, indexed file; exit code 0, or 2 with one line on
+stderr for bad arguments, an unwritable path or a write error (disk full).
 """
 
 from __future__ import annotations

@@ -180,7 +180,7 @@ class BagWriter:
         self._max_duration = max_bag_duration
         self._split = bool(max_bag_size or max_bag_duration)
         self._distro = ros_distro or os.environ.get("ROS_DISTRO") or "jazzy"
-        self._on_split = on_split
+        self.on_split = on_split
         self._schemas = SchemaLibrary()
         self._topics: dict[str, dict] = {}  # rosbag2 TopicMetadata as dicts, in arrival order
         self._definitions: dict[str, MessageDefinition] = {}
@@ -257,8 +257,9 @@ class BagWriter:
         final = serialized_metadata(path.name, list(self._topics.values()), self._file_counts,
                                     self._file_start, self._file_end, self._distro)
         mcap = self._mcap
-        self._guard(lambda: (mcap.add_metadata("rosbag2", {"serialized_metadata": final}),
-                             mcap.finish()), in_flight=0)
+        # The open chunk first, so that the final record follows every message (as rosbag2's).
+        self._guard(lambda: (mcap.flush(), mcap.add_metadata("rosbag2", {
+            "serialized_metadata": final}), mcap.finish()), in_flight=0)
         self._sink.sync()
         self._sink.close()
         self._mcap = None
@@ -370,8 +371,8 @@ class BagWriter:
         closed = str(self.paths[-1])
         self._finish_file()
         self._open_file()
-        if self._on_split is not None:
-            self._on_split(closed, str(self.paths[-1]))
+        if self.on_split is not None:
+            self.on_split(closed, str(self.paths[-1]))
 
     def _check_open(self) -> None:
         if self._failed is not None:

@@ -88,7 +88,8 @@ PARAMS: tuple[ParamSpec, ...] = _merge(
 class VisionLog:
     """Per processed frame (n frames): exposure time (n,) [s], truth position / velocity (n, 3)
     [m, m/s], estimate at the exposure (n, 3) (NaN when lost), its covariance (n, 6, 6),
-    the triangulated measurement used (n, 3) (NaN when none), the track state names (n,)."""
+    the triangulated measurement given to the filter (n, 3) (NaN when none), the filter's
+    outcome names (n,) (``accepted``, ``rejected``, ...), the track state names (n,)."""
 
     time: list[float] = field(default_factory=list)
     truth_position: list[np.ndarray] = field(default_factory=list)
@@ -97,6 +98,7 @@ class VisionLog:
     estimate_velocity: list[np.ndarray] = field(default_factory=list)
     estimate_covariance: list[np.ndarray] = field(default_factory=list)
     measurement: list[np.ndarray] = field(default_factory=list)
+    outcome: list[str] = field(default_factory=list)
     state: list[str] = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -236,6 +238,7 @@ class _Loop:
         )
         used = result.measurement
         log.measurement.append(nan3 if used is None else used.position)
+        log.outcome.append(result.outcome.value)
         log.state.append(self.tracker.state.value)
 
 

@@ -2,7 +2,8 @@
 
 Plant: :mod:`juggler_sim.planar` (ball on an incline, revolute bar). Laws:
 :mod:`juggler_control.planar_law` (original (12), modified (15)); closed-form return map and
-stability: :mod:`juggler_control.planar_return_map`. Parameters are the union of both modules'
+stability: :mod:`juggler_control.planar_return_map`; basin of attraction:
+:mod:`juggler_bringup.systems._planar_basin`. Parameters are the union of both modules'
 tables (``juggler sim planar --set NAME=VALUE``); defaults in ``config/planar.yaml``.
 """
 
@@ -16,6 +17,7 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.records import RunResult
 
+from juggler_bringup.systems import _planar_basin
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
 from juggler_control import planar_stability as ps
@@ -25,7 +27,8 @@ NAME = "planar"
 LAWS = planar_law.LAWS
 TRACKINGS = ("ideal", "servo")
 
-PARAMS: tuple[ParamSpec, ...] = planar_world.WORLD_PARAMS + planar_law.LAW_PARAMS
+PARAMS: tuple[ParamSpec, ...] = (planar_world.WORLD_PARAMS + planar_law.LAW_PARAMS
+                                + _planar_basin.BASIN_PARAMS)
 
 
 def configs(values: Mapping[str, Any]) -> tuple[planar_law.PlanarLawConfig,
@@ -314,3 +317,13 @@ def experiment(values: Mapping[str, Any], impacts: int, seed: int) -> dict[str, 
             "target": [float(values["apex_x"]), float(values["apex_height"])],
             "params": resolved_params(values, configs(values)[0]),
             "laws": results, "series": series}
+
+
+def basin(values: Mapping[str, Any], law: str, grid: int, tracking: str,
+          seed: int) -> dict[str, Any]:
+    """Basin of attraction over a ``grid`` × ``grid`` grid of starts (``basin_axes``: horizontal
+    offset from apex_x × horizontal velocity at apex_height, or × height at rest), each juggled
+    ``basin_impacts`` impacts and classified converged / juggling / lost. JSON-able; see
+    :mod:`juggler_bringup.systems._planar_basin`."""
+    _check(tracking, law)
+    return _planar_basin.basin(values, law, grid, tracking, seed)

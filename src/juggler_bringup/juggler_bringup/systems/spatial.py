@@ -315,7 +315,7 @@ def stability(values: Mapping[str, Any], law: str, grid: int, seed: int) -> dict
     for plane, gain, rate_gain in (("radial", c.radial_gain, c.radial_rate_gain),
                                    ("lateral", c.lateral_gain, c.lateral_rate_gain)):
         coefficient = coefficients[plane]
-        gains = np.linspace(0.0, 4.0 / (coefficient * half), grid)
+        gains = np.linspace(0.0, 3.0 / (coefficient * half), grid)
         rates = np.linspace(0.0, 2.5 / coefficient, grid)
         block = rm.spectral_radius_grid(c, plane, gains, rates)
         others = max(abs(lin.vertical), float(np.max(np.abs(np.linalg.eigvals(
@@ -328,7 +328,7 @@ def stability(values: Mapping[str, Any], law: str, grid: int, seed: int) -> dict
             "boundaries": _boundaries(law, coefficient, half, float(rates[-1]))})
     _, high = rm.vertical_stability_interval(c)
     kappa1s = np.linspace(0.0, 1.25 * high, grid)
-    radial_gains = np.linspace(0.0, 4.0 / (coefficients["radial"] * half), grid)
+    radial_gains = np.linspace(0.0, 3.0 / (coefficients["radial"] * half), grid)
     radius = np.zeros((grid, grid))
     for i, gain in enumerate(radial_gains):
         for j, kappa1 in enumerate(kappa1s):
@@ -391,7 +391,8 @@ def basin(values: Mapping[str, Any], law: str, grid: int, tracking: str,
                 reasons[refused.reason] = reasons.get(refused.reason, 0) + 1
                 continue
             if outcome.dropped or not outcome.impacts:
-                reasons[outcome.reason] = reasons.get(outcome.reason, 0) + 1
+                kind = outcome.reason.split(" (")[0]
+                reasons[kind] = reasons.get(kind, 0) + 1
                 continue
             error[i, j] = float(np.linalg.norm(np.array(outcome.impacts[-1].apex) - target))
             converged[i, j] = error[i, j] <= tolerance

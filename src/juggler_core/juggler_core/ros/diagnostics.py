@@ -91,6 +91,7 @@ def loop_values(stats: Any) -> dict[str, Any]:
         "jitter_max_ms": stats.jitter_max_ms,
         "wake_latency_p99_ms": stats.wake_latency_p99_ms,
         "tick_duration_p99_ms": stats.tick_duration_p99_ms,
+        "realtime": bool(getattr(stats, "realtime", False)),
     }
 
 

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import faulthandler
 import gc
+import os
 import signal
 import sys
 import threading
@@ -33,6 +34,7 @@ from collections.abc import Callable, Sequence
 from types import FrameType
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -79,6 +81,19 @@ def tune_gc() -> None:
     gc.set_threshold(max(gen0, 50_000), 50, 1000)
 
 
+def _raise_priority(node: Node) -> None:
+    """SCHED_FIFO at ``node.thread_priority`` (if > 0) for this thread and every thread
+    created after it (the executor's, the node's own): a servo process whose other threads can
+    be preempted while they hold the GIL would stall its servo thread (priority inversion)."""
+    priority = int(getattr(node, "thread_priority", 0) or 0)
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as error:
+        node.get_logger().warning(f"no real-time priority {priority}: {error}")
+
+
 def _spin(executor: SingleThreadedExecutor, stop: threading.Event, errors: list) -> None:
     try:
         while not stop.is_set() and rclpy.ok(context=executor.context):
@@ -106,7 +121,13 @@ def run_node(
     stop = _StopFlag()
     stop.install()
     sys.setswitchinterval(switch_interval_s)
-    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    except RCLError as error:  # bad --ros-args: one line, exit 2
+        message = str(error).split(", at ")[0]
+        print(f"{argv[0] if argv else 'node'}: error: {message}", file=sys.stderr)
+        stop.restore()
+        return 2
     node: Node | None = None
     spinner: threading.Thread | None = None
     errors: list[BaseException] = []
@@ -117,6 +138,7 @@ def run_node(
         except JugglerError as error:
             rclpy.logging.get_logger("juggler").error(f"{error}")
             return error.exit_code
+        _raise_priority(node)
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
         tune_gc()

@@ -111,6 +111,7 @@ class LoopStats:
     tick_duration_p50_ms: float
     tick_duration_p99_ms: float
     tick_duration_max_ms: float
+    realtime: bool = False
 
     def as_dict(self) -> dict[str, float | int]:
         return dict(self.__dict__)
@@ -271,4 +272,5 @@ class PacedLoop:
             tick_duration_p50_ms=dur[0],
             tick_duration_p99_ms=dur[1],
             tick_duration_max_ms=dur[2],
+            realtime=self.realtime,
         )

@@ -1,0 +1,85 @@
+"""``juggler launch [SYSTEM]``: run the ROS 2 node graph, one process per node, then summarise."""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import os
+import sys
+
+from juggler_core.errors import ParameterError
+from juggler_core.params import parse_assignments
+
+from juggler_bringup import launcher
+
+HELP = "run the ROS 2 node graph (sim, vision, mirror-law control) as separate processes"
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("system", nargs="?", default="spatial", choices=launcher.SYSTEMS,
+                        help="which juggler (default spatial)")
+    parser.add_argument("--law", default="original", choices=launcher.LAWS,
+                        help="mirror law of the control node (line: original only)")
+    parser.add_argument("--duration", type=float, default=None, metavar="S",
+                        help="stop after S seconds (default: run until SIGINT/SIGTERM)")
+    parser.add_argument("--record", default=None, metavar="FILE.mcap",
+                        help="also run the recorder node, writing every topic to FILE.mcap")
+    parser.add_argument("--params", action="append", default=[], metavar="FILE",
+                        help="extra ROS 2 params file for every node (after config/*.yaml; "
+                        "repeatable)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="set a parameter of every node (-p NAME:=VALUE)")
+    parser.add_argument("--no-sim", action="store_true",
+                        help="start everything but the sim node (a real arm and cameras, or a "
+                        "driver speaking docs/interfaces.md, take its place)")
+    parser.add_argument("--domain-id", type=int, default=None, metavar="N",
+                        help="ROS_DOMAIN_ID of the nodes (default: inherited)")
+    parser.add_argument("--stop-timeout", type=float, default=3.0, metavar="S",
+                        help="after SIGINT, wait S s before SIGTERM, then S s before SIGKILL")
+    parser.add_argument("--json", action="store_true",
+                        help="print the summary as one JSON object on the last line")
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.duration is not None and not args.duration > 0:
+        raise ParameterError("duration", "must be positive")
+    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
+        raise ParameterError("domain-id", "must be in 0..101")
+    if args.system == "line" and args.law != "original":
+        raise ParameterError("law", "the line juggler has only the original law")
+    if args.record and importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
+        raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not installed")
+    plan = launcher.graph_plan(args.system, args.law, args.params, args.record,
+                               sim=not args.no_sim, overrides=parse_assignments(args.set))
+    env = launcher.environment(domain_id=args.domain_id)
+    for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH"):
+        if key in env:  # the launcher's own summary node follows the same rule
+            os.environ[key] = env[key]
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    supervisor = launcher.Launcher(plan.nodes, env, stop_timeout=args.stop_timeout)
+    supervisor.log(f"{plan.system} juggler, {plan.law} law, domain "
+                   f"{env.get('ROS_DOMAIN_ID', '0')}, params "
+                   f"{', '.join(str(p) for p in plan.params_files)}")
+    collector = launcher.SummaryCollector()
+    try:
+        with launcher.SignalsToStop(supervisor):
+            outcome = supervisor.run(args.duration)
+    finally:
+        collector.close()
+    figures = collector.summary()
+    print("summary:")
+    for line in launcher.format_summary(figures):
+        print(f"  {line}")
+    print(f"  stopped: {outcome.reason}")
+    for node in outcome.nodes:
+        if node.died or node.killed or node.returncode not in (0, None):
+            state = "died" if node.died else "killed" if node.killed else "exited"
+            print(f"  {node.name} (pid {node.pid}) {state}, exit code {node.returncode}")
+    if args.json:
+        figures["failed"] = outcome.failed
+        figures["stop_reason"] = outcome.reason
+        figures["pids"] = {node.name: node.pid for node in outcome.nodes}
+        json.dump(figures, sys.stdout)
+        sys.stdout.write("\n")
+    return 1 if outcome.failed else 0

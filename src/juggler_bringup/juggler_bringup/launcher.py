@@ -1,0 +1,409 @@
+"""The launcher: the graph's nodes as separate processes, supervised, with a run summary.
+
+    plan = graph_plan("spatial", law="modified", params=["my.yaml"], record="run.mcap")
+    with Launcher(plan.nodes, environment()) as launcher:
+        outcome = launcher.run(duration=30.0)
+
+Each node is started as ``python -m <module> --ros-args -r __node:=<name> --params-file ...
+-p system:=... -p law:=...`` in its own session (so a terminal's Ctrl-C reaches only the
+launcher, which then stops the nodes in order), with the ROS environment of
+:func:`environment`. Their output is streamed line by line, prefixed ``[name]``.
+
+Stopping (end of ``duration``, SIGINT/SIGTERM to the launcher, or a node that died): SIGINT to
+every node, then SIGTERM after ``stop_timeout``, then SIGKILL; every child is waited for, so no
+process is left behind. A node that exits before it was asked to is a failure: the launcher
+stops the others and its exit code is 1.
+
+The summary (:class:`SummaryCollector`) listens to ``ball/apex`` and ``/diagnostics`` in the
+launcher's own rclpy node: impacts, apex height mean and spread, balls lost, and each servo
+loop's achieved rate, delivered periods and jitter (the nodes' final diagnostics at exit).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from juggler_core.errors import ConfigFileError, ParameterError
+
+SYSTEMS = ("line", "planar", "spatial")
+LAWS = ("original", "modified")
+REPO_CONFIG = Path(__file__).resolve().parents[3] / "config"
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node process: its name (log prefix, ``__node``), module and arguments."""
+
+    name: str
+    module: str
+    executable: str  # the console script (``ros2 run <package> <executable>``)
+    package: str
+    arguments: tuple[str, ...] = ()  # before --ros-args (the recorder's flags)
+    ros_arguments: tuple[str, ...] = ()
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        return [python, "-m", self.module, *self.arguments, "--ros-args",
+                "-r", f"__node:={self.name}", *self.ros_arguments]
+
+
+@dataclass(frozen=True)
+class GraphPlan:
+    system: str
+    law: str
+    params_files: tuple[Path, ...]
+    nodes: tuple[NodeSpec, ...]
+
+
+def config_dir() -> Path:
+    """``config/`` of the source tree, or ``share/juggler_bringup/config`` of an install."""
+    if REPO_CONFIG.is_dir():
+        return REPO_CONFIG
+    try:
+        from ament_index_python.packages import get_package_share_directory
+
+        return Path(get_package_share_directory("juggler_bringup")) / "config"
+    except (ImportError, LookupError, ValueError):
+        return REPO_CONFIG
+
+
+def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, ...]:
+    """graph.yaml, <system>.yaml, cameras.yaml, vision.yaml (those present), then ``extra``:
+    later files override earlier ones."""
+    folder = config_dir()
+    files = [folder / name for name in ("graph.yaml", f"{system}.yaml", "cameras.yaml",
+                                        "vision.yaml") if (folder / name).is_file()]
+    for path in map(Path, extra):
+        if not path.is_file():
+            raise ConfigFileError(f"{path}: no such params file")
+        files.append(path.resolve())
+    return tuple(files)
+
+
+def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] = (),
+               record: str | Path | None = None, sim: bool = True,
+               overrides: Mapping[str, str] | None = None) -> GraphPlan:
+    """The nodes of one run of the graph."""
+    if system not in SYSTEMS:
+        raise ParameterError("system", f"'{system}' is not one of {', '.join(SYSTEMS)}")
+    if law not in LAWS:
+        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    files = params_files(system, params)
+    ros: list[str] = []
+    for path in files:
+        ros += ["--params-file", str(path)]
+    ros += ["-p", f"system:={system}", "-p", f"law:={law}"]
+    for name, value in (overrides or {}).items():
+        ros += ["-p", f"{name}:={value}"]
+    nodes = [
+        NodeSpec("vision_node", "juggler_vision.vision_node", "vision_node", "juggler_vision",
+                 ros_arguments=tuple(ros)),
+        NodeSpec("mirror_law_node", "juggler_control.control_node", "mirror_law_node",
+                 "juggler_control", ros_arguments=tuple(ros)),
+    ]
+    if sim:
+        nodes.append(NodeSpec("sim_node", "juggler_sim.sim_node", "sim_node", "juggler_sim",
+                              ros_arguments=tuple(ros)))
+    if record is not None:
+        nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
+                                 "recorder_node", "juggler_bringup",
+                                 arguments=("--all", "-o", str(record))))
+    return GraphPlan(system, law, files, tuple(nodes))
+
+
+def environment(base: Mapping[str, str] | None = None, domain_id: int | None = None
+                ) -> dict[str, str]:
+    """The nodes' environment: DDS on loopback unless the caller chose otherwise, the domain,
+    ament's prefix (the venv, where the message packages live), unbuffered output."""
+    env = dict(os.environ if base is None else base)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    env["PYTHONUNBUFFERED"] = "1"
+    env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
+    env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
+    return env
+
+
+@dataclass
+class NodeOutcome:
+    name: str
+    pid: int
+    returncode: int | None = None
+    died: bool = False  # exited before it was asked to stop
+    killed: bool = False  # needed SIGKILL
+
+
+@dataclass
+class RunOutcome:
+    nodes: list[NodeOutcome] = field(default_factory=list)
+    reason: str = ""  # duration | signal | node died
+
+    @property
+    def failed(self) -> bool:
+        return any(node.died or node.killed for node in self.nodes)
+
+
+class Launcher:
+    """Start, stream, supervise and stop the node processes (see the module docstring)."""
+
+    def __init__(self, nodes: Sequence[NodeSpec], env: Mapping[str, str],
+                 out: IO[str] | None = None, stop_timeout: float = 3.0,
+                 cwd: str | Path | None = None) -> None:
+        self._specs = list(nodes)
+        self._env = dict(env)
+        self._out = sys.stdout if out is None else out
+        self._stop_timeout = stop_timeout
+        self._cwd = cwd
+        self._processes: list[tuple[NodeSpec, subprocess.Popen]] = []
+        self._readers: list[threading.Thread] = []
+        self._write_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.stop_reason = ""
+        self._stopping = False
+
+    # -- starting and streaming -------------------------------------------------------------
+    def start(self) -> None:
+        for spec in self._specs:
+            process = subprocess.Popen(
+                spec.command(), env=self._env, cwd=self._cwd, stdin=subprocess.DEVNULL,
+                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                start_new_session=True)
+            self._processes.append((spec, process))
+            reader = threading.Thread(target=self._stream, args=(spec.name, process),
+                                      name=f"log-{spec.name}", daemon=True)
+            reader.start()
+            self._readers.append(reader)
+            self.log(f"started {spec.name} (pid {process.pid})")
+
+    @property
+    def pids(self) -> dict[str, int]:
+        return {spec.name: process.pid for spec, process in self._processes}
+
+    def log(self, line: str, prefix: str = "launch") -> None:
+        with self._write_lock:
+            self._out.write(f"[{prefix}] {line.rstrip()}\n")
+            self._out.flush()
+
+    def _stream(self, name: str, process: subprocess.Popen) -> None:
+        assert process.stdout is not None
+        for line in process.stdout:
+            self.log(line, name)
+
+    # -- supervising -----------------------------------------------------------------------
+    def request_stop(self, reason: str) -> None:
+        if not self.stop_reason:
+            self.stop_reason = reason
+        self._stop.set()
+
+    def wait(self, duration: float | None = None) -> str:
+        """Until ``duration`` passes, :meth:`request_stop` is called or a node exits."""
+        deadline = None if duration is None else time.monotonic() + duration
+        while not self._stop.is_set():
+            for spec, process in self._processes:
+                if process.poll() is not None:
+                    self.request_stop(f"{spec.name} died (exit code {process.returncode})")
+            if deadline is not None and time.monotonic() >= deadline:
+                self.request_stop("duration")
+            self._stop.wait(0.1)
+        return self.stop_reason
+
+    def stop(self) -> RunOutcome:
+        """SIGINT, then SIGTERM, then SIGKILL; wait for every child. The recorder (if any) is
+        stopped last, once the nodes it records are gone."""
+        outcome = RunOutcome(reason=self.stop_reason)
+        alive_before = {spec.name: process.poll() is None for spec, process in self._processes}
+        self._stopping = True
+        killed: set[int] = set()
+        nodes = [p for s, p in self._processes if s.name != "recorder"]
+        recorders = [p for s, p in self._processes if s.name == "recorder"]
+        for group in (nodes, recorders):
+            killed |= self._stop_group(group)
+        for spec, process in self._processes:
+            outcome.nodes.append(NodeOutcome(
+                spec.name, process.pid, process.returncode,
+                died=not alive_before[spec.name], killed=process.pid in killed))
+        for reader in self._readers:
+            reader.join(timeout=1.0)
+        return outcome
+
+    def _stop_group(self, processes: list[subprocess.Popen]) -> set[int]:
+        killed: set[int] = set()
+        for process in processes:
+            self._signal(process, signal.SIGINT)
+        for sig, timeout in ((signal.SIGTERM, self._stop_timeout),
+                             (signal.SIGKILL, self._stop_timeout), (None, 2.0)):
+            deadline = time.monotonic() + timeout
+            for process in processes:
+                with contextlib.suppress(subprocess.TimeoutExpired):
+                    process.wait(timeout=max(0.0, deadline - time.monotonic()))
+            pending = [p for p in processes if p.poll() is None]
+            if not pending:
+                break
+            for process in pending:
+                if sig is None:  # unkillable (uninterruptible sleep): say so, never hang
+                    self.log(f"pid {process.pid} did not exit")
+                    continue
+                self.log(f"pid {process.pid} still running: {signal.Signals(sig).name}")
+                self._signal(process, sig)
+                if sig == signal.SIGKILL:
+                    killed.add(process.pid)
+        return killed
+
+    @staticmethod
+    def _signal(process: subprocess.Popen, sig: int) -> None:
+        if process.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(process.pid, sig)
+
+    def run(self, duration: float | None = None) -> RunOutcome:
+        """Start, wait, stop (the stop always happens)."""
+        try:
+            self.start()
+            self.wait(duration)
+        finally:
+            outcome = self.stop()
+        return outcome
+
+    def __enter__(self) -> Launcher:
+        return self
+
+    def __exit__(self, *_exc: Any) -> None:
+        if not self._stopping and self._processes:
+            self.stop()
+
+
+class SignalsToStop:
+    """SIGINT/SIGTERM to the launcher call ``launcher.request_stop`` (restored on exit)."""
+
+    def __init__(self, launcher: Launcher) -> None:
+        self._launcher = launcher
+        self._previous: dict[int, Any] = {}
+
+    def __enter__(self) -> SignalsToStop:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def _handle(self, signum: int, _frame: Any) -> None:
+        self._launcher.request_stop(signal.Signals(signum).name)
+
+    def __exit__(self, *_exc: Any) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+class SummaryCollector:
+    """The run's figures, from what the graph publishes (its own rclpy context and thread).
+
+    Listens to ``ball/apex`` (one message per impact) and ``/diagnostics`` (the newest status
+    of each name is kept: the nodes publish a final one when they stop).
+    """
+
+    def __init__(self, settle_impacts: int = 5) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from geometry_msgs.msg import PointStamped
+        from juggler_core.ros import qos
+
+        self._rclpy = rclpy
+        self._context = rclpy.Context()
+        rclpy.init(args=[], context=self._context,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self._node = rclpy.create_node("launch_summary", context=self._context)
+        self._node.create_subscription(PointStamped, "ball/apex", self._apex, qos.EVENTS)
+        self._node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics,
+                                       qos.DIAGNOSTICS)
+        self._executor = rclpy.executors.SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        self.apexes: list[tuple[int, float]] = []
+        self.statuses: dict[str, dict[str, str]] = {}
+        self.settle_impacts = settle_impacts
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._spin, name="summary", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self._executor.spin_once(timeout_sec=0.05)
+            except Exception:  # context shut down under us: the run is over
+                return
+
+    def _apex(self, msg: Any) -> None:
+        with self._lock:
+            self.apexes.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
+                                float(msg.point.z)))
+
+    def _diagnostics(self, msg: Any) -> None:
+        with self._lock:
+            for item in msg.status:
+                self.statuses[item.name] = {kv.key: kv.value for kv in item.values}
+
+    def close(self, linger: float = 0.3) -> None:
+        time.sleep(linger)
+        self._stop.set()
+        self._thread.join(timeout=1.0)
+        self._node.destroy_node()
+        self._rclpy.try_shutdown(context=self._context)
+
+    def summary(self) -> dict[str, Any]:
+        """Flat figures with units in the keys (JSON-able)."""
+        with self._lock:
+            heights = [z for _t, z in self.apexes]
+            statuses = dict(self.statuses)
+        settled = heights[self.settle_impacts:] if len(heights) > self.settle_impacts else []
+        figures: dict[str, Any] = {"impacts": len(heights)}
+        if settled:
+            mean = sum(settled) / len(settled)
+            spread = (sum((z - mean) ** 2 for z in settled) / len(settled)) ** 0.5
+            figures.update(apex_mean_m=mean, apex_std_m=spread,
+                           apex_min_m=min(settled), apex_max_m=max(settled))
+        for name, values in statuses.items():
+            node, _, part = name.partition(": ")
+            if part == "world":
+                figures["balls_lost"] = int(values.get("balls_lost", 0))
+                figures["sim_impacts"] = int(values.get("impacts", 0))
+            elif part == "servo loop":
+                for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed"):
+                    if key in values:
+                        figures[f"{node}_{key}"] = float(values[key])
+            elif part == "latency":
+                for key in ("exposure_to_estimate_p99_ms", "estimate_to_reference_p99_ms"):
+                    if key in values:
+                        figures[key] = float(values[key])
+        return figures
+
+
+def format_summary(figures: Mapping[str, Any]) -> list[str]:
+    """The summary as the lines ``juggler launch`` prints."""
+    lines = [f"impacts: {figures.get('impacts', 0)}"]
+    if "apex_mean_m" in figures:
+        lines.append(f"apex height: mean {figures['apex_mean_m']:.4f} m, spread (std) "
+                     f"{figures['apex_std_m']:.4f} m, range {figures['apex_min_m']:.4f} to "
+                     f"{figures['apex_max_m']:.4f} m")
+    lines.append(f"balls lost: {figures.get('balls_lost', 'unknown')}")
+    for node in ("sim_node", "mirror_law_node"):
+        rate = figures.get(f"{node}_achieved_rate_hz")
+        if rate is not None:
+            delivered = 100.0 * figures.get(f"{node}_delivered_ratio", 0.0)
+            jitter = figures.get(f"{node}_jitter_p99_ms", 0.0)
+            lines.append(f"{node} servo rate: {rate:.1f} Hz, {delivered:.2f} % of periods "
+                         f"delivered, p99 jitter {jitter:.3f} ms")
+    if "estimate_to_reference_p99_ms" in figures:
+        lines.append(f"latency p99: exposure to estimate "
+                     f"{figures['exposure_to_estimate_p99_ms']:.2f} ms, estimate to reference "
+                     f"{figures['estimate_to_reference_p99_ms']:.2f} ms")
+    return lines

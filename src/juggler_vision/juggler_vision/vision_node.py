@@ -1,0 +1,267 @@
+"""The vision node: stereo images in, the ball's state out (a thin layer over the pure core).
+
+Subscribes (relative names, remappable; QoS ``SENSOR_IMAGE``, best effort):
+``camera/left/image_raw``, ``camera/left/camera_info``, ``camera/right/image_raw``,
+``camera/right/camera_info``. Images (mono8) are paired by exposure stamp
+(:class:`~juggler_vision.tracker.FramePairer`, within ``pair_tolerance``), and each pair goes
+through :class:`~juggler_vision.tracker.StereoBallTracker` (detection in the attention window,
+triangulation with the CameraInfo projections, Kalman filter).
+
+Publishes:
+
+- ``ball/state`` (nav_msgs/Odometry, QoS ``BALL_STATE``): one per processed pair while a track
+  exists; frame ``world``, child ``ball``; stamp = the exposure + ``prediction_horizon`` (the
+  time the state is for); ``pose.pose.position`` [m], ``twist.twist.linear`` [m/s], their
+  covariances in the position and linear blocks of the row-major 6×6 arrays (orientation is
+  identity and unknown: rotational variances 1e6);
+- ``ball/detection`` (geometry_msgs/PointStamped, frame ``world``): the raw triangulated point
+  of every pair that gave one, stamped with the exposure;
+- ``/diagnostics``: ``vision_node: tracker`` (frame rate, track state, outliers, bad frames...).
+
+The rig's pose in the world (the pose of the CameraInfo reference frame, the left optical
+frame, which tf would give on a full install) is the ``rig_position`` / ``rig_orientation``
+parameters. Every parameter is declared with its range (juggler_core.ros.parameters) and
+settable at run time; a change rebuilds the tracker (the track restarts). An image of the
+wrong encoding or size is logged (throttled) and counted, never a crash.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import PointStamped
+from juggler_core.camera_model import CameraInfoData
+from juggler_core.errors import ParameterError
+from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.node_main import run_node
+from juggler_core.ros.parameters import NodeParameters
+from nav_msgs.msg import Odometry
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from juggler_vision.detection import BadImageError, decode_mono8
+from juggler_vision.estimator import TrackState
+from juggler_vision.tracker import TRACKER_PARAMS, FramePairer, StereoBallTracker, TrackerConfig
+from juggler_vision.triangulation import StereoGeometry
+
+NODE_NAME = "vision_node"
+UNKNOWN_ROTATION_VARIANCE = 1e6
+
+# fmt: off
+NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("rig_position", "vector", (0.15, -2.4, 0.9),
+              "position of the rig's reference (left optical) frame in the world", "m", length=3),
+    ParamSpec("rig_orientation", "vector", (-0.7564082538787267, 0.0, 0.0, 0.6540998039016185),
+              "orientation of the rig's reference frame in the world, quaternion x, y, z, w", "",
+              length=4),
+    ParamSpec("pair_tolerance", "float", 0.002,
+              "left and right stamps closer than this are one stereo pair", "s", 0.0, 0.1),
+    ParamSpec("prediction_horizon", "float", 0.0,
+              "ball/state is predicted to the exposure plus this", "s", 0.0, 1.0),
+    ParamSpec("diagnostics_period", "float", 1.0, "period of /diagnostics", "s", 0.05, 60.0),
+)
+# fmt: on
+VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + NODE_PARAMS
+
+
+def build(values: dict[str, ParamValue]) -> TrackerConfig:
+    """Validate a full parameter set: the tracker's configuration (raises ParameterError)."""
+    if np.linalg.norm(values["rig_orientation"]) < 1e-9:
+        raise ParameterError("rig_orientation", "the quaternion must not be zero")
+    return TrackerConfig.from_params(values)
+
+
+def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> list[float]:
+    covariance = np.zeros((6, 6))
+    covariance[:3, :3] = position_block
+    if linear_rotation:
+        covariance[3:, 3:] = UNKNOWN_ROTATION_VARIANCE * np.eye(3)
+    return covariance.ravel().tolist()
+
+
+class VisionNode(Node):
+    """Images → pairs → tracker → /ball/state, /ball/detection, /diagnostics."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self._params = NodeParameters(self, VISION_PARAMS, build)
+        values = self._params.values
+        self._values = values
+        self._tracker = StereoBallTracker(self._params.built)
+        self._pairer = FramePairer(round(values["pair_tolerance"] * 1e9))
+        self._infos: list[CameraInfoData | None] = [None, None]
+        self.bad_frames = 0
+        self.uncalibrated = 0
+        self._processed: deque[float] = deque(maxlen=600)  # monotonic times of pairs
+        self._durations: deque[float] = deque(maxlen=600)  # processing time per pair [s]
+        self._last_bad_log = 0.0
+        self._seen_bad_images = 0
+        self._state_pub = self.create_publisher(Odometry, "ball/state", qos.BALL_STATE)
+        self._detection_pub = self.create_publisher(PointStamped, "ball/detection", qos.BALL_STATE)
+        self._diagnostics_pub = self.create_publisher(
+            diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS
+        )
+        for side, name in enumerate(("left", "right")):
+            self.create_subscription(
+                Image,
+                f"camera/{name}/image_raw",
+                lambda msg, s=side: self._on_image(s, msg),
+                qos.SENSOR_IMAGE,
+            )
+            self.create_subscription(
+                CameraInfo,
+                f"camera/{name}/camera_info",
+                lambda msg, s=side: self._on_info(s, msg),
+                qos.SENSOR_IMAGE,
+            )
+        self._timer = self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
+        self._params.on_change(self._on_parameters)
+        self.get_logger().info("vision node ready: waiting for camera/{left,right} frames")
+
+    # ------------------------------------------------------------------ callbacks
+    def _on_parameters(self, values: dict[str, ParamValue], config: TrackerConfig) -> None:
+        self._values = values
+        geometry = self._tracker.geometry
+        self._tracker = StereoBallTracker(config)
+        self._seen_bad_images = 0
+        self._pairer.tolerance_ns = round(values["pair_tolerance"] * 1e9)
+        if geometry is not None:
+            self._update_geometry()
+        self.destroy_timer(self._timer)
+        self._timer = self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
+        self.get_logger().info("tracker rebuilt with the new parameters (track restarted)")
+
+    def _on_info(self, side: int, message: CameraInfo) -> None:
+        info = CameraInfoData.from_message(message)
+        if info != self._infos[side]:
+            self._infos[side] = info
+            self._update_geometry()
+
+    def _update_geometry(self) -> None:
+        left, right = self._infos
+        if left is None or right is None:
+            return
+        try:
+            geometry = StereoGeometry.from_camera_infos(
+                left, right, self._values["rig_position"], self._values["rig_orientation"]
+            )
+        except (np.linalg.LinAlgError, ValueError) as error:
+            self.get_logger().error(f"unusable CameraInfo: {error}")
+            return
+        self._tracker.set_geometry(geometry)
+        self.get_logger().info(
+            f"calibration: {left.width}x{left.height} and {right.width}x{right.height}"
+        )
+
+    def _on_image(self, side: int, message: Image) -> None:
+        try:
+            image = decode_mono8(
+                message.encoding, message.height, message.width, message.step, message.data
+            )
+        except BadImageError as error:
+            image = None
+            self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
+        stamp_ns = stamps.from_msg(message.header.stamp)
+        pair = self._pairer.add(side, stamp_ns, image)
+        if pair is not None:
+            self._process(*pair)
+
+    def _bad(self, reason: str) -> None:
+        self.bad_frames += 1
+        now = time.monotonic()
+        if now - self._last_bad_log > 5.0:  # throttled: a bad camera must not flood the log
+            self._last_bad_log = now
+            self.get_logger().warning(f"{reason} ({self.bad_frames} bad frames so far)")
+
+    def _process(self, stamp_ns: int, left: Any, right: Any) -> None:
+        if self._tracker.geometry is None:
+            self.uncalibrated += 1
+            return
+        started = time.perf_counter()
+        exposure = stamp_ns * 1e-9
+        result = self._tracker.process(exposure, left, right)
+        if result.measurement is not None and result.measurement.finite:
+            self._publish_detection(stamp_ns, result.measurement.position)
+        horizon = float(self._values["prediction_horizon"])
+        estimate = self._tracker.estimate(exposure + horizon)
+        if estimate is not None:
+            self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+        self._durations.append(time.perf_counter() - started)
+        self._processed.append(time.monotonic())
+        if self._tracker.counters.bad_images > self._seen_bad_images:
+            self._seen_bad_images = self._tracker.counters.bad_images
+            self._bad(f"image refused: {self._tracker.counters.last_bad_reason}")
+
+    # ------------------------------------------------------------------ publishing
+    def _publish_detection(self, stamp_ns: int, position: np.ndarray) -> None:
+        message = PointStamped()
+        message.header.stamp = stamps.to_msg(stamp_ns)
+        message.header.frame_id = "world"
+        message.point.x, message.point.y, message.point.z = (float(c) for c in position)
+        self._detection_pub.publish(message)
+
+    def _publish_state(self, stamp_ns: int, estimate: Any) -> None:
+        message = Odometry()
+        message.header.stamp = stamps.to_msg(stamp_ns)
+        message.header.frame_id = "world"
+        message.child_frame_id = "ball"
+        p, v = estimate.position, estimate.velocity
+        message.pose.pose.position.x, message.pose.pose.position.y = float(p[0]), float(p[1])
+        message.pose.pose.position.z = float(p[2])
+        message.pose.pose.orientation.w = 1.0
+        message.twist.twist.linear.x, message.twist.twist.linear.y = float(v[0]), float(v[1])
+        message.twist.twist.linear.z = float(v[2])
+        message.pose.covariance = _row_major_6x6(estimate.covariance[:3, :3], True)
+        message.twist.covariance = _row_major_6x6(estimate.covariance[3:, 3:], True)
+        self._state_pub.publish(message)
+
+    def _publish_diagnostics(self) -> None:
+        now = time.monotonic()
+        recent = [t for t in self._processed if now - t <= 2.0]
+        rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 else 0.0
+        tracker, counters = self._tracker.counters, self._tracker.filter.counters
+        state = self._tracker.state
+        durations = np.asarray(self._durations) * 1e3
+        level = diagnostics.OK if state == TrackState.TRACKING else diagnostics.WARN
+        if self._tracker.geometry is None:
+            level, message = diagnostics.WARN, "no CameraInfo yet"
+        else:
+            message = f"track {state.value}"
+        values = {
+            "frame_rate_hz": float(rate),
+            "track_state": state.value,
+            "frames": tracker.frames,
+            "outliers": counters.rejected,
+            "nonfinite": counters.nonfinite,
+            "bad_frames": self.bad_frames,
+            "missing_images": tracker.missing_images,
+            "unpaired_images": self._pairer.unpaired,
+            "uncalibrated_pairs": self.uncalibrated,
+            "impacts": counters.impacts,
+            "tracks_lost": counters.lost,
+            "full_frame_searches": tracker.full_frame_searches,
+            "occluded_blobs": tracker.occluded_blobs,
+            "processing_p50_ms": float(np.percentile(durations, 50)) if durations.size else 0.0,
+            "processing_p99_ms": float(np.percentile(durations, 99)) if durations.size else 0.0,
+        }
+        status = diagnostics.status(f"{NODE_NAME}: tracker", level, message, values, "stereo")
+        self._diagnostics_pub.publish(
+            diagnostics.diagnostic_array(self.get_clock().now().to_msg(), [status])
+        )
+
+    def close(self) -> None:
+        """Called by run_node before the node is destroyed: a last diagnostics message."""
+        self._publish_diagnostics()
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``vision_node``: spin until SIGINT/SIGTERM (juggler_core.ros.node_main)."""
+    return run_node(VisionNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

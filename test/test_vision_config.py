@@ -1,0 +1,75 @@
+"""Params files of the cameras and the vision node, and the CameraInfo/Image conversions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import REPO_ROOT
+from juggler_core.camera_model import CameraInfoData, PinholeCamera
+from juggler_core.errors import ParameterError
+from juggler_core.params import load_params_file, resolve
+from juggler_sim.camera_publisher import (
+    camera_info_data,
+    camera_info_message,
+    image_message,
+)
+from juggler_sim.cameras import CAMERA_PARAMS, CameraRigConfig, StereoRig
+from juggler_vision.detection import decode_mono8
+from juggler_vision.vision_node import VISION_PARAMS, build
+
+
+def _files() -> tuple[dict, dict]:
+    cameras = load_params_file(REPO_ROOT / "config" / "cameras.yaml", "sim_node")
+    vision = load_params_file(REPO_ROOT / "config" / "vision.yaml", "vision_node")
+    return cameras, vision
+
+
+def test_params_files_resolve_against_the_tables() -> None:
+    cameras, vision = _files()
+    camera_values = resolve(CAMERA_PARAMS, cameras)
+    assert CameraRigConfig.from_params(camera_values) == CameraRigConfig()  # the file = defaults
+    config = build(resolve(VISION_PARAMS, vision))
+    assert config.estimator.pixel_sigma == pytest.approx(camera_values["centroid_jitter"])
+    assert config.ball_radius == camera_values["ball_radius"]
+    assert set(vision) == {spec.name for spec in VISION_PARAMS}  # every parameter documented
+
+
+def test_vision_rig_pose_matches_the_simulated_rig() -> None:
+    cameras, vision = _files()
+    rig = StereoRig(CameraRigConfig.from_params(resolve(CAMERA_PARAMS, cameras)))
+    np.testing.assert_allclose(vision["rig_position"], rig.left.position, atol=1e-9)
+    q = np.asarray(vision["rig_orientation"])
+    q_rig = rig.left.pose_quaternion()
+    assert min(np.linalg.norm(q - q_rig), np.linalg.norm(q + q_rig)) < 1e-9
+    defaults = resolve(VISION_PARAMS)
+    np.testing.assert_allclose(defaults["rig_position"], vision["rig_position"])
+
+
+def test_bad_vision_parameters_are_refused_with_the_name() -> None:
+    with pytest.raises(ParameterError, match="rig_orientation"):
+        build(resolve(VISION_PARAMS, {"rig_orientation": [0, 0, 0, 0]}))
+    with pytest.raises(ParameterError, match="window_max_half_size"):
+        build(resolve(VISION_PARAMS, {"window_max_half_size": 5, "window_min_half_size": 10}))
+    with pytest.raises(ParameterError, match="pair_tolerance"):
+        resolve(VISION_PARAMS, {"pair_tolerance": -1})
+
+
+def test_camera_info_and_image_messages_round_trip() -> None:
+    rig = StereoRig(CameraRigConfig(), seed=1)
+    for info in rig.camera_infos():
+        message = camera_info_message(info, 1_234_567_890_123)
+        assert message.header.stamp.sec == 1234 and message.header.stamp.nanosec == 567_890_123
+        assert message.distortion_model == "plumb_bob" and list(message.d) == [0.0] * 5
+        back = camera_info_data(message)
+        assert back == info and CameraInfoData.from_message(message) == info
+    rebuilt = PinholeCamera.from_camera_info(rig.camera_infos()[1], rig.left.position,
+                                             rig.left.pose_quaternion())
+    np.testing.assert_allclose(rebuilt.position, rig.right.position, atol=1e-12)
+    image = rig.render(rig.left, [0.5, 0.0, 0.6])
+    message = image_message(image, 42, rig.left.frame_id)
+    assert message.encoding == "mono8" and message.step == 640 and message.height == 480
+    decoded = decode_mono8(message.encoding, message.height, message.width, message.step,
+                           message.data)
+    assert np.array_equal(decoded, image)
+    with pytest.raises(ValueError):
+        image_message(np.zeros((4, 4, 3), np.uint8), 0, "x")
