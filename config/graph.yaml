@@ -10,18 +10,19 @@
 /**:
   ros__parameters:
     system: line                  # line | planar | spatial (fixed at start)
+    law: original                 # mirror_law_node: original | modified (planar, spatial); settable at run time
 sim_node:
   ros__parameters:
     reference_timeout: 0.05       # [s] older /joint_references: the arm holds its position
     ground_truth_rate: 200.0      # [Hz] /ball/ground_truth (evaluation only)
     marker_rate: 30.0             # [Hz] /markers for RViz and Foxglove
     cameras_enabled: true         # render and publish camera/{left,right}/{image_raw,camera_info}
-    relaunch_delay: 1.0           # [s] after a lost ball, a new one starts at the initial state
+    relaunch_delay: 1.0           # [s] after a lost ball, a new one appears at the initial state
+    release_delay: 1.0            # [s] a new ball is held there until references have flowed this long
     diagnostics_rate: 1.0         # [Hz]
     seed: 0                       # world and camera noise
 mirror_law_node:
   ros__parameters:
-    law: original                 # original | modified (planar, spatial); settable at run time
     estimate_timeout: 0.1         # [s] older /ball/state: the arm goes to its safe pose
     joint_state_timeout: 0.2      # [s] older /joint_states (arm gone): safe pose; 0 disables
     safe_speed: 1.0               # [m/s or rad/s] largest joint speed on the way to the safe pose
@@ -29,5 +30,5 @@ mirror_law_node:
 ros2_control_bridge:
   ros__parameters:
     controller: forward_position_controller   # publishes /<controller>/commands
-    joints: [robot]                # the controller's joint order (spatial: [yaw, shoulder, roll])
+    joints: robot                 # the controller's joints in its order, comma-separated (spatial: yaw,shoulder,roll)
 # vision_node: see config/vision.yaml

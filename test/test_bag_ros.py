@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import select
 import signal
 import subprocess
 import sys
@@ -52,6 +53,17 @@ def spawn():
     yield start
     for process in started:
         _end(process)
+
+
+def _wait_ready(process: subprocess.Popen, timeout: float = 30.0) -> None:
+    """Block until a recorder logs that it is recording (its node is up)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ready, _, _ = select.select([process.stderr], [], [], 0.2)
+        if ready and "recording to" in process.stderr.readline():
+            return
+        assert process.poll() is None, "the recorder exited"
+    raise AssertionError("the recorder did not start")
 
 
 def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
@@ -219,12 +231,15 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
     _play_bag(bag)
     recorder = spawn([*JUGGLER, "record", "--regex", "^/(p|q)/|^/clock$", "-o", "out1.mcap"],
                      cwd=tmp_path)
+    _wait_ready(recorder)
     player = spawn([*JUGGLER, "play", str(bag), "--rate", "2", "--topics", "/p/a", "/p/b",
-                    "/p/alien", "--remap", "/p/b:=/q/b", "--clock", "20", "--delay", "1.5"])
+                    "/p/alien", "--remap", "/p/b:=/q/b", "--clock", "20", "--delay", "2"])
     out, err = player.communicate(timeout=30)
     assert player.returncode == 0, err
     assert "/p/a: 200 messages published" in out and "/p/b -> /q/b: 100 messages" in out
     assert "/p/alien: skipped (type test_msgs/msg/Nothing is not installed)" in out
+    clock_line = next(line for line in out.splitlines() if line.startswith("/clock:"))
+    assert int(clock_line.split()[1]) >= 19  # 20 Hz over 1 s of wall time
     time.sleep(0.3)
     assert _stop(recorder)[0] == 0
     with BagReader(tmp_path / "out1.mcap") as played:
@@ -232,7 +247,7 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
         assert played.topics["/q/b"].offered_qos[0].reliability == RELIABILITY_BEST_EFFORT
         assert played.topics["/p/a"].offered_qos[0].reliability == 1
         times = [m.log_time for m in played.messages(["/p/a"])]
-        assert played.topics["/clock"].message_count >= 10
+        assert played.topics["/clock"].message_count >= 1  # best effort: may drop under load
     assert len(times) == 200
     span = (times[-1] - times[0]) / 1e9
     assert 0.7 < span < 1.5  # 1.99 s of bag at rate 2
@@ -243,9 +258,10 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
     assert clock == sorted(clock) and 1_700_000_000 <= clock[0] < 1_700_000_002
 
     recorder = spawn([*JUGGLER, "record", "--regex", "^/p/", "-o", "out2.mcap"], cwd=tmp_path)
+    _wait_ready(recorder)
     player = spawn([*JUGGLER, "play", str(bag), "--start-offset", "0.5",
                     "--playback-duration", "1.0", "--exclude", "^/p/b$", "--loop",
-                    "--delay", "1.5"])
+                    "--delay", "2"])
     deadline = time.monotonic() + 30  # until the recording (read as it grows) has two loops
     while time.monotonic() < deadline and _count(tmp_path / "out2.mcap", "/p/a") < 200:
         time.sleep(0.25)

@@ -98,21 +98,27 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
     if law not in LAWS:
         raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
     files = params_files(system, params)
-    ros: list[str] = []
-    for path in files:
-        ros += ["--params-file", str(path)]
-    ros += ["-p", f"system:={system}", "-p", f"law:={law}"]
-    for name, value in (overrides or {}).items():
-        ros += ["-p", f"{name}:={value}"]
+    settings = {"system": system, "law": law, **(overrides or {})}
+
+    def ros_arguments(node: str) -> tuple[str, ...]:
+        # A node-specific entry of a params file beats a plain `-p name:=value`; the node's
+        # name as prefix (`-p node:name:=value`) beats both, whatever the file says.
+        arguments: list[str] = []
+        for path in files:
+            arguments += ["--params-file", str(path)]
+        for name, value in settings.items():
+            arguments += ["-p", f"{node}:{name}:={value}"]
+        return tuple(arguments)
+
     nodes = [
         NodeSpec("vision_node", "juggler_vision.vision_node", "vision_node", "juggler_vision",
-                 ros_arguments=tuple(ros)),
+                 ros_arguments=ros_arguments("vision_node")),
         NodeSpec("mirror_law_node", "juggler_control.control_node", "mirror_law_node",
-                 "juggler_control", ros_arguments=tuple(ros)),
+                 "juggler_control", ros_arguments=ros_arguments("mirror_law_node")),
     ]
     if sim:
         nodes.append(NodeSpec("sim_node", "juggler_sim.sim_node", "sim_node", "juggler_sim",
-                              ros_arguments=tuple(ros)))
+                              ros_arguments=ros_arguments("sim_node")))
     if record is not None:
         nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
                                  "recorder_node", "juggler_bringup",

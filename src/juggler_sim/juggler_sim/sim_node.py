@@ -15,8 +15,10 @@ own thread) the node
    (MarkerArray: ball, paddle, arm) and the stereo camera frames (on a camera thread, stamped
    with their exposure time).
 
-A lost ball (dropped, below the floor, at rest) is counted and, after ``relaunch_delay``, a new
-ball starts from the initial state while the arm keeps its state.
+A new ball is held at its start (visible to the cameras) until joint references have been
+arriving for ``release_delay``, then released. A lost ball (dropped, below the floor, at rest)
+is counted and, after ``relaunch_delay``, a new one appears at the start, held the same way;
+the arm keeps its state throughout.
 
 All topic names are relative (remappable); ``/diagnostics`` is absolute. See
 docs/interfaces.md for the contract.
@@ -60,8 +62,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("marker_rate", "float", 30.0, "rate of the RViz/Foxglove markers", "Hz",
               minimum=0.0, maximum=1000.0, exclusive_minimum=True),
     ParamSpec("cameras_enabled", "bool", True, "render and publish the stereo camera frames"),
-    ParamSpec("relaunch_delay", "float", 1.0, "time after a lost ball before a new one starts",
-              "s", minimum=0.0, maximum=60.0),
+    ParamSpec("relaunch_delay", "float", 1.0, "time after a lost ball before a new one appears "
+              "at its start", "s", minimum=0.0, maximum=60.0),
+    ParamSpec("release_delay", "float", 1.0, "a new ball is held at its start until joint "
+              "references have been arriving for this long", "s", minimum=0.0, maximum=60.0),
     ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
               minimum=0.0, maximum=100.0, exclusive_minimum=True),
     ParamSpec("seed", "int", 0, "seed of the world's and the cameras' random generators",
@@ -148,7 +152,7 @@ class SimNode(Node):
         self._last_loss = ""
         self._apexes: list[float] = []
         self._lost_at_ns = -1
-        self._world_start_ns = -1
+        self._held, self._release_at_ns = True, -1
         self._last_tick_ns = -1
         self._decimation: dict[str, int] = {}
         self._counters = {"ground_truth": 0, "markers": 0}
@@ -196,8 +200,6 @@ class SimNode(Node):
     # -- the servo tick (paced-loop thread) -------------------------------------------------
     def _tick(self, deadline_ns: int) -> None:
         now = self._stamps.ros_ns(deadline_ns)
-        if self._world_start_ns < 0:
-            self._world_start_ns = now - round(self._world.time * 1e9)
         periods = 1 if self._last_tick_ns < 0 else max(1, round(
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
@@ -205,10 +207,29 @@ class SimNode(Node):
         self._publish_joint_state(now, state)
         self._take_references()
         reference = self._reference.at(now, state.position)
-        for _ in range(periods):
+        for period in range(periods):
+            start = self._world.time
+            start_ns = now + period * self._period_ns
             for impact in self._world.step(reference):
-                self._publish_impact(impact)
+                if not self._held:
+                    self._publish_impact(impact, start_ns + round((impact.time - start) * 1e9))
+        if self._held:
+            self._hold_ball(now)
         self._after_step(now)
+
+    def _hold_ball(self, now: int) -> None:
+        """A new ball stays at its start until references have been fresh for release_delay."""
+        if not self._reference.holding:
+            if self._release_at_ns < 0:
+                self._release_at_ns = now + round(self._values["release_delay"] * 1e9)
+            if now >= self._release_at_ns:
+                self._held = False
+                self.get_logger().info("ball released")
+                return
+        try:
+            self._world = self._system.make(self._values, self._world)
+        except ParameterError as error:  # the arm is in the way: try again next tick
+            self._last_loss = f"cannot place a new ball: {error.reason}"
 
     def _publish_joint_state(self, now: int, state: Any) -> None:
         msg = self._joint_msg
@@ -234,8 +255,8 @@ class SimNode(Node):
         self._reference.update(stamps.from_msg(msg.header.stamp),
                                np.asarray(msg.position)[order], np.asarray(msg.velocity)[order])
 
-    def _publish_impact(self, impact: Any) -> None:
-        stamp = stamps.to_msg(self._world_start_ns + round(impact.time * 1e9))
+    def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
+        stamp = stamps.to_msg(stamp_ns)
         position = xyz(self._system.axes, impact.ball_position)
         velocity = xyz(self._system.axes, impact.velocity_out)
         msg = odometry("world", "ball")
@@ -269,7 +290,7 @@ class SimNode(Node):
         cameras = self._cameras
         if cameras is not None and cameras.due(now, self._period_ns):
             cameras.expose(now, ball_position, ball_velocity, self._system.paddle(world))
-        if self._system.lost(world):
+        if not self._held and self._system.lost(world):
             self._ball_lost(now)
 
     def _ball_lost(self, now: int) -> None:
@@ -279,13 +300,9 @@ class SimNode(Node):
             self._last_loss = self._system.loss_reason(self._world)
             self.get_logger().warning(f"ball lost: {self._last_loss}")
         elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
-            try:
-                self._world = self._system.make(self._values, self._world)
-            except ParameterError as error:  # the arm is in the way: try again next tick
-                self._last_loss = f"cannot relaunch: {error.reason}"
-                return
-            self._world_start_ns = now - round(self._world.time * 1e9)
             self._lost_at_ns = -1
+            self._held, self._release_at_ns = True, -1
+            self._hold_ball(now)
             self.get_logger().info("new ball")
 
     def _loop_failed(self, error: BaseException) -> None:
@@ -311,6 +328,7 @@ class SimNode(Node):
         apexes = np.asarray(self._apexes[-200:])
         world_values = {
             "system": self._system.name, "impacts": self._impacts,
+            "ball": "held" if self._held else "lost" if self._lost_at_ns >= 0 else "flying",
             "balls_lost": self._balls_lost, "last_loss_reason": self._last_loss,
             "apex_mean_m": float(apexes.mean()) if apexes.size else float("nan"),
             "apex_std_m": float(apexes.std()) if apexes.size else float("nan"),

@@ -200,13 +200,14 @@ def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = 
     """Blobs in ``image`` (or only inside ``window``), brightest flux first, at most
     ``max_candidates``, centroids in full-image pixel coordinates."""
     if window is None:
-        region, row_offset, col_offset, stride = image, 0, 0, 8
+        region, row_offset, col_offset = image, 0, 0
+        background = background_level(image, stride=8)
     else:
         if window.empty:
             return []
         region = image[window.row0 : window.row1, window.col0 : window.col1]
-        row_offset, col_offset, stride = window.row0, window.col0, 1  # noqa: F841
-    background = background_level(region, stride) if window is None else border_level(region)
+        row_offset, col_offset = window.row0, window.col0
+        background = border_level(region)
     mask = region > background + config.threshold
     if not mask.any():
         return []

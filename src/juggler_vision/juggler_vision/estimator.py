@@ -58,7 +58,7 @@ FloatArray = NDArray[np.float64]
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("gravity", "float", 9.81, "gravitational acceleration", "m/s^2", 0.0, 100.0,
               exclusive_minimum=True),
-    ParamSpec("acceleration_noise", "float", 1e-7,
+    ParamSpec("acceleration_noise", "float", 1e-8,
               "spectral density q of the white-noise acceleration", "m^2/s^3", 0.0, 1e4,
               exclusive_minimum=True),
     ParamSpec("pixel_sigma", "float", 0.15, "standard deviation of a blob centroid", "px",
@@ -112,7 +112,7 @@ class EstimatorConfig:
     """Filter settings (units in :data:`ESTIMATOR_PARAMS`); ``gate`` = χ²₃(gate_probability)."""
 
     gravity: float = 9.81
-    acceleration_noise: float = 1e-7
+    acceleration_noise: float = 1e-8
     pixel_sigma: float = 0.15
     gate_probability: float = 0.9999
     initial_velocity_sigma: float = 4.0
@@ -177,11 +177,17 @@ class PaddleHint:
 
 def transition(dt: float, gravity: float, q: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """F (6, 6), B (6, 1) and Q (6, 6) over ``dt`` [s] (see the module docstring)."""
-    eye = np.eye(3)
-    f = np.block([[eye, dt * eye], [np.zeros((3, 3)), eye]])
+    f = np.eye(6)
+    f[0, 3] = f[1, 4] = f[2, 5] = dt
     b = np.zeros((6, 1))
     b[2, 0], b[5, 0] = 0.5 * dt * dt, dt
-    q_matrix = q * np.block([[dt**3 / 3 * eye, dt**2 / 2 * eye], [dt**2 / 2 * eye, dt * eye]])
+    # Q = q [[dt³/3 I, dt²/2 I], [dt²/2 I, dt I]]
+    q_matrix = np.zeros((6, 6))
+    cross = q * dt * dt / 2.0
+    for axis in range(3):
+        q_matrix[axis, axis] = q * dt**3 / 3.0
+        q_matrix[axis, axis + 3] = q_matrix[axis + 3, axis] = cross
+        q_matrix[axis + 3, axis + 3] = q * dt
     return f, b, q_matrix
 
 

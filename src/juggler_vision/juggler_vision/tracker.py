@@ -4,7 +4,9 @@ For every frame pair exposed at time t (both images mono8 of the calibrated size
 
 1. While a track exists, each image is searched only in an attention window around the
    predicted projection of the ball; the window's half-size is
-   ``window_sigmas`` · σ_px + r_px + 2, clipped to [window_min_half_size, window_max_half_size],
+   ``window_sigmas`` · σ_px + 2 r_px + 3, clipped to [window_min_half_size, window_max_half_size]
+   (but at least 1.5 r_px + 3: the whole ball and a ring of background, whose median is the
+   background level),
    where σ_px² is the largest eigenvalue of J Σ_p Jᵀ + σ_c² (J: the projection Jacobian at the
    predicted position, Σ_p its covariance, σ_c the centroid noise) and r_px the ball's image
    radius. A blob cut by the window's border is detected again in a window centred on it.
@@ -216,10 +218,11 @@ class StereoBallTracker:
         )
         radius = self._image_radius(predicted.position, index)
         half = np.clip(
-            config.window_sigmas * sigma + radius + 2.0,
+            config.window_sigmas * sigma + 2.0 * radius + 3.0,
             config.window_min_half_size,
             config.window_max_half_size,
         )
+        half = max(half, 1.5 * radius + 3.0)  # the whole ball and a ring of background
         self.counters.windowed_searches += 1
         return detect_in_window(
             image, config, Window.around((pixel[0], pixel[1]), half, image.shape)
