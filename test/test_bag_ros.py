@@ -248,7 +248,7 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
         assert played.topics["/p/a"].offered_qos[0].reliability == 1
         times = [m.log_time for m in played.messages(["/p/a"])]
         assert played.topics["/clock"].message_count >= 1  # best effort: may drop under load
-    assert len(times) == 200
+    assert len(times) == 200, [int(ros.data.split()[1]) for _, ros in _decoded(tmp_path / "out1.mcap")["/p/a"]]
     span = (times[-1] - times[0]) / 1e9
     assert 0.7 < span < 1.5  # 1.99 s of bag at rate 2
     decoded = _decoded(tmp_path / "out1.mcap")
