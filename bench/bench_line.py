@@ -6,27 +6,13 @@ Every figure is the median of several repeats.
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
+from _timing import median_rate
 from juggler_bringup.systems import line as line_system
 from juggler_core.params import resolve
 
 from juggler_control import line_law
 from juggler_sim import line as line_world
-
-REPEATS = 5
-
-
-def _median_rate(work, repeats: int = REPEATS) -> float:
-    """Median of (amount of work / wall time) over ``repeats`` calls of ``work() -> amount``."""
-    rates = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        amount = work()
-        rates.append(amount / (time.perf_counter() - started))
-    return statistics.median(rates)
 
 
 def run() -> dict:
@@ -48,10 +34,10 @@ def run() -> dict:
         return float(len(outcome.impacts))
 
     return {
-        "servo_1khz_sim_s_per_wall_s": _median_rate(lambda: servo(True, 60.0)),
-        "servo_1khz_every_period_sim_s_per_wall_s": _median_rate(lambda: servo(False, 5.0), 3),
-        "ideal_batch_impacts_per_s": _median_rate(batch),
-        "ideal_single_run_impacts_per_s": _median_rate(ideal),
+        "servo_1khz_sim_s_per_wall_s": median_rate(lambda: servo(True, 60.0)),
+        "servo_1khz_every_period_sim_s_per_wall_s": median_rate(lambda: servo(False, 5.0), 3),
+        "ideal_batch_impacts_per_s": median_rate(batch),
+        "ideal_single_run_impacts_per_s": median_rate(ideal),
     }
 
 

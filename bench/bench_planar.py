@@ -3,23 +3,12 @@ and simulated seconds per wall second in servo mode."""
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
+from _timing import median_rate
 from juggler_bringup.systems import planar as system
 from juggler_core.params import resolve
 
 from juggler_control import planar_return_map as rm
-
-
-def _median_rate(work, count: float, repeats: int = 3) -> float:
-    rates = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        work()
-        rates.append(count / (time.perf_counter() - started))
-    return statistics.median(rates)
 
 
 def run() -> dict:
@@ -28,8 +17,8 @@ def run() -> dict:
     figures: dict = {}
     impacts = 200
     for law in system.LAWS:
-        figures[f"{law}_ideal_single_impacts_per_s"] = _median_rate(
-            lambda law=law: system.simulate(values, "ideal", law, impacts, None, 0), impacts)
+        figures[f"{law}_ideal_single_impacts_per_s"] = median_rate(
+            lambda law=law: system.simulate(values, "ideal", law, impacts, None, 0), 3, impacts)
     rng = np.random.default_rng(0)
     batch, steps = 2000, 20
     starts = rm.fixed_point(law_config) + rng.uniform(-1, 1, (batch, 3)) * [0.05, 0.05, 0.1]
@@ -42,13 +31,13 @@ def run() -> dict:
 
     for law in ("original", "modified", "closed_form"):
         label = "modified_closed_form" if law == "closed_form" else f"{law}_numerical"
-        figures[f"{label}_batch_impacts_per_s"] = _median_rate(lambda law=law: iterate(law),
-                                                               batch * steps)
+        figures[f"{label}_batch_impacts_per_s"] = median_rate(lambda law=law: iterate(law), 3,
+                                                              batch * steps)
     duration = 20.0
     for law in system.LAWS:
-        figures[f"{law}_servo_sim_s_per_wall_s"] = _median_rate(
-            lambda law=law: system.simulate(values, "servo", law, None, 20.0, 0), duration,
-            repeats=1)
+        figures[f"{law}_servo_sim_s_per_wall_s"] = median_rate(
+            lambda law=law: system.simulate(values, "servo", law, None, duration, 0), 1,
+            duration)
     return {key: round(value, 1) for key, value in figures.items()}
 
 

@@ -5,26 +5,12 @@ Every figure is the median of several repeats, units in the names.
 
 from __future__ import annotations
 
-import statistics
-import time
-
 import numpy as np
+from _timing import median_rate
 from juggler_bringup.systems import spatial
 from juggler_core.params import resolve
 
 from juggler_control import spatial_return_map as rm
-
-REPEATS = 5
-
-
-def _median_rate(work, repeats: int = REPEATS) -> float:
-    """Median of (amount of work / wall time) over ``repeats`` calls of ``work() -> amount``."""
-    rates = []
-    for _ in range(repeats):
-        started = time.perf_counter()
-        amount = work()
-        rates.append(amount / (time.perf_counter() - started))
-    return statistics.median(rates)
 
 
 def run() -> dict:
@@ -57,16 +43,16 @@ def run() -> dict:
         return 500.0
 
     return {
-        "ideal_original_impacts_per_s": _median_rate(lambda: ideal("original")),
-        "ideal_modified_impacts_per_s": _median_rate(lambda: ideal("modified")),
-        "servo_1khz_original_sim_s_per_wall_s": _median_rate(lambda: servo(values, "original"), 3),
-        "servo_1khz_modified_sim_s_per_wall_s": _median_rate(lambda: servo(values, "modified"), 3),
-        "servo_1khz_noisy_60hz_sim_s_per_wall_s": _median_rate(lambda: servo(noisy, "original"),
-                                                               3),
-        "servo_1khz_step_per_tick_sim_s_per_wall_s": _median_rate(one_period_at_a_time, 3),
-        "basin_ideal_original_points_per_s": _median_rate(lambda: basin("original"), 3),
-        "basin_ideal_modified_points_per_s": _median_rate(lambda: basin("modified"), 3),
-        "closed_form_return_map_evaluations_per_s": _median_rate(closed_map),
+        "ideal_original_impacts_per_s": median_rate(lambda: ideal("original")),
+        "ideal_modified_impacts_per_s": median_rate(lambda: ideal("modified")),
+        "servo_1khz_original_sim_s_per_wall_s": median_rate(lambda: servo(values, "original"), 3),
+        "servo_1khz_modified_sim_s_per_wall_s": median_rate(lambda: servo(values, "modified"), 3),
+        "servo_1khz_noisy_60hz_sim_s_per_wall_s": median_rate(lambda: servo(noisy, "original"),
+                                                              3),
+        "servo_1khz_step_per_tick_sim_s_per_wall_s": median_rate(one_period_at_a_time, 3),
+        "basin_ideal_original_points_per_s": median_rate(lambda: basin("original"), 3),
+        "basin_ideal_modified_points_per_s": median_rate(lambda: basin("modified"), 3),
+        "closed_form_return_map_evaluations_per_s": median_rate(closed_map),
     }
 
 

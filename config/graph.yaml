@@ -6,10 +6,11 @@
 #   With a full ROS 2 install: ros2 run juggler_sim sim_node --ros-args --params-file
 #   config/graph.yaml --params-file config/line.yaml  (or ros2 launch juggler_bringup juggler.launch.py)
 # Every value is a declared parameter with a range (ros2 param describe /sim_node NAME) and can
-# be set at run time (ros2 param set); servo_rate and seed are read-only.
+# be set at run time (ros2 param set); servo_rate, servo_priority and seed are read-only.
 /**:
   ros__parameters:
     system: line                  # line | planar | spatial (fixed at start)
+    servo_priority: 20            # SCHED_FIFO priority of the servo loops (0: normal scheduling)
     law: original                 # mirror_law_node: original | modified (planar, spatial); settable at run time
 sim_node:
   ros__parameters:
@@ -18,12 +19,12 @@ sim_node:
     marker_rate: 30.0             # [Hz] /markers for RViz and Foxglove
     cameras_enabled: true         # render and publish camera/{left,right}/{image_raw,camera_info}
     relaunch_delay: 1.0           # [s] after a lost ball, a new one appears at the initial state
-    release_delay: 1.0            # [s] a new ball is held there until references have flowed this long
+    release_delay: 3.0            # [s] a new ball is held there until references have flowed this long
     diagnostics_rate: 1.0         # [Hz]
     seed: 0                       # world and camera noise
 mirror_law_node:
   ros__parameters:
-    estimate_timeout: 0.1         # [s] older /ball/state: the arm goes to its safe pose
+    estimate_timeout: 0.25        # [s] older /ball/state: the arm goes to its safe pose
     joint_state_timeout: 0.2      # [s] older /joint_states (arm gone): safe pose; 0 disables
     safe_speed: 1.0               # [m/s or rad/s] largest joint speed on the way to the safe pose
     diagnostics_rate: 1.0         # [Hz]

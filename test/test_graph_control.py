@@ -127,7 +127,7 @@ def test_gain_changed_at_run_time_takes_effect_and_bad_values_are_refused(contro
     assert "read-only" in reasons["servo_rate"]
     # Nothing refused changed anything.
     assert probe.get_parameters("mirror_law_node", ["kappa1", "estimate_timeout"]) == [
-        KAPPA1, 0.1]
+        KAPPA1, 0.25]
     time.sleep(0.2)
     assert abs(_latest_reference(probe) - after) < 2e-3
 
@@ -146,7 +146,7 @@ def test_stale_estimate_sends_the_arm_to_its_safe_pose_and_tracking_resumes(cont
     assert probe.wait_for(lambda: abs(_latest_reference(probe)) < 1e-9, 5.0), (
         f"reference {_latest_reference(probe)} did not reach the safe pose")
     took = time.monotonic() - stopped
-    assert took > 0.1 + abs(tracking) / 1.0 - 0.05, "the move was faster than safe_speed"
+    assert took > 0.25 + abs(tracking) / 1.0 - 0.05, "the move was faster than safe_speed"
     assert probe.wait_for(lambda: _watchdog_state(probe) == "safe", 5.0)
     path = [(stamp, p) for stamp, (p,) in probe.messages("joint_references", since=stopped)]
     speeds = [abs(b - a) / ((u - t) * 1e-9) for (t, a), (u, b) in itertools.pairwise(path)

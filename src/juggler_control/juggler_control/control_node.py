@@ -57,7 +57,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=10.0, maximum=10000.0),
     ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
-    ParamSpec("estimate_timeout", "float", 0.1, "an older ball estimate sends the arm to its "
+    ParamSpec("estimate_timeout", "float", 0.25, "an older ball estimate sends the arm to its "
               "safe pose", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("joint_state_timeout", "float", 0.2, "older joint states (arm gone) send it to its "
               "safe pose; 0 disables this check", "s", minimum=0.0, maximum=10.0),
@@ -109,7 +109,35 @@ def _spatial() -> LawSystem:
     return LawSystem("spatial", params, tuple(spatial_law.LAWS), (0, 1, 2), build)
 
 
-_SYSTEMS: dict[str, Callable[[], LawSystem]] = {"line": _line, "spatial": _spatial}
+PLANAR_GEOMETRY = ("incline", "bar_length", "joint_limit", "servo_velocity_limit")
+
+
+def _planar() -> LawSystem:
+    from juggler_control import planar_law
+    from juggler_core import planar_kinematics
+
+    # The planar law also reads the bar's geometry, declared with the planar world; the control
+    # node may not import juggler_sim, so it needs those specs in juggler_core.
+    geometry = tuple(getattr(planar_kinematics, "GEOMETRY_PARAMS", ()))
+    missing = set(PLANAR_GEOMETRY) - {spec.name for spec in geometry}
+    if missing:
+        raise ParameterError("system", "'planar' needs juggler_core.planar_kinematics."
+                             f"GEOMETRY_PARAMS declaring {', '.join(sorted(missing))}")
+
+    def build(values: Mapping[str, Any], law: str) -> Any:
+        return planar_law.make_law(law, planar_law.PlanarLawConfig.from_params(values))
+
+    physics = (ParamSpec("gravity", "float", 9.81, "gravitational acceleration g", "m/s^2",
+                         minimum=0.0, exclusive_minimum=True),
+               ParamSpec("restitution", "float", 0.7, "coefficient of restitution", "",
+                         minimum=0.0, maximum=1.0))
+    names = {spec.name for spec in geometry}
+    params = geometry + tuple(p for p in physics if p.name not in names) + planar_law.LAW_PARAMS
+    return LawSystem("planar", params, tuple(planar_law.LAWS), (0, 2), build)
+
+
+_SYSTEMS: dict[str, Callable[[], LawSystem]] = {
+    "line": _line, "planar": _planar, "spatial": _spatial}
 
 
 def check_gain_range(gain_at_rest: Callable[[float], Any], low: float, high: float) -> None:
@@ -147,6 +175,11 @@ def limits_of(controller: Any) -> tuple[np.ndarray, np.ndarray]:
     else:
         raise AttributeError(f"{type(controller).__name__} has no joint limits")
     return np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+
+
+def gravity_of(controller: Any) -> float:
+    """γ the ball falls with, in the system's own vertical (the planar incline's g·sin)."""
+    return float(controller.config.gravity)
 
 
 def safe_position(controller: Any) -> np.ndarray:
@@ -275,7 +308,7 @@ class MirrorLawNode(Node):
         rate = float(values["servo_rate"])
         self._lock = threading.Lock()
         self._core = ReferenceLoop(self._params.built, self._system.axes,
-                                   float(values["gravity"]), values, 1.0 / rate)
+                                   gravity_of(self._params.built), values, 1.0 / rate)
         self._params.on_change(self._apply)
         self._latency = _Latency()
         self._estimates = PolledSubscription(self, Odometry, "ball/state", qos.BALL_STATE)
@@ -311,7 +344,7 @@ class MirrorLawNode(Node):
 
     def _apply(self, values: dict[str, Any], controller: Any) -> None:
         with self._lock:
-            self._core.configure(controller, float(values["gravity"]), values)
+            self._core.configure(controller, gravity_of(controller), values)
         self.destroy_timer(self._diagnostics_timer)
         self._diagnostics_timer = self.create_timer(
             1.0 / float(values["diagnostics_rate"]), self._publish_diagnostics)

@@ -249,8 +249,7 @@ class LineWorld:
 
     @property
     def joint_state(self) -> JointState:
-        return JointState(self.servo.position.copy(), self.servo.velocity.copy(),
-                          self.servo.effort.copy())
+        return self.servo.joint_state()
 
     def _drop(self, reason: str) -> None:
         self.dropped, self.reason = True, reason

@@ -248,8 +248,7 @@ class PlanarWorld:
 
     @property
     def joint_state(self) -> JointState:
-        return JointState(self.servo.position.copy(), self.servo.velocity.copy(),
-                          self.servo.effort.copy())
+        return self.servo.joint_state()
 
     def _may_cross(self, angle: float, rate: float, acceleration: float, span: float) -> bool:
         """False when the ball provably stays on one side of the bar's line for ``span`` s."""

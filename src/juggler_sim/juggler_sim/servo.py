@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from juggler_core.joints import JointState
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -102,6 +103,10 @@ class JointServo:
         self.effort = clipped
         self.acceleration = acceleration
         return acceleration
+
+    def joint_state(self) -> JointState:
+        """A copy of the joint positions, velocities and efforts (the last held effort)."""
+        return JointState(self.position.copy(), self.velocity.copy(), self.effort.copy())
 
     def state_after(self, elapsed: float | FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint position and velocity ``elapsed`` seconds into the current period."""

@@ -64,7 +64,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("cameras_enabled", "bool", True, "render and publish the stereo camera frames"),
     ParamSpec("relaunch_delay", "float", 1.0, "time after a lost ball before a new one appears "
               "at its start", "s", minimum=0.0, maximum=60.0),
-    ParamSpec("release_delay", "float", 1.0, "a new ball is held at its start until joint "
+    ParamSpec("release_delay", "float", 3.0, "a new ball is held at its start until joint "
               "references have been arriving for this long", "s", minimum=0.0, maximum=60.0),
     ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
               minimum=0.0, maximum=100.0, exclusive_minimum=True),

@@ -112,7 +112,36 @@ def _spatial() -> WorldSystem:
         gravity=lambda values: float(values["gravity"]))
 
 
-_SYSTEMS: dict[str, Callable[[], WorldSystem]] = {"line": _line, "spatial": _spatial}
+def _planar() -> WorldSystem:
+    from juggler_core.planar_kinematics import incline_gravity
+
+    from juggler_sim import planar
+
+    def make(values: Mapping[str, Any], previous: Any) -> Any:
+        config = planar.PlanarWorldConfig.from_params(values)
+        state = None if previous is None else previous.joint_state
+        return planar.PlanarWorld(
+            config, values["initial_position"], values["initial_velocity"],
+            0.0 if state is None else float(state.position[0]),
+            0.0 if state is None else float(state.velocity[0]))
+
+    def bar(world: Any) -> np.ndarray:
+        angle, length = float(world.servo.position[0]), world.config.bar_length
+        tip = (length * np.cos(angle), 0.0, length * np.sin(angle))
+        return np.array([(-tip[0], 0.0, -tip[2]), tip])
+
+    return WorldSystem(
+        name="planar", params=planar.WORLD_PARAMS,
+        joint_names=("bar_joint",),  # juggler_control.planar_law.PlanarMirrorLaw.joint_names
+        axes=(0, 2), validate=planar.PlanarWorldConfig.from_params, make=make,
+        paddle=lambda world: None, arm_points=bar, lost=lambda world: bool(world.lost),
+        loss_reason=lambda world: str(world.reason),
+        gravity=lambda values: incline_gravity(float(values["gravity"]),
+                                               float(values["incline"])))
+
+
+_SYSTEMS: dict[str, Callable[[], WorldSystem]] = {
+    "line": _line, "planar": _planar, "spatial": _spatial}
 
 
 def world_system(name: str) -> WorldSystem:

@@ -210,8 +210,7 @@ class SpatialWorld:
     @property
     def joint_state(self) -> JointState:
         """Joint positions [rad], velocities [rad/s] and efforts [N·m], shapes ``(3,)``."""
-        return JointState(self.servo.position.copy(), self.servo.velocity.copy(),
-                          self.servo.effort.copy())
+        return self.servo.joint_state()
 
     def paddle_pose(self) -> PaddlePose:
         """Centre and orientation of the paddle now (for markers)."""

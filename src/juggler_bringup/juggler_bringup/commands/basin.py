@@ -14,15 +14,20 @@ Calls ``system.basin(values, law, grid, tracking, seed) -> dict``. The dict this
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup import systems
-from juggler_bringup.options import add_param_options, resolve_values
+from juggler_bringup.options import (
+    add_run_options,
+    load_analysis,
+    print_figures,
+    resolve_law,
+    resolve_values,
+    save_figure,
+    write_json,
+)
 
 HELP = "basin of attraction of a juggler over a grid of initial conditions (PNG)"
 
@@ -34,8 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
                         help="ideal: the robot exactly on the law; servo: PD + FF servo")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the basin plot")
-    add_param_options(parser)
-    parser.add_argument("--json", action="store_true", help="write the data as JSON to stdout")
+    add_run_options(parser)
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
@@ -71,32 +75,22 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
     ax.set_title(f"{result.get('system', '')} juggler, {result.get('law', '')} law, "
                  f"{result.get('tracking', '')} tracking: {100 * result['fraction']:.1f} % "
                  "converge", fontsize=10)
-    figure.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system = systems.load(args.system)
-    analysis = getattr(system, "basin", None)
-    if analysis is None:
-        raise ParameterError("system", f"'{args.system}' has no basin analysis")
-    law = args.law or system.LAWS[0]
-    if law not in system.LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    system, analysis = load_analysis(args.system, "basin")
+    law = resolve_law(system, args.law)
     if not 2 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 2 and 400")
     values = resolve_values(system.PARAMS, args)
     result = analysis(values, law, args.grid, args.tracking, args.seed)
     plot(result, args.out)
     if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
+        write_json(result)
         return 0
     print(f"{result.get('system', args.system)} juggler, {law} law, {args.tracking} tracking: "
           f"{100 * result['fraction']:.1f} % of {args.grid}×{args.grid} starts converge; "
           f"wrote {args.out}")
-    for name, value in result.get("summary", {}).items():
-        print(f"  {name:<40} {value:.6g}" if isinstance(value, float) else f"  {name:<40} {value}")
+    print_figures(result.get("summary", {}))
     return 0

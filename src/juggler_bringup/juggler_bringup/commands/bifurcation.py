@@ -3,15 +3,22 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup import systems
-from juggler_bringup.options import add_param_options, resolve_values
+from juggler_bringup.options import (
+    add_law_option,
+    add_run_options,
+    add_tracking_option,
+    load_analysis,
+    pyplot,
+    resolve_law,
+    resolve_values,
+    save_figure,
+    write_json,
+)
 
 HELP = "bifurcation diagram of a juggler over one parameter, from the simulation (PNG)"
 
@@ -29,19 +36,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", dest="stop", type=float, required=True, help="last value")
     parser.add_argument("--steps", type=int, default=200, help="number of values")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the diagram")
-    parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal")
-    parser.add_argument("--law", default=None, help="mirror law: original | modified")
-    add_param_options(parser)
-    parser.add_argument("--json", action="store_true", help="write the data as JSON to stdout")
+    add_tracking_option(parser)
+    add_law_option(parser)
+    add_run_options(parser)
 
 
 def plot(diagram: dict[str, Any], path: str | Path) -> None:
     """Draw a ``bifurcation`` result: every kept apex per value, lost values, thresholds."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     figure, axes = plt.subplots(figsize=(9, 5.5), dpi=120)
     xs, ys = [], []
     for value, points in zip(diagram["values"], diagram["apex"], strict=True):
@@ -68,20 +70,12 @@ def plot(diagram: dict[str, Any], path: str | Path) -> None:
                    f"{diagram['tracking']} tracking")
     axes.legend(loc="upper left", fontsize=8)
     axes.grid(alpha=0.3)
-    figure.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system = systems.load(args.system)
-    analysis = getattr(system, "bifurcation", None)
-    if analysis is None:
-        raise ParameterError("system", f"'{args.system}' has no bifurcation analysis")
-    law = args.law or system.LAWS[0]
-    if law not in system.LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    system, analysis = load_analysis(args.system, "bifurcation")
+    law = resolve_law(system, args.law)
     if args.steps < 2:
         raise ParameterError("steps", "must be at least 2")
     if not args.start < args.stop:
@@ -91,8 +85,7 @@ def run(args: argparse.Namespace) -> int:
                        law, args.seed)
     plot(diagram, args.out)
     if args.json:
-        json.dump(diagram, sys.stdout)
-        sys.stdout.write("\n")
+        write_json(diagram)
     else:
         lost = sum(diagram["dropped"])
         print(f"{diagram['system']} bifurcation over {args.param}: {args.steps} values, "

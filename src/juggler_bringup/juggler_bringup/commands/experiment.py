@@ -9,14 +9,19 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup import systems
-from juggler_bringup.options import add_param_options, resolve_values
+from juggler_bringup.options import (
+    add_run_options,
+    load_analysis,
+    pyplot,
+    resolve_values,
+    save_figure,
+    write_json,
+)
 
 HELP = "compare the original and the modified mirror law under the same noise and kicks"
 
@@ -38,8 +43,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
     parser.add_argument("--out", required=True, metavar="DIR", help="where to write the results")
     parser.add_argument("--impacts", type=int, default=200, help="impacts per law")
-    add_param_options(parser)
-    parser.add_argument("--json", action="store_true", help="write the data as JSON to stdout")
+    add_run_options(parser)
 
 
 def table(result: dict[str, Any]) -> str:
@@ -57,11 +61,7 @@ def table(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     figure, axes = plt.subplots(2, 1, figsize=(10, 6.5), dpi=110, sharex=True)
     target = result["target"]
     for law, data in result["series"].items():
@@ -80,16 +80,11 @@ def plot(result: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=8)
     figure.suptitle(f"{result['system']} juggler: original vs modified mirror law "
                     f"({result['tracking']} tracking, same noise and kicks)")
-    figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system = systems.load(args.system)
-    analysis = getattr(system, "experiment", None)
-    if analysis is None:
-        raise ParameterError("system", f"'{args.system}' has no experiment")
+    system, analysis = load_analysis(args.system, "experiment", "experiment")
     if args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
     values = resolve_values(system.PARAMS, args)
@@ -99,8 +94,7 @@ def run(args: argparse.Namespace) -> int:
     (out / "experiment.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, out / "experiment.png")
     if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
+        write_json(result)
         return 0
     print(table(result))
     print(f"wrote {out / 'experiment.json'} and {out / 'experiment.png'}")

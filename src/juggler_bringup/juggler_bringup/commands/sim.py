@@ -3,35 +3,36 @@
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 from juggler_core.errors import ParameterError
 
 from juggler_bringup import systems
-from juggler_bringup.options import add_param_options, resolve_values
+from juggler_bringup.options import (
+    add_law_option,
+    add_run_options,
+    add_tracking_option,
+    resolve_law,
+    resolve_values,
+    write_json,
+)
 
 HELP = "simulate a juggler in-process (no ROS) and report its impacts"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="line | planar | spatial")
-    parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
-                        help="ideal: the robot is exactly on the mirror-law reference; "
+    add_tracking_option(parser, "ideal: the robot is exactly on the mirror-law reference; "
                         "servo: a PD + feed-forward servo at servo_rate tracks it")
-    parser.add_argument("--law", default=None, help="mirror law: original | modified")
+    add_law_option(parser)
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--impacts", type=int, default=None, help="stop after N impacts")
     length.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    add_param_options(parser)
-    parser.add_argument("--json", action="store_true", help="write one JSON object to stdout")
+    add_run_options(parser, json_help="write one JSON object to stdout")
 
 
 def run(args: argparse.Namespace) -> int:
     system = systems.load(args.system)
-    law = args.law or system.LAWS[0]
-    if law not in system.LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    law = resolve_law(system, args.law)
     if args.impacts is not None and args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
     if args.duration is not None and args.duration <= 0:
@@ -40,8 +41,7 @@ def run(args: argparse.Namespace) -> int:
     values = resolve_values(system.PARAMS, args)
     result = system.simulate(values, args.tracking, law, impacts, args.duration, args.seed)
     if args.json:
-        json.dump(result.to_json(), sys.stdout)
-        sys.stdout.write("\n")
+        write_json(result.to_json())
         return 0
     heights = result.apex_heights()
     print(f"{result.system} juggler, {law} law, {args.tracking} tracking: "

@@ -13,35 +13,39 @@ Calls ``system.stability(values, law, grid, seed) -> dict``. The dict this comma
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 from pathlib import Path
 from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup import systems
-from juggler_bringup.options import add_param_options, resolve_values
+from juggler_bringup.options import (
+    add_law_option,
+    add_run_options,
+    load_analysis,
+    print_figures,
+    pyplot,
+    resolve_law,
+    resolve_values,
+    save_figure,
+    write_json,
+)
 
 HELP = "stability of a juggler's fixed point over its gains, from its return map (PNG)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
-    parser.add_argument("--law", default=None, help="mirror law: original | modified")
+    add_law_option(parser)
     parser.add_argument("--grid", type=int, default=41, help="grid points per gain axis")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the region plot")
-    add_param_options(parser)
-    parser.add_argument("--json", action="store_true", help="write the data as JSON to stdout")
+    add_run_options(parser)
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
     """Draw every panel: spectral radius as colour, the |λ| = 1 contour, boundaries, the gains."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
+
+    plt = pyplot()
 
     panels = result["panels"]
     figure, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), dpi=110,
@@ -66,38 +70,26 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
         figure.colorbar(mesh, ax=ax, label="spectral radius of DΦ (white: = 1)")
     figure.suptitle(f"{result['system']} juggler, {result['law']} law: stable where the "
                     "spectral radius < 1")
-    figure.tight_layout()
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(path)
-    plt.close(figure)
+    save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system = systems.load(args.system)
-    analysis = getattr(system, "stability", None)
-    if analysis is None:
-        raise ParameterError("system", f"'{args.system}' has no stability analysis")
-    law = args.law or system.LAWS[0]
-    if law not in system.LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    system, analysis = load_analysis(args.system, "stability")
+    law = resolve_law(system, args.law)
     if not 3 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 3 and 400")
     values = resolve_values(system.PARAMS, args)
     result = analysis(values, law, args.grid, args.seed)
     plot(result, args.out)
     if args.json:
-        json.dump(result, sys.stdout)
-        sys.stdout.write("\n")
+        write_json(result)
         return 0
     print(f"{result['system']} juggler, {law} law: fixed point "
           f"{'stable' if result.get('stable') else 'unstable'}; wrote {args.out}")
-    for name, value in result.get("summary", {}).items():
-        print(f"  {name:<40} {value:.6g}" if isinstance(value, float) else f"  {name:<40} {value}")
+    print_figures(result.get("summary", {}))
     outline = result.get("proof_outline") or {}
     if outline:
         print("  proof outline (measured):")
-        for name, value in outline.items():
-            if isinstance(value, float | int | bool):
-                print(f"    {name:<44} {value:.6g}" if isinstance(value, float)
-                      else f"    {name:<44} {value}")
+        print_figures({name: value for name, value in outline.items()
+                       if isinstance(value, float | int | bool)}, indent=4, width=44)
     return 0

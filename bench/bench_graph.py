@@ -1,0 +1,148 @@
+"""Benchmark of the node graph: the spatial juggler for 60 s with the recorder running.
+
+``run() -> dict`` starts the graph exactly as ``juggler launch spatial --record`` does (separate
+processes over DDS on loopback) and measures, **from message stamps in the bag**:
+
+- servo periods delivered: every /joint_references (and /joint_states) message is stamped with
+  its tick's deadline on the servo grid, so the distinct stamps over the span count the
+  periods that were delivered (target >= 99.5 %);
+- arrival jitter: |inter-arrival time - period| of /joint_references at the recorder
+  (log_time), p99 [ms] (includes DDS delivery and the recorder's own scheduling);
+- exposure → estimate: /ball/state's log_time minus its stamp (the exposure it is for) [ms];
+- estimate → reference: from an estimate's arrival to the arrival of the first
+  /joint_references stamped at or after it [ms]; their sum is exposure → first reference
+  (target p99 <= 3 ms).
+
+It also reports what the nodes measured themselves (their final /diagnostics): each servo
+loop's delivered ratio and p99 period jitter of the tick starts (target <= 0.5 ms), and the
+control node's own latency split (DDS receive time → publish of the first reference).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+DURATION_S = 60.0
+SERVO_RATE = 1000.0
+
+
+def _read_bag(path: Path) -> dict[str, list[tuple[int, int]]]:
+    """(log_time ns, header stamp ns) of the topics the figures need."""
+    from mcap.reader import make_reader
+    from nav_msgs.msg import Odometry
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    types = {"/joint_references": JointState, "/joint_states": JointState,
+             "/ball/state": Odometry}
+    out: dict[str, list[tuple[int, int]]] = {topic: [] for topic in types}
+    with open(path, "rb") as stream:
+        for _schema, channel, message in make_reader(stream).iter_messages(topics=list(types)):
+            msg = deserialize_message(message.data, types[channel.topic])
+            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+            out[channel.topic].append((message.log_time, stamp))
+    return out
+
+
+def _delivered(stamps_ns: np.ndarray, period_ns: int) -> float:
+    """Distinct grid stamps / periods spanned."""
+    unique = np.unique(stamps_ns)
+    if unique.size < 2:
+        return 0.0
+    periods = round((unique[-1] - unique[0]) / period_ns) + 1
+    return float(unique.size / periods)
+
+
+def bag_figures(path: Path, period_ns: int, skip_s: float = 5.0) -> dict[str, float]:
+    """The stamp-based figures (see the module docstring); the first ``skip_s`` are start-up."""
+    data = _read_bag(path)
+    figures: dict[str, float] = {}
+    references = np.array(data["/joint_references"], dtype=np.int64).reshape(-1, 2)
+    if references.size == 0:
+        return {"bag_error": "no /joint_references in the bag"}
+    start = references[0, 0] + int(skip_s * 1e9)
+    references = references[references[:, 0] >= start]
+    states = np.array(data["/joint_states"], dtype=np.int64).reshape(-1, 2)
+    states = states[states[:, 0] >= start]
+    figures["references_delivered_pct"] = 100.0 * _delivered(references[:, 1], period_ns)
+    figures["joint_states_delivered_pct"] = 100.0 * _delivered(states[:, 1], period_ns)
+    arrivals = np.sort(references[:, 0])
+    jitter = np.abs(np.diff(arrivals) - period_ns) * 1e-6
+    figures["references_arrival_jitter_p99_ms"] = float(np.percentile(jitter, 99))
+    estimates = np.array(data["/ball/state"], dtype=np.int64).reshape(-1, 2)
+    estimates = estimates[estimates[:, 0] >= start]
+    if estimates.size:
+        exposure_to_estimate = (estimates[:, 0] - estimates[:, 1]) * 1e-6
+        index = np.searchsorted(references[:, 1], estimates[:, 0], side="left")
+        valid = index < len(references)
+        first = references[index[valid]]
+        estimate_to_reference = (first[:, 0] - estimates[valid, 0]) * 1e-6
+        total = exposure_to_estimate[valid] + estimate_to_reference
+        figures.update(
+            estimates=int(estimates.shape[0]),
+            exposure_to_estimate_p50_ms=float(np.percentile(exposure_to_estimate, 50)),
+            exposure_to_estimate_p99_ms=float(np.percentile(exposure_to_estimate, 99)),
+            estimate_to_reference_p50_ms=float(np.percentile(estimate_to_reference, 50)),
+            estimate_to_reference_p99_ms=float(np.percentile(estimate_to_reference, 99)),
+            exposure_to_reference_p99_ms=float(np.percentile(total, 99)),
+        )
+    return figures
+
+
+def run(duration: float = DURATION_S, system: str = "spatial",
+        keep_bag: str | None = None) -> dict:
+    """Run the graph for ``duration`` s with the recorder; the figures (units in the keys)."""
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ.pop("ROS_LOCALHOST_ONLY", None)
+    os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randrange(1, 100)))
+    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    from juggler_bringup import launcher
+
+    with tempfile.TemporaryDirectory(prefix="bench_graph_") as folder:
+        bag = Path(keep_bag) if keep_bag else Path(folder) / "graph.mcap"
+        plan = launcher.graph_plan(system, record=bag)
+        log_path = Path(folder) / "launch.log"
+        collector = launcher.SummaryCollector()
+        with open(log_path, "w") as log:
+            supervisor = launcher.Launcher(plan.nodes, launcher.environment(), out=log)
+            outcome = supervisor.run(duration)
+        collector.close()
+        summary = collector.summary()
+        figures: dict = {"system": system, "duration_s": duration,
+                         "nodes_failed": int(outcome.failed),
+                         "load_average_1min": os.getloadavg()[0]}
+        try:
+            figures.update(bag_figures(bag, round(1e9 / SERVO_RATE)))
+        except Exception as error:  # report it, keep the nodes' own figures
+            figures["bag_error"] = f"{type(error).__name__}: {error}"
+        figures["bag_size_mb"] = round(bag.stat().st_size / 1e6, 1) if bag.exists() else 0.0
+        for key in ("impacts", "apex_mean_m", "apex_std_m", "balls_lost"):
+            if key in summary:
+                figures[key] = summary[key]
+        for key, value in summary.items():
+            if key.startswith(("sim_node_", "mirror_law_node_")):
+                figures[key.replace("delivered_ratio", "delivered_pct")] = (
+                    100.0 * value if key.endswith("delivered_ratio") else value)
+            elif key.endswith("_p99_ms"):
+                figures[f"node_{key}"] = value
+        if outcome.failed:
+            figures["launch_log_tail"] = log_path.read_text()[-2000:]
+    return figures
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--duration", type=float, default=DURATION_S)
+    parser.add_argument("--system", default="spatial")
+    parser.add_argument("--keep-bag", default=None)
+    options = parser.parse_args()
+    json.dump(run(options.duration, options.system, options.keep_bag), sys.stdout, indent=2)
+    sys.stdout.write("\n")
