@@ -24,6 +24,7 @@ import argparse
 import json
 import os
 import random
+import struct
 import sys
 import tempfile
 from pathlib import Path
@@ -34,21 +35,21 @@ DURATION_S = 60.0
 SERVO_RATE = 1000.0
 
 
-def _read_bag(path: Path) -> dict[str, list[tuple[int, int]]]:
-    """(log_time ns, header stamp ns) of the topics the figures need."""
-    from mcap.reader import make_reader
-    from nav_msgs.msg import Odometry
-    from rclpy.serialization import deserialize_message
-    from sensor_msgs.msg import JointState
+TOPICS = ("/joint_references", "/joint_states", "/ball/state", "/camera/left/image_raw",
+          "/camera/right/image_raw")
 
-    types = {"/joint_references": JointState, "/joint_states": JointState,
-             "/ball/state": Odometry}
-    out: dict[str, list[tuple[int, int]]] = {topic: [] for topic in types}
+
+def _read_bag(path: Path) -> dict[str, list[tuple[int, int]]]:
+    """(log_time ns, header stamp ns) of the topics the figures need, read from the CDR bytes
+    without deserialising (every one of these types starts with a std_msgs/Header: after the
+    4-byte encapsulation header come stamp.sec (int32) and stamp.nanosec (uint32))."""
+    from mcap.reader import make_reader
+
+    out: dict[str, list[tuple[int, int]]] = {topic: [] for topic in TOPICS}
     with open(path, "rb") as stream:
-        for _schema, channel, message in make_reader(stream).iter_messages(topics=list(types)):
-            msg = deserialize_message(message.data, types[channel.topic])
-            stamp = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-            out[channel.topic].append((message.log_time, stamp))
+        for _schema, channel, message in make_reader(stream).iter_messages(topics=TOPICS):
+            sec, nanosec = struct.unpack_from("<iI", message.data, 4)
+            out[channel.topic].append((message.log_time, sec * 1_000_000_000 + nanosec))
     return out
 
 
@@ -77,6 +78,12 @@ def bag_figures(path: Path, period_ns: int, skip_s: float = 5.0) -> dict[str, fl
     arrivals = np.sort(references[:, 0])
     jitter = np.abs(np.diff(arrivals) - period_ns) * 1e-6
     figures["references_arrival_jitter_p99_ms"] = float(np.percentile(jitter, 99))
+    images = np.array(data["/camera/left/image_raw"], dtype=np.int64).reshape(-1, 2)
+    images = images[images[:, 0] >= start]
+    if images.size:
+        transport = (images[:, 0] - images[:, 1]) * 1e-6
+        figures["exposure_to_image_received_p50_ms"] = float(np.percentile(transport, 50))
+        figures["exposure_to_image_received_p99_ms"] = float(np.percentile(transport, 99))
     estimates = np.array(data["/ball/state"], dtype=np.int64).reshape(-1, 2)
     estimates = estimates[estimates[:, 0] >= start]
     if estimates.size:

@@ -141,17 +141,21 @@ def test_stale_estimate_sends_the_arm_to_its_safe_pose_and_tracking_resumes(cont
     assert probe.wait_for(lambda: _watchdog_state(probe) == "tracking", 5.0)
 
     ball.on.clear()
-    stopped = time.monotonic()
-    # Safe pose of the line juggler: the mirror plane, 0 m, reached at 1 m/s at most.
+    stopped_ns = probe.node.get_clock().now().nanoseconds
+    # Until the estimate is estimate_timeout (0.25 s) old, the controller still follows the
+    # propagated ball; then it heads for the safe pose of the line juggler, the mirror plane
+    # (0 m), at 1 m/s at most.
     assert probe.wait_for(lambda: abs(_latest_reference(probe)) < 1e-9, 5.0), (
         f"reference {_latest_reference(probe)} did not reach the safe pose")
-    took = time.monotonic() - stopped
-    assert took > 0.25 + abs(tracking) / 1.0 - 0.05, "the move was faster than safe_speed"
     assert probe.wait_for(lambda: _watchdog_state(probe) == "safe", 5.0)
-    path = [(stamp, p) for stamp, (p,) in probe.messages("joint_references", since=stopped)]
+    safe_phase = stopped_ns + 270_000_000
+    path = [(stamp, p) for stamp, (p,) in probe.messages("joint_references")
+            if stamp >= safe_phase]
     speeds = [abs(b - a) / ((u - t) * 1e-9) for (t, a), (u, b) in itertools.pairwise(path)
               if u > t]
-    assert max(speeds) <= 1.0 + 1e-6, "the reference moved faster than safe_speed"
+    assert speeds and max(speeds) <= 1.0 + 1e-6, "the reference moved faster than safe_speed"
+    reached = next(stamp for stamp, p in path if abs(p) < 1e-9)
+    assert reached - stopped_ns > 250_000_000, "safe pose before the estimate was stale"
 
     ball.on.set()
     assert probe.wait_for(lambda: abs(_latest_reference(probe) - tracking) < 2e-3, 5.0)

@@ -16,7 +16,14 @@ from types import ModuleType
 from typing import Any
 
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, load_params_file, parse_assignments, resolve
+from juggler_core.params import (
+    ParamSpec,
+    check_choice,
+    known_values,
+    load_params_file,
+    parse_assignments,
+    resolve,
+)
 
 from juggler_bringup import systems
 
@@ -37,9 +44,7 @@ def resolve_values(specs: Iterable[ParamSpec], args: argparse.Namespace) -> dict
     specs = tuple(specs)
     layers: list[dict[str, Any]] = []
     if args.config:
-        known = {spec.name for spec in specs}
-        from_file = load_params_file(args.config)
-        layers.append({k: v for k, v in from_file.items() if k in known})
+        layers.append(known_values(specs, load_params_file(args.config)))
     layers.append(parse_assignments(args.set))
     return resolve(specs, *layers)
 
@@ -75,8 +80,7 @@ def load_analysis(system_name: str, analysis: str,
 def resolve_law(system: ModuleType, law: str | None) -> str:
     """``law``, or the system's default (its first) law; an error for one it does not offer."""
     law = law or system.LAWS[0]
-    if law not in system.LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(system.LAWS)}")
+    check_choice("law", law, system.LAWS)
     return law
 
 

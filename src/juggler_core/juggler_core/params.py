@@ -56,10 +56,8 @@ class ParamSpec:
             raise ParameterError(self.name, "a value is required")
         if self.kind == "str":
             text = str(value)
-            if self.choices and text not in self.choices:
-                raise ParameterError(
-                    self.name, f"'{text}' is not one of {', '.join(self.choices)}"
-                )
+            if self.choices:
+                check_choice(self.name, text, self.choices)
             return text
         if self.kind == "bool":
             if isinstance(value, bool):
@@ -124,6 +122,23 @@ def spec_table(specs: Iterable[ParamSpec]) -> dict[str, ParamSpec]:
             raise ValueError(f"parameter '{spec.name}' declared twice")
         table[spec.name] = spec
     return table
+
+
+def check_choice(name: str, value: str, choices: Iterable[str]) -> None:
+    """Refuse a ``value`` of the parameter ``name`` that is not one of ``choices``.
+
+    Raises:
+        ParameterError: ``'VALUE' is not one of A, B``, naming the parameter.
+    """
+    choices = tuple(choices)
+    if value not in choices:
+        raise ParameterError(name, f"'{value}' is not one of {', '.join(choices)}")
+
+
+def known_values(specs: Iterable[ParamSpec], values: Mapping[str, Any]) -> dict[str, Any]:
+    """The entries of ``values`` whose names ``specs`` declare (the others left out)."""
+    known = {spec.name for spec in specs}
+    return {name: value for name, value in values.items() if name in known}
 
 
 def resolve(specs: Iterable[ParamSpec], *layers: Mapping[str, Any]) -> dict[str, ParamValue]:

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from juggler_core.camera_model import CameraInfoData, PinholeCamera
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.params import ParamSpec, ParamValue, known_values
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -160,8 +160,7 @@ class CameraRigConfig:
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> CameraRigConfig:
         """Build from resolved values of :data:`CAMERA_PARAMS` (unknown names ignored)."""
-        known = {spec.name for spec in CAMERA_PARAMS}
-        config = cls(**{name: value for name, value in values.items() if name in known})
+        config = cls(**known_values(CAMERA_PARAMS, values))
         if config.ball_intensity <= config.background_intensity:
             raise ParameterError("ball_intensity", "must be brighter than background_intensity")
         if np.allclose(config.rig_center, config.rig_look_at):

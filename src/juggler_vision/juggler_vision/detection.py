@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from juggler_core.errors import JugglerError, ParameterError
-from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.params import ParamSpec, ParamValue, known_values
 from numpy.typing import NDArray
 from scipy import ndimage
 
@@ -78,8 +78,7 @@ class DetectionConfig:
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> DetectionConfig:
-        known = {spec.name for spec in DETECTION_PARAMS}
-        config = cls(**{name: value for name, value in values.items() if name in known})
+        config = cls(**known_values(DETECTION_PARAMS, values))
         if config.window_max_half_size < config.window_min_half_size:
             raise ParameterError("window_max_half_size", "must be at least window_min_half_size")
         if config.max_blob_area < config.min_blob_area:

@@ -48,7 +48,7 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from juggler_core.ballistics import flight
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.params import ParamSpec, ParamValue, known_values
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
@@ -125,8 +125,7 @@ class EstimatorConfig:
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> EstimatorConfig:
-        known = {spec.name for spec in ESTIMATOR_PARAMS}
-        config = cls(**{name: value for name, value in values.items() if name in known})
+        config = cls(**known_values(ESTIMATOR_PARAMS, values))
         if config.gate_probability >= 1.0:
             raise ParameterError("gate_probability", "must be below 1")
         return config

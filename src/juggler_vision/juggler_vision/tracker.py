@@ -29,7 +29,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.params import ParamSpec, ParamValue, known_values
 from numpy.typing import NDArray
 
 from juggler_vision.detection import (
@@ -85,11 +85,10 @@ class TrackerConfig:
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> TrackerConfig:
         """Build from resolved :data:`TRACKER_PARAMS` values (other names ignored)."""
-        pairing = {spec.name for spec in PAIRING_PARAMS}
         return cls(
             detection=DetectionConfig.from_params(values),
             estimator=EstimatorConfig.from_params(values),
-            **{name: value for name, value in values.items() if name in pairing},
+            **known_values(PAIRING_PARAMS, values),
         )
 
 

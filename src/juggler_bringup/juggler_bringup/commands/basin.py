@@ -19,15 +19,7 @@ from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup.options import (
-    add_run_options,
-    load_analysis,
-    print_figures,
-    resolve_law,
-    resolve_values,
-    save_figure,
-    write_json,
-)
+from juggler_bringup import options
 
 HELP = "basin of attraction of a juggler over a grid of initial conditions (PNG)"
 
@@ -39,7 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
                         help="ideal: the robot exactly on the law; servo: PD + FF servo")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the basin plot")
-    add_run_options(parser)
+    options.add_run_options(parser)
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
@@ -75,22 +67,22 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
     ax.set_title(f"{result.get('system', '')} juggler, {result.get('law', '')} law, "
                  f"{result.get('tracking', '')} tracking: {100 * result['fraction']:.1f} % "
                  "converge", fontsize=10)
-    save_figure(figure, path)
+    options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = load_analysis(args.system, "basin")
-    law = resolve_law(system, args.law)
+    system, analysis = options.load_analysis(args.system, "basin")
+    law = options.resolve_law(system, args.law)
     if not 2 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 2 and 400")
-    values = resolve_values(system.PARAMS, args)
+    values = options.resolve_values(system.PARAMS, args)
     result = analysis(values, law, args.grid, args.tracking, args.seed)
     plot(result, args.out)
     if args.json:
-        write_json(result)
+        options.write_json(result)
         return 0
     print(f"{result.get('system', args.system)} juggler, {law} law, {args.tracking} tracking: "
           f"{100 * result['fraction']:.1f} % of {args.grid}×{args.grid} starts converge; "
           f"wrote {args.out}")
-    print_figures(result.get("summary", {}))
+    options.print_figures(result.get("summary", {}))
     return 0

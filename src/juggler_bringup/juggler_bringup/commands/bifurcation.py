@@ -8,17 +8,7 @@ from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup.options import (
-    add_law_option,
-    add_run_options,
-    add_tracking_option,
-    load_analysis,
-    pyplot,
-    resolve_law,
-    resolve_values,
-    save_figure,
-    write_json,
-)
+from juggler_bringup import options
 
 HELP = "bifurcation diagram of a juggler over one parameter, from the simulation (PNG)"
 
@@ -36,14 +26,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--to", dest="stop", type=float, required=True, help="last value")
     parser.add_argument("--steps", type=int, default=200, help="number of values")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the diagram")
-    add_tracking_option(parser)
-    add_law_option(parser)
-    add_run_options(parser)
+    options.add_tracking_option(parser)
+    options.add_law_option(parser)
+    options.add_run_options(parser)
 
 
 def plot(diagram: dict[str, Any], path: str | Path) -> None:
     """Draw a ``bifurcation`` result: every kept apex per value, lost values, thresholds."""
-    plt = pyplot()
+    plt = options.pyplot()
     figure, axes = plt.subplots(figsize=(9, 5.5), dpi=120)
     xs, ys = [], []
     for value, points in zip(diagram["values"], diagram["apex"], strict=True):
@@ -70,22 +60,22 @@ def plot(diagram: dict[str, Any], path: str | Path) -> None:
                    f"{diagram['tracking']} tracking")
     axes.legend(loc="upper left", fontsize=8)
     axes.grid(alpha=0.3)
-    save_figure(figure, path)
+    options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = load_analysis(args.system, "bifurcation")
-    law = resolve_law(system, args.law)
+    system, analysis = options.load_analysis(args.system, "bifurcation")
+    law = options.resolve_law(system, args.law)
     if args.steps < 2:
         raise ParameterError("steps", "must be at least 2")
     if not args.start < args.stop:
         raise ParameterError("from", "must be below --to")
-    values = resolve_values(system.PARAMS, args)
+    values = options.resolve_values(system.PARAMS, args)
     diagram = analysis(values, args.param, args.start, args.stop, args.steps, args.tracking,
                        law, args.seed)
     plot(diagram, args.out)
     if args.json:
-        write_json(diagram)
+        options.write_json(diagram)
     else:
         lost = sum(diagram["dropped"])
         print(f"{diagram['system']} bifurcation over {args.param}: {args.steps} values, "

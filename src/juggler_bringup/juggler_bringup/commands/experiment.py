@@ -14,14 +14,7 @@ from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup.options import (
-    add_run_options,
-    load_analysis,
-    pyplot,
-    resolve_values,
-    save_figure,
-    write_json,
-)
+from juggler_bringup import options
 
 HELP = "compare the original and the modified mirror law under the same noise and kicks"
 
@@ -43,7 +36,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
     parser.add_argument("--out", required=True, metavar="DIR", help="where to write the results")
     parser.add_argument("--impacts", type=int, default=200, help="impacts per law")
-    add_run_options(parser)
+    options.add_run_options(parser)
 
 
 def table(result: dict[str, Any]) -> str:
@@ -61,7 +54,7 @@ def table(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: Path) -> None:
-    plt = pyplot()
+    plt = options.pyplot()
     figure, axes = plt.subplots(2, 1, figsize=(10, 6.5), dpi=110, sharex=True)
     target = result["target"]
     for law, data in result["series"].items():
@@ -80,21 +73,21 @@ def plot(result: dict[str, Any], path: Path) -> None:
         ax.legend(fontsize=8)
     figure.suptitle(f"{result['system']} juggler: original vs modified mirror law "
                     f"({result['tracking']} tracking, same noise and kicks)")
-    save_figure(figure, path)
+    options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = load_analysis(args.system, "experiment", "experiment")
+    system, analysis = options.load_analysis(args.system, "experiment", "experiment")
     if args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
-    values = resolve_values(system.PARAMS, args)
+    values = options.resolve_values(system.PARAMS, args)
     result = analysis(values, args.impacts, args.seed)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "experiment.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, out / "experiment.png")
     if args.json:
-        write_json(result)
+        options.write_json(result)
         return 0
     print(table(result))
     print(f"wrote {out / 'experiment.json'} and {out / 'experiment.png'}")

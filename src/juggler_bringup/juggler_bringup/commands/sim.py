@@ -6,42 +6,35 @@ import argparse
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup import systems
-from juggler_bringup.options import (
-    add_law_option,
-    add_run_options,
-    add_tracking_option,
-    resolve_law,
-    resolve_values,
-    write_json,
-)
+from juggler_bringup import options, systems
 
 HELP = "simulate a juggler in-process (no ROS) and report its impacts"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="line | planar | spatial")
-    add_tracking_option(parser, "ideal: the robot is exactly on the mirror-law reference; "
-                        "servo: a PD + feed-forward servo at servo_rate tracks it")
-    add_law_option(parser)
+    options.add_tracking_option(parser, "ideal: the robot is exactly on the mirror-law "
+                                "reference; servo: a PD + feed-forward servo at servo_rate "
+                                "tracks it")
+    options.add_law_option(parser)
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--impacts", type=int, default=None, help="stop after N impacts")
     length.add_argument("--duration", type=float, default=None, help="stop after S seconds")
-    add_run_options(parser, json_help="write one JSON object to stdout")
+    options.add_run_options(parser, json_help="write one JSON object to stdout")
 
 
 def run(args: argparse.Namespace) -> int:
     system = systems.load(args.system)
-    law = resolve_law(system, args.law)
+    law = options.resolve_law(system, args.law)
     if args.impacts is not None and args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
     if args.duration is not None and args.duration <= 0:
         raise ParameterError("duration", "must be positive")
     impacts = args.impacts if args.impacts is not None or args.duration is not None else 50
-    values = resolve_values(system.PARAMS, args)
+    values = options.resolve_values(system.PARAMS, args)
     result = system.simulate(values, args.tracking, law, impacts, args.duration, args.seed)
     if args.json:
-        write_json(result.to_json())
+        options.write_json(result.to_json())
         return 0
     heights = result.apex_heights()
     print(f"{result.system} juggler, {law} law, {args.tracking} tracking: "

@@ -18,34 +18,24 @@ from typing import Any
 
 from juggler_core.errors import ParameterError
 
-from juggler_bringup.options import (
-    add_law_option,
-    add_run_options,
-    load_analysis,
-    print_figures,
-    pyplot,
-    resolve_law,
-    resolve_values,
-    save_figure,
-    write_json,
-)
+from juggler_bringup import options
 
 HELP = "stability of a juggler's fixed point over its gains, from its return map (PNG)"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
-    add_law_option(parser)
+    options.add_law_option(parser)
     parser.add_argument("--grid", type=int, default=41, help="grid points per gain axis")
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the region plot")
-    add_run_options(parser)
+    options.add_run_options(parser)
 
 
 def plot(result: dict[str, Any], path: str | Path) -> None:
     """Draw every panel: spectral radius as colour, the |λ| = 1 contour, boundaries, the gains."""
     import numpy as np
 
-    plt = pyplot()
+    plt = options.pyplot()
 
     panels = result["panels"]
     figure, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), dpi=110,
@@ -70,26 +60,27 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
         figure.colorbar(mesh, ax=ax, label="spectral radius of DΦ (white: = 1)")
     figure.suptitle(f"{result['system']} juggler, {result['law']} law: stable where the "
                     "spectral radius < 1")
-    save_figure(figure, path)
+    options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = load_analysis(args.system, "stability")
-    law = resolve_law(system, args.law)
+    system, analysis = options.load_analysis(args.system, "stability")
+    law = options.resolve_law(system, args.law)
     if not 3 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 3 and 400")
-    values = resolve_values(system.PARAMS, args)
+    values = options.resolve_values(system.PARAMS, args)
     result = analysis(values, law, args.grid, args.seed)
     plot(result, args.out)
     if args.json:
-        write_json(result)
+        options.write_json(result)
         return 0
     print(f"{result['system']} juggler, {law} law: fixed point "
           f"{'stable' if result.get('stable') else 'unstable'}; wrote {args.out}")
-    print_figures(result.get("summary", {}))
+    options.print_figures(result.get("summary", {}))
     outline = result.get("proof_outline") or {}
     if outline:
         print("  proof outline (measured):")
-        print_figures({name: value for name, value in outline.items()
-                       if isinstance(value, float | int | bool)}, indent=4, width=44)
+        numbers = {name: value for name, value in outline.items()
+                   if isinstance(value, float | int | bool)}
+        options.print_figures(numbers, indent=4, width=44)
     return 0

@@ -7,8 +7,8 @@ A system module defines:
 - ``PARAMS``: its :class:`~juggler_core.params.ParamSpec` table;
 - ``simulate(values, tracking, law, impacts, duration, seed) -> RunResult``.
 
-Analysis sub-commands (``bifurcation``, ``stability``, ``basin``) look for functions of the
-same name in the system module.
+Analysis sub-commands (``bifurcation``, ``stability``, ``basin``, ``experiment``) look for
+functions of the same name in the system module.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import importlib
 import pkgutil
 from types import ModuleType
 
-from juggler_core.errors import ParameterError
+from juggler_core.params import check_choice
 
 
 def names() -> list[str]:
@@ -29,6 +29,5 @@ def names() -> list[str]:
 
 def load(name: str) -> ModuleType:
     """The system module called ``name``; a clear error for an unknown one."""
-    if name not in names():
-        raise ParameterError("system", f"'{name}' is not one of {', '.join(names())}")
+    check_choice("system", name, names())
     return importlib.import_module(f"{__name__}.{name}")

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
-from juggler_core.params import ParamSpec
+from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 from juggler_core.spatial_arm import (
     ARM_PARAMS,
@@ -123,10 +123,8 @@ class ClosedLoopResult:
 
 
 def _check(values: Mapping[str, Any], tracking: str, law: str) -> None:
-    if tracking not in TRACKINGS:
-        raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    check_choice("tracking", tracking, TRACKINGS)
+    check_choice("law", law, LAWS)
     if values["vision_latency"] >= 1.0 / values["frame_rate"]:
         raise ParameterError("vision_latency", "must be shorter than one frame period")
 

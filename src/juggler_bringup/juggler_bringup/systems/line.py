@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec
+from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 
 from juggler_control import line_law
@@ -48,10 +48,8 @@ def resolved_params(values: Mapping[str, Any], law: line_law.LineConfig) -> dict
 
 
 def _check(tracking: str, law: str) -> None:
-    if tracking not in TRACKINGS:
-        raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    check_choice("tracking", tracking, TRACKINGS)
+    check_choice("law", law, LAWS)
 
 
 def run(values: Mapping[str, Any], tracking: str, impacts: int | None,

@@ -14,6 +14,7 @@ propagated ballistically to the tick, as the ROS control node does with its esti
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from typing import Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec
+from juggler_core.params import ParamSpec, check_choice, spec_table
 from juggler_core.records import Impact, RunResult
 from juggler_core.spatial_arm import ARM_PARAMS, SPATIAL_PHYSICS_PARAMS
 from numpy.typing import NDArray
@@ -57,13 +58,8 @@ RUN_PARAMS: tuple[ParamSpec, ...] = (
 
 
 def _merge(*tables: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
-    merged: dict[str, ParamSpec] = {}
-    for table in tables:
-        for spec in table:
-            if spec.name in merged:
-                raise ValueError(f"parameter '{spec.name}' declared twice")
-            merged[spec.name] = spec
-    return tuple(merged.values())
+    """One table from several; a name declared twice is an error."""
+    return tuple(spec_table(itertools.chain(*tables)).values())
 
 
 PARAMS: tuple[ParamSpec, ...] = _merge(SPATIAL_PHYSICS_PARAMS, ARM_PARAMS,
@@ -75,10 +71,8 @@ MAX_CHUNK = 512
 
 
 def _check(tracking: str, law: str) -> None:
-    if tracking not in TRACKINGS:
-        raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    check_choice("tracking", tracking, TRACKINGS)
+    check_choice("law", law, LAWS)
 
 
 def make_controller(values: Mapping[str, Any], law: str) -> spatial_law.SpatialMirrorLaw:

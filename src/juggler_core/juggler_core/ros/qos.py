@@ -9,7 +9,7 @@ subscription matches a reliable publisher; the reverse does not.
 =================  ===========  =============  ======================================
 profile            reliability  history        used for
 =================  ===========  =============  ======================================
-``SERVO_PUBLISH``  reliable     keep last 10   /joint_states, /joint_references,
+``SERVO_PUBLISH``  reliable     keep last 100  /joint_states, /joint_references,
                                                /<controller>/commands (publishers)
 ``SERVO_LATEST``   best effort  keep last 1    subscriptions to those in servo loops
 ``SENSOR_IMAGE``   best effort  keep last 5    camera Image and CameraInfo
@@ -46,8 +46,9 @@ def _profile(reliability: ReliabilityPolicy, depth: int) -> QoSProfile:
 RELIABLE = ReliabilityPolicy.RELIABLE
 BEST_EFFORT = ReliabilityPolicy.BEST_EFFORT
 
-SERVO_PUBLISH = _profile(RELIABLE, 10)
-"""Servo-rate publishers: joint states, joint references, ros2_control commands."""
+SERVO_PUBLISH = _profile(RELIABLE, 100)
+"""Servo-rate publishers: joint states, joint references, ros2_control commands. 100 samples
+(0.1 s at 1 kHz) of history let a slow reliable reader (the recorder) catch up without loss."""
 
 SERVO_LATEST = _profile(BEST_EFFORT, 1)
 """Servo-rate subscriptions that only want the newest sample."""

@@ -1,0 +1,97 @@
+"""The shared ROS glue without a graph: the paced loop, descriptors, messages, the contract doc."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from graph_harness import REPO_ROOT
+from juggler_core.params import ParamSpec
+from juggler_core.ros import messages, qos
+from juggler_core.ros.paced_loop import PacedLoop
+from juggler_core.ros.parameters import descriptor_for
+from rcl_interfaces.msg import ParameterType
+
+from juggler_control import control_node, ros2_control_bridge
+from juggler_sim import sim_node
+
+
+@pytest.mark.timeout(30)
+def test_paced_loop_ticks_on_the_deadline_grid_and_counts_skipped_periods():
+    deadlines: list[int] = []
+    done = threading.Event()
+
+    def tick(deadline: int) -> None:
+        deadlines.append(deadline)
+        if len(deadlines) == 50:
+            time.sleep(0.0045)  # overrun: at least 3 periods of 1 ms are slept through
+        if len(deadlines) >= 100:
+            done.set()
+
+    loop = PacedLoop(1000.0, tick)
+    loop.start()
+    assert done.wait(20.0)
+    loop.stop()
+    stats = loop.stats()
+    steps = np.diff(deadlines)
+    assert np.all(steps % loop.period_ns == 0), "a deadline off the grid"
+    assert np.all(steps >= loop.period_ns)
+    assert stats.missed >= 3 and stats.overruns >= 1
+    assert stats.periods == stats.ticks + stats.missed
+    assert stats.delivered_ratio == pytest.approx(stats.ticks / stats.periods)
+    assert not loop.running
+
+
+def test_paced_loop_keeps_a_failing_tick():
+    def tick(_deadline: int) -> None:
+        raise RuntimeError("boom")
+
+    failures: list[BaseException] = []
+    loop = PacedLoop(500.0, tick, on_failure=failures.append)
+    loop.run()
+    assert isinstance(loop.failure, RuntimeError) and failures == [loop.failure]
+
+
+def test_descriptors_carry_type_range_description_and_read_only():
+    spec = ParamSpec("kappa1", "float", 0.02, "energy gain", "s^2/m^2", minimum=-1.0, maximum=2.0)
+    descriptor = descriptor_for(spec, read_only=True)
+    assert descriptor.type == ParameterType.PARAMETER_DOUBLE
+    assert descriptor.read_only and descriptor.description == "energy gain"
+    assert descriptor.floating_point_range[0].from_value == -1.0
+    assert descriptor.floating_point_range[0].to_value == 2.0
+    assert "s^2/m^2" in descriptor.additional_constraints
+    count = descriptor_for(ParamSpec("n", "int", 3, "count", minimum=1))
+    assert count.integer_range[0].from_value == 1
+    vector = descriptor_for(ParamSpec("v", "vector", (0.0, 0.0), "v", length=2))
+    assert vector.type == ParameterType.PARAMETER_DOUBLE_ARRAY
+
+
+def test_messages_map_system_vectors_to_world_axes_and_match_joints_by_name():
+    assert messages.xyz((2,), [1.5]) == (0.0, 0.0, 1.5)
+    assert messages.xyz((0, 2), [0.3, 1.5]) == (0.3, 0.0, 1.5)
+    order = messages.name_order(["roll", "yaw", "shoulder"], ["yaw", "shoulder", "roll"])
+    assert list(order) == [1, 2, 0]
+    assert messages.name_order(["yaw"], ["yaw", "roll"]) is None
+    msg = messages.fill_odometry(messages.odometry(), (1.0, 2.0, 3.0), (4.0, 5.0, 6.0))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = 3, 5
+    stamp, position, velocity = messages.read_odometry(msg)
+    assert stamp == 3_000_000_005 and list(position) == [1, 2, 3] and list(velocity) == [4, 5, 6]
+
+
+def test_every_profile_is_named_once_and_publishers_match_best_effort_readers():
+    assert len({id(p) for p in qos.PROFILES.values()}) == len(qos.PROFILES)
+    assert qos.SERVO_PUBLISH.reliability == qos.RELIABLE
+    assert qos.SERVO_LATEST.reliability == qos.BEST_EFFORT and qos.SERVO_LATEST.depth == 1
+
+
+def test_the_contract_documents_every_node_parameter_and_topic():
+    text = (REPO_ROOT / "docs" / "interfaces.md").read_text()
+    tables = (sim_node.NODE_PARAMS, control_node.NODE_PARAMS, ros2_control_bridge.PARAMS)
+    for table in tables:
+        for spec in table:
+            assert f"`{spec.name}`" in text, f"{spec.name} is not in docs/interfaces.md"
+    for topic in ("joint_references", "joint_states", "ball/state", "ball/ground_truth",
+                  "impacts", "ball/apex", "markers", "/diagnostics", "camera/left/image_raw"):
+        assert f"`{topic}" in text, topic

@@ -1,0 +1,231 @@
+"""Replay-driven regression: record a run, replay its camera topics into fresh vision and
+mirror-law nodes (no sim), and compare the references they produce with the recorded ones.
+
+1. **Record**: the whole spatial graph (sim, vision, mirror law, recorder) runs through
+   :class:`juggler_bringup.launcher.Launcher` for ``RECORD_S`` seconds and writes a bag.
+2. **Replay**: new ``vision_node`` and ``mirror_law_node`` processes (the launcher's own
+   commands, ``graph_plan(sim=False)``, with ``use_sim_time:=true``) get
+   ``/camera/{left,right}/{image_raw,camera_info}`` and ``/joint_states`` from
+   ``juggler play --clock 1000``; a second recorder keeps the ``/joint_references``,
+   ``/ball/state`` and ``/diagnostics`` they publish.
+3. **Compare**: each replayed reference (by header stamp = the tick's ROS time, here bag time)
+   against the recorded reference interpolated linearly at that stamp (recorded ticks are
+   1 ms apart; a replayed tick with no recorded tick within ``MATCH_NS`` is not compared), over
+   the window where both sides track the flying ball: from the first impact, and at least
+   ``WARMUP_S`` after the replayed filter's first estimate, to the last camera frame.
+   The figure is, per tick, the largest position difference over the three joints [rad].
+
+Why the references are not bit-identical (and why the median nearly is). The law is a pure
+function of (estimate, tick time) -- the node propagates the newest estimate ballistically to
+the tick -- and the vision node's filter is a pure function of the frame sequence, so a tick
+that uses the same estimate in both runs gives the same reference up to float rounding and the
+interpolation of the recorded reference (~1e-7 rad). Differences come from:
+
+- **estimate arrival relative to servo ticks**: DDS delivery and the vision node's processing
+  time differ between the run and the replay (scheduler, load), so around each frame's arrival
+  one side may still propagate the previous estimate for a tick or two. During flight the
+  filter has converged and consecutive estimates propagated to the same instant agree to a few
+  µrad; right after an impact (the filter re-opens its velocity, ``impact_velocity_sigma``) they
+  differ by cm/s, tens of mrad at the paddle for one or two ticks: the tail (p99) is there;
+- **DDS timing of the clock**: the replay's time is bag time (``log_time`` = the recorder's
+  reception time, 0.1-1 ms after the stamps), published at 1 kHz from the player's wall-clock
+  pacing; a replayed tick is stamped with the newest /clock, so replayed stamps are irregular
+  (repeats and gaps), and the replayed estimates arrive slightly later in bag time than the
+  originals did in wall time;
+- **filter start-up**: the replayed filter starts on the bag's first frame, the original one
+  on whatever frame it saw first; they agree once the start is forgotten (``WARMUP_S``, and the
+  window opens at the first impact);
+- **lost frames**: a best-effort image the recorder (or the replayed vision node) did not get
+  changes the filter's update sequence. At the default 640x480 the recorder lost a third of
+  the left images on this machine (see docs/hardware.md), so the run here uses 320x240 images
+  (``SMALL_IMAGES``), for which no frame was lost.
+
+Measured on 2 shared cores: median ~1e-6 mrad... 0.001 mrad, p95 0.2-3 mrad, p99 ~20 mrad.
+Asserted: median <= ``MEDIAN_TOLERANCE``, p95 <= ``P95_TOLERANCE`` (a wrong law, gain, rig
+pose, joint order or stamp gives medians of tens of mrad), and enough matched ticks.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from graph_harness import REPO_ROOT, Processes, domain
+from juggler_bringup.bag.reader import BagReader
+from nav_msgs.msg import Odometry
+from rclpy.serialization import deserialize_message
+from sensor_msgs.msg import JointState
+
+from juggler_bringup import launcher
+
+pytestmark = pytest.mark.ros
+
+DOMAIN_INDEX = 13  # graph_harness.domain(13) = session domain + 50 (this area: +50..+59)
+RECORD_S = 17.0  # the graph's run: ~5 s start-up and release, then ~12 s of juggling
+CAMERA_TOPICS = ("/camera/left/image_raw", "/camera/right/image_raw",
+                 "/camera/left/camera_info", "/camera/right/camera_info")
+REPLAYED = (*CAMERA_TOPICS, "/joint_states")
+CLOCK_HZ = "1000"
+WARMUP_S = 1.0
+MATCH_NS = 1_500_000
+MIN_IMPACTS = 8
+MEDIAN_TOLERANCE = 1e-3  # rad
+P95_TOLERANCE = 15e-3  # rad
+SMALL_IMAGES = """\
+sim_node:
+  ros__parameters:
+    image_width: 320
+    image_height: 240
+    focal_length: 300.0
+"""
+
+
+def _stamp(header) -> int:
+    return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
+
+
+def read_references(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(joint names, stamps [ns], positions (n, joints)) of /joint_references, by stamp."""
+    names: list[str] = []
+    stamps, positions = [], []
+    with BagReader(path) as bag:
+        for message in bag.messages(["/joint_references"]):
+            msg = deserialize_message(message.data, JointState)
+            if not names:
+                names = list(msg.name)
+            order = [list(msg.name).index(name) for name in names]
+            stamps.append(_stamp(msg.header))
+            positions.append(np.asarray(msg.position)[order])
+    stamps_array = np.asarray(stamps, dtype=np.int64)
+    order = np.argsort(stamps_array, kind="stable")
+    return names, stamps_array[order], np.asarray(positions)[order]
+
+
+def read_stamps(path: Path, topic: str, msg_type: type) -> np.ndarray:
+    with BagReader(path) as bag:
+        return np.asarray([_stamp(deserialize_message(m.data, msg_type).header)
+                           for m in bag.messages([topic])], dtype=np.int64)
+
+
+def compare_references(recorded: tuple[np.ndarray, np.ndarray],
+                       replayed: tuple[np.ndarray, np.ndarray],
+                       start_ns: int, end_ns: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per replayed tick in [start, end] with a recorded tick within MATCH_NS: (stamps, largest
+    absolute position difference over the joints [rad]) against the recorded reference
+    interpolated linearly at the replayed stamp."""
+    rec_stamps, rec_positions = recorded
+    stamps, positions = replayed
+    keep = (stamps >= start_ns) & (stamps <= end_ns)
+    stamps, positions = stamps[keep], positions[keep]
+    right = np.clip(np.searchsorted(rec_stamps, stamps), 1, len(rec_stamps) - 1)
+    gap = np.minimum(np.abs(rec_stamps[right] - stamps), np.abs(rec_stamps[right - 1] - stamps))
+    matched = gap <= MATCH_NS
+    at = stamps[matched].astype(float)
+    interpolated = np.column_stack([np.interp(at, rec_stamps.astype(float), rec_positions[:, j])
+                                    for j in range(rec_positions.shape[1])])
+    difference = np.max(np.abs(positions[matched] - interpolated), axis=1)
+    return stamps[matched], difference
+
+
+def _wait_for_log(processes: Processes, name: str, needles: tuple[str, ...], timeout: float
+                  ) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        text = processes.log(name)
+        if all(needle in text for needle in needles):
+            return True
+        if processes.children[name].poll() is not None:
+            return False
+        time.sleep(0.1)
+    return False
+
+
+def record_run(bag: Path, params: Path, domain_id: int, log: Path) -> launcher.RunOutcome:
+    """The whole graph with the recorder for RECORD_S (the launcher stops every process)."""
+    plan = launcher.graph_plan("spatial", params=[params], record=bag)
+    with log.open("w") as out:
+        runner = launcher.Launcher(plan.nodes, launcher.environment(domain_id=domain_id),
+                                   out=out, cwd=REPO_ROOT)
+        return runner.run(duration=RECORD_S)
+
+
+def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
+    """Vision + mirror law on sim time, fed by the player; their output recorded to ``out``.
+    Returns the player's log."""
+    plan = launcher.graph_plan("spatial", params=[params], sim=False,
+                               overrides={"use_sim_time": "true"})
+    for spec in plan.nodes:
+        processes.start(spec.name, spec.command())
+    processes.start("replay_recorder", [
+        sys.executable, "-m", "juggler_bringup.bag.recorder_node", "/joint_references",
+        "/ball/state", "/diagnostics", "-o", str(out), "--ros-args", "-r",
+        "__node:=replay_recorder"])
+    assert _wait_for_log(processes, "replay_recorder",
+                         ("subscribed to /joint_references", "subscribed to /ball/state"), 30.0), (
+        processes.log("replay_recorder") + processes.log("vision_node"))
+    with BagReader(bag) as reader:
+        duration_s = (reader.end_time - reader.start_time) * 1e-9
+    player = processes.start("player", [
+        sys.executable, "-m", "juggler_bringup.cli", "play", str(bag), "--clock", CLOCK_HZ,
+        "--delay", "1.0", "--topics", *REPLAYED])
+    try:
+        player.wait(timeout=duration_s + 20.0)
+    except subprocess.TimeoutExpired:
+        pytest.fail(f"the player did not finish\n{processes.log('player')[-2000:]}")
+    time.sleep(0.5)  # the last references reach the recorder
+    for spec in plan.nodes:
+        processes.stop(spec.name, signal.SIGINT)
+    processes.stop("replay_recorder", signal.SIGINT, timeout=10.0)
+    return processes.log("player")
+
+
+@pytest.mark.timeout(110)
+def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
+    domain_id = domain(DOMAIN_INDEX)
+    params = tmp_path / "small_images.yaml"
+    params.write_text(SMALL_IMAGES)
+    run_bag, replay_bag = tmp_path / "run.mcap", tmp_path / "replay.mcap"
+
+    outcome = record_run(run_bag, params, domain_id, tmp_path / "launch.log")
+    launch_log = (tmp_path / "launch.log").read_text()
+    assert not outcome.failed, f"{outcome}\n{launch_log[-3000:]}"
+    impacts = read_stamps(run_bag, "/impacts", Odometry)
+    assert len(impacts) >= MIN_IMPACTS, f"{len(impacts)} impacts\n{launch_log[-3000:]}"
+
+    processes = Processes(domain_id, tmp_path)
+    try:
+        player_log = replay_run(run_bag, params, replay_bag, processes)
+    finally:
+        processes.close()
+    assert "/joint_states:" in player_log, player_log
+
+    names, rec_stamps, rec_positions = read_references(run_bag)
+    replay_names, stamps, positions = read_references(replay_bag)
+    assert replay_names == names
+    estimates = read_stamps(replay_bag, "/ball/state", Odometry)
+    assert len(estimates) > 100, f"replayed vision gave {len(estimates)} estimates"
+    start = max(int(estimates[0]) + round(WARMUP_S * 1e9), int(impacts[0]))
+    end = min(int(estimates[-1]), int(rec_stamps[-1]))  # the last replayed frame
+    at, difference = compare_references((rec_stamps, rec_positions), (stamps, positions),
+                                        start, end)
+    window_ticks = (end - start) * 1e-6
+    median, p95, p99 = (float(np.percentile(difference, q)) for q in (50, 95, 99))
+    # The tail sits just after the impacts (the filter re-converging): shown, not asserted.
+    after_impact = np.min(np.abs(at[:, None] - impacts[None, :]), axis=1) < 100_000_000
+    away = float(np.percentile(difference[~after_impact], 99)) if np.any(~after_impact) else 0.0
+    report = (f"{len(difference)} matched ticks over {window_ticks / 1e3:.1f} s: median "
+              f"{median * 1e3:.4f} mrad, p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, "
+              f"max {difference.max() * 1e3:.1f} mrad; p99 farther than 0.1 s from an impact "
+              f"{away * 1e3:.2f} mrad")
+    print(report)
+    assert len(difference) >= 0.5 * window_ticks, report
+    in_window = (rec_stamps >= start) & (rec_stamps <= end)
+    motion = np.ptp(rec_positions[in_window], axis=0).max()
+    assert motion > 0.05, f"the arm hardly moved ({motion:.4f} rad): not tracking"
+    assert median <= MEDIAN_TOLERANCE, report
+    assert p95 <= P95_TOLERANCE, report
