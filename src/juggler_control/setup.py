@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="Mirror-law controllers, their return maps and stability analysis, and the control node",
+    description="Mirror-law controllers, return maps, stability analysis, control node",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [

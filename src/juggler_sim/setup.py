@@ -15,7 +15,7 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="Simulated world of the robot juggler: ball flight, impacts, servo dynamics, cameras",
+    description="Simulated juggler world: ball flight, impacts, servo dynamics, cameras",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
