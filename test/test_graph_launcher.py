@@ -163,3 +163,17 @@ def test_launch_file_starts_the_launchers_nodes_with_the_same_params(monkeypatch
     assert built["recorder"]["arguments"] == list(plan.nodes[0].arguments)
     without_sim = namespace["nodes"]({**context, "use_sim": "false", "record": ""})
     assert {a.kwargs["name"] for a in without_sim} == {"vision_node", "mirror_law_node"}
+
+
+def test_plan_without_the_sim_and_with_overrides_on_every_node():
+    plan = launcher.graph_plan("spatial", "modified", sim=False, overrides={"kappa1": "0.03"})
+    assert [spec.name for spec in plan.nodes] == ["vision_node", "mirror_law_node"]
+    assert [p.name for p in plan.params_files][:2] == ["graph.yaml", "spatial.yaml"]
+    for spec in plan.nodes:
+        command = spec.command()
+        assert command[command.index("-r") + 1] == f"__node:={spec.name}"
+        for setting in ("system:=spatial", "law:=modified", "kappa1:=0.03"):
+            assert f"{spec.name}:{setting}" in command
+    env = launcher.environment({"PATH": "/bin"}, domain_id=42)
+    assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and env["ROS_DOMAIN_ID"] == "42"
+    assert env["AMENT_PREFIX_PATH"] == sys.prefix

@@ -55,18 +55,20 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from geometry_msgs.msg import PointStamped
 from graph_harness import REPO_ROOT, Processes, domain
 from juggler_bringup.bag.reader import BagReader
+from juggler_bringup.bag.writer import BagWriter
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import CameraInfo, Image, JointState
 
 from juggler_bringup import launcher
 
 pytestmark = pytest.mark.ros
 
 DOMAIN_INDEX = 13  # graph_harness.domain(13) = session domain + 50 (this area: +50..+59)
-RECORD_S = 17.0  # the graph's run: ~5 s start-up and release, then ~12 s of juggling
+RECORD_S = 20.0  # the graph's run: ~6 s start-up, release and first fall, then juggling
 CAMERA_TOPICS = ("/camera/left/image_raw", "/camera/right/image_raw",
                  "/camera/left/camera_info", "/camera/right/camera_info")
 REPLAYED = (*CAMERA_TOPICS, "/joint_states")
@@ -74,6 +76,8 @@ CLOCK_HZ = "1000"
 WARMUP_S = 1.0
 MATCH_NS = 1_500_000
 MIN_IMPACTS = 8
+MAX_ESTIMATE_AGE_NS = 100_000_000  # a tick whose newest estimate is older (either side): skipped
+ESTIMATE_TOLERANCE = 1e-4  # m, median over the matched estimates
 MEDIAN_TOLERANCE = 1e-3  # rad
 P95_TOLERANCE = 15e-3  # rad
 SMALL_IMAGES = """\
@@ -110,6 +114,32 @@ def read_stamps(path: Path, topic: str, msg_type: type) -> np.ndarray:
     with BagReader(path) as bag:
         return np.asarray([_stamp(deserialize_message(m.data, msg_type).header)
                            for m in bag.messages([topic])], dtype=np.int64)
+
+
+def replay_input(run: Path, out: Path) -> tuple[int, int]:
+    """Write ``out``: /joint_states, and the camera messages of the frames the recorded vision
+    node processed (exposure stamps of its /ball/state and /ball/detection), with their
+    recorded timing. Returns (frames kept, frames in the bag)."""
+    processed = {int(t) for topic, kind in (("/ball/state", Odometry),
+                                            ("/ball/detection", PointStamped))
+                 for t in read_stamps(run, topic, kind)}
+    kinds = {"/camera/left/image_raw": Image, "/camera/right/image_raw": Image,
+             "/camera/left/camera_info": CameraInfo, "/camera/right/camera_info": CameraInfo}
+    kept, frames = set(), set()
+    with BagReader(run) as bag, BagWriter(out) as writer:
+        for topic in REPLAYED:
+            info = bag.topics[topic]
+            writer.add_topic(topic, info.type, info.offered_qos)
+        for message in bag.messages(list(REPLAYED)):
+            if message.topic in kinds:
+                stamp = _stamp(deserialize_message(message.data, kinds[message.topic]).header)
+                frames.add(stamp)
+                if stamp not in processed:
+                    continue
+                kept.add(stamp)
+            writer.write(message.topic, message.data, log_time=message.log_time,
+                         publish_time=message.publish_time)
+    return len(kept), len(frames)
 
 
 def compare_references(recorded: tuple[np.ndarray, np.ndarray],
@@ -184,22 +214,38 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
     return processes.log("player")
 
 
+def fresh(ticks: np.ndarray, estimates: np.ndarray, max_age_ns: int) -> np.ndarray:
+    """Whether, at each tick, the newest estimate (by stamp) is at most ``max_age_ns`` old."""
+    newest = np.searchsorted(estimates, ticks, side="right") - 1
+    return (newest >= 0) & (ticks - estimates[np.maximum(newest, 0)] <= max_age_ns)
+
+
+def _estimates(path: Path) -> dict[int, np.ndarray]:
+    with BagReader(path) as bag:
+        states = (deserialize_message(m.data, Odometry) for m in bag.messages(["/ball/state"]))
+        return {_stamp(s.header): np.array((s.pose.pose.position.x, s.pose.pose.position.y,
+                                            s.pose.pose.position.z)) for s in states}
+
+
 @pytest.mark.timeout(110)
 def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
     domain_id = domain(DOMAIN_INDEX)
     params = tmp_path / "small_images.yaml"
     params.write_text(SMALL_IMAGES)
     run_bag, replay_bag = tmp_path / "run.mcap", tmp_path / "replay.mcap"
+    input_bag = tmp_path / "replay_input.mcap"
 
     outcome = record_run(run_bag, params, domain_id, tmp_path / "launch.log")
     launch_log = (tmp_path / "launch.log").read_text()
     assert not outcome.failed, f"{outcome}\n{launch_log[-3000:]}"
     impacts = read_stamps(run_bag, "/impacts", Odometry)
     assert len(impacts) >= MIN_IMPACTS, f"{len(impacts)} impacts\n{launch_log[-3000:]}"
+    kept, frames = replay_input(run_bag, input_bag)
+    print(f"replaying {kept} of the bag's {frames} stereo frames (those the vision node used)")
 
     processes = Processes(domain_id, tmp_path)
     try:
-        player_log = replay_run(run_bag, params, replay_bag, processes)
+        player_log = replay_run(input_bag, params, replay_bag, processes)
     finally:
         processes.close()
     assert "/joint_states:" in player_log, player_log
@@ -207,25 +253,42 @@ def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
     names, rec_stamps, rec_positions = read_references(run_bag)
     replay_names, stamps, positions = read_references(replay_bag)
     assert replay_names == names
-    estimates = read_stamps(replay_bag, "/ball/state", Odometry)
+    recorded_estimates = np.asarray(sorted(_estimates(run_bag)), dtype=np.int64)
+    replayed = _estimates(replay_bag)
+    estimates = np.asarray(sorted(replayed), dtype=np.int64)
     assert len(estimates) > 100, f"replayed vision gave {len(estimates)} estimates"
+
+    # The estimates themselves: same frames in, same filter out (matched by exposure stamp).
+    original = _estimates(run_bag)
+    common = [t for t in estimates if t in original and t >= impacts[0]]
+    estimate_error = np.array([np.linalg.norm(replayed[t] - original[t]) for t in common])
+    expected = sum(1 for t in original if t >= impacts[0])
+    assert len(common) >= 0.8 * expected, f"{len(common)} of {expected} estimates replayed"
+    print(f"estimates: {len(common)} matched by stamp, median difference "
+          f"{np.median(estimate_error) * 1e3:.4f} mm, max {estimate_error.max() * 1e3:.3f} mm")
+
     start = max(int(estimates[0]) + round(WARMUP_S * 1e9), int(impacts[0]))
     end = min(int(estimates[-1]), int(rec_stamps[-1]))  # the last replayed frame
     at, difference = compare_references((rec_stamps, rec_positions), (stamps, positions),
                                         start, end)
+    tracking = fresh(at, recorded_estimates, MAX_ESTIMATE_AGE_NS) & fresh(
+        at, estimates, MAX_ESTIMATE_AGE_NS)
+    at, difference = at[tracking], difference[tracking]
     window_ticks = (end - start) * 1e-6
     median, p95, p99 = (float(np.percentile(difference, q)) for q in (50, 95, 99))
     # The tail sits just after the impacts (the filter re-converging): shown, not asserted.
     after_impact = np.min(np.abs(at[:, None] - impacts[None, :]), axis=1) < 100_000_000
     away = float(np.percentile(difference[~after_impact], 99)) if np.any(~after_impact) else 0.0
-    report = (f"{len(difference)} matched ticks over {window_ticks / 1e3:.1f} s: median "
-              f"{median * 1e3:.4f} mrad, p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, "
-              f"max {difference.max() * 1e3:.1f} mrad; p99 farther than 0.1 s from an impact "
+    report = (f"{len(difference)} matched ticks while tracking over {window_ticks / 1e3:.1f} s "
+              f"({100 * tracking.mean():.1f} % of the window's): median {median * 1e3:.4f} mrad, "
+              f"p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, max "
+              f"{difference.max() * 1e3:.1f} mrad; p99 farther than 0.1 s from an impact "
               f"{away * 1e3:.2f} mrad")
     print(report)
     assert len(difference) >= 0.5 * window_ticks, report
     in_window = (rec_stamps >= start) & (rec_stamps <= end)
     motion = np.ptp(rec_positions[in_window], axis=0).max()
     assert motion > 0.05, f"the arm hardly moved ({motion:.4f} rad): not tracking"
+    assert np.median(estimate_error) <= ESTIMATE_TOLERANCE, estimate_error
     assert median <= MEDIAN_TOLERANCE, report
     assert p95 <= P95_TOLERANCE, report

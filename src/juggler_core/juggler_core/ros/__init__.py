@@ -8,6 +8,8 @@
 - :mod:`~juggler_core.ros.diagnostics`: diagnostic_msgs helpers;
 - :mod:`~juggler_core.ros.paced_loop`: a servo loop paced by absolute deadlines, with
   jitter and deadline-miss statistics;
+- :mod:`~juggler_core.ros.polled`: subscriptions a servo loop takes from itself, at its tick;
+- :mod:`~juggler_core.ros.messages`: Odometry, joint-name matching, world axes, the markers;
 - :mod:`~juggler_core.ros.stamps`: conversions between the monotonic clock, ROS time and
   ``builtin_interfaces/Time``.
 """

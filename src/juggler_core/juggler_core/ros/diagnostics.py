@@ -36,14 +36,14 @@ def format_value(value: Any) -> str:
 
 def status(
     name: str,
-    level: int,
+    level: int | bytes,
     message: str,
     values: Mapping[str, Any] | None = None,
     hardware_id: str = "",
 ) -> DiagnosticStatus:
     """One DiagnosticStatus with key/value pairs (``level`` is OK, WARN, ERROR or STALE)."""
     return DiagnosticStatus(
-        level=bytes([level]),
+        level=level if isinstance(level, bytes) else bytes([level]),
         name=name,
         message=message,
         hardware_id=hardware_id,

@@ -13,6 +13,9 @@ What it does:
   checks the stop flag), while the main thread waits for the flag: a stuck executor can
   never keep the process from reacting to a signal (rclpy 7.1.6's executors were seen to
   ignore SIGINT/SIGTERM, see ../shared/ros2-notes.md);
+- the collector sees only what is allocated after start (``gc.freeze``, higher thresholds);
+  with ``node.thread_priority`` > 0 every thread of the process runs SCHED_FIFO (see
+  :func:`_raise_priority`), and the GIL switch interval is 0.1 ms;
 - on stop: a hard deadline is armed first (``faulthandler.dump_traceback_later(..., exit=True)``
   runs in its own C thread, needs no GIL, and ends the process if the clean path hangs), then
   ``node.close()`` if the node has one (stops its servo thread), ``destroy_node()``,

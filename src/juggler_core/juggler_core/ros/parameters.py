@@ -19,7 +19,7 @@ the parameter service) are accepted as floats. A float spec whose default is ``N
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from rcl_interfaces.msg import (
@@ -217,8 +217,3 @@ class NodeParameters:
         for listener in self._listeners:
             listener(dict(self._values), self._built)
 
-
-def values_from_mapping(specs: Iterable[ParamSpec], raw: Mapping[str, Any]) -> dict[str, Any]:
-    """Only the entries of ``raw`` that ``specs`` names (for writing params files)."""
-    names = {spec.name for spec in specs}
-    return {k: v for k, v in raw.items() if k in names}
