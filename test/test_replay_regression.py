@@ -72,7 +72,8 @@ RECORD_S = 20.0  # the graph's run: ~6 s start-up, release and first fall, then 
 CAMERA_TOPICS = ("/camera/left/image_raw", "/camera/right/image_raw",
                  "/camera/left/camera_info", "/camera/right/camera_info")
 REPLAYED = (*CAMERA_TOPICS, "/joint_states")
-CLOCK_HZ = "1000"
+CLOCK_HZ = "1000"  # /clock per wall second
+REPLAY_RATE = 0.5  # half speed: the vision node keeps up on 2 shared cores (bag time is /clock)
 WARMUP_S = 1.0
 MATCH_NS = 1_500_000
 MIN_IMPACTS = 8
@@ -202,9 +203,10 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
         duration_s = (reader.end_time - reader.start_time) * 1e-9
     player = processes.start("player", [
         sys.executable, "-m", "juggler_bringup.cli", "play", str(bag), "--clock", CLOCK_HZ,
+        "--rate", str(REPLAY_RATE),
         "--delay", "1.0", "--topics", *REPLAYED])
     try:
-        player.wait(timeout=duration_s + 20.0)
+        player.wait(timeout=duration_s / REPLAY_RATE + 20.0)
     except subprocess.TimeoutExpired:
         pytest.fail(f"the player did not finish\n{processes.log('player')[-2000:]}")
     time.sleep(0.5)  # the last references reach the recorder
@@ -227,7 +229,7 @@ def _estimates(path: Path) -> dict[int, np.ndarray]:
                                             s.pose.pose.position.z)) for s in states}
 
 
-@pytest.mark.timeout(110)
+@pytest.mark.timeout(150)
 def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
     domain_id = domain(DOMAIN_INDEX)
     params = tmp_path / "small_images.yaml"

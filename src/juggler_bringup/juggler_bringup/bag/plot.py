@@ -186,7 +186,27 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> tuple[list[
             axes[-1, 0].set_xlabel("time [s]")
             axes[0, 0].set_title("Joint references vs joint states")
             written.append(_save(fig, out / "joints.png"))
+        tracked = [name for name in names if all(name in joints.get(topic, {}) for topic in
+                                                  ("/joint_references", "/joint_states"))]
+        if tracked:
+            written.append(_tracking_error_figure(plt, joints, tracked, origin, out))
     return written, notes
+
+
+def _tracking_error_figure(plt, joints: dict, names: list[str], origin: float, out: Path) -> Path:
+    """Reference minus state, the state interpolated at each reference's stamp, per joint."""
+    fig, axes = plt.subplots(len(names), 1, figsize=(9, 2.2 * len(names)), squeeze=False)
+    for ax, name in zip(axes[:, 0], names, strict=True):
+        ref_t, ref_q = (np.asarray(v) for v in joints["/joint_references"][name])
+        state_t, state_q = (np.asarray(v) for v in joints["/joint_states"][name])
+        order = np.argsort(state_t)
+        inside = (ref_t >= state_t[order[0]]) & (ref_t <= state_t[order[-1]])
+        error = ref_q[inside] - np.interp(ref_t[inside], state_t[order], state_q[order])
+        ax.plot(ref_t[inside] - origin, error, lw=0.8)
+        rms = float(np.sqrt(np.mean(error**2))) if len(error) else float("nan")
+        ax.set(ylabel=f"{name} error", title=f"{name}: RMS {rms:.2e} (m or rad)")
+    axes[-1, 0].set_xlabel("time [s]")
+    return _save(fig, out / "tracking_error.png")
 
 
 def _save(fig: object, path: Path) -> Path:

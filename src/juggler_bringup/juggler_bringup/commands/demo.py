@@ -1,23 +1,42 @@
-"""``juggler demo``: run the jugglers and write their plots (for now: the line juggler)."""
+"""``juggler demo``: the main job, and what ``make demo`` runs.
+
+``juggler demo`` (mode ``graph``, the default) launches the spatial juggler on the ROS 2 graph
+(sim, vision and mirror-law nodes as separate processes, over DDS on loopback) with the
+recorder on, prints the launcher's summary, then plots the bag: ball height (estimate and
+ground truth), apex per impact, the measured return map, joint references vs states and the
+joint tracking error. ``juggler demo line`` runs the line juggler in-process instead.
+"""
 
 from __future__ import annotations
 
 import argparse
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
+from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
 
 from juggler_bringup.commands.bifurcation import plot as plot_bifurcation
 from juggler_bringup.systems import line as line_system
 from juggler_control import line_law
 
-HELP = "run the line juggler (ideal and servo tracking) and write its plots"
+HELP = "the main job: juggle on the ROS 2 graph with recording, then plot the bag"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("mode", nargs="?", default="graph", choices=("graph", "line"),
+                        help="graph: the ROS 2 node graph (default); line: the line juggler "
+                        "in-process, ideal and servo tracking")
+    parser.add_argument("--system", default="spatial", choices=("line", "planar", "spatial"),
+                        help="which juggler the graph runs (default spatial)")
+    parser.add_argument("--law", default="original", choices=("original", "modified"))
+    parser.add_argument("--duration", type=float, default=30.0, metavar="S",
+                        help="how long the graph juggles (default 30 s)")
     parser.add_argument("--out", default="demo_output", metavar="DIR",
-                        help="folder for the plots (created)")
+                        help="folder for the bag and the plots (created)")
 
 
 def _pyplot():
@@ -112,7 +131,36 @@ def line_demo(out: str | Path, impacts: int = 40, bifurcation_steps: int = 400) 
     return summary
 
 
+def graph_demo(out: str | Path, system: str, law: str, duration: float) -> int:
+    """Launch the graph with recording into a new bag in ``out``, then plot it.
+
+    Returns the launcher's exit code (non-zero when a node died). Every run writes a new,
+    time-stamped bag, so an earlier demo's recording is never overwritten.
+    """
+    from juggler_bringup.bag.plot import plot_bag
+
+    if not duration > 0:
+        raise ParameterError("duration", "must be positive")
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    bag = out / f"juggle_{system}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    command = [sys.executable, "-m", "juggler_bringup.cli", "launch", system, "--law", law,
+               "--duration", f"{duration:g}", "--record", str(bag)]
+    returncode = subprocess.call(command)
+    if not bag.exists():
+        print(f"demo: no bag was written ({bag})", file=sys.stderr)
+        return returncode or 1
+    written, notes = plot_bag(bag, out)
+    print(f"demo: bag {bag}")
+    for note in notes:
+        print(f"demo: note: {note}")
+    print("demo: plots " + " ".join(str(path) for path in written))
+    return returncode
+
+
 def run(args: argparse.Namespace) -> int:
-    for line in line_demo(args.out):
-        print(line)
-    return 0
+    if args.mode == "line":
+        for line in line_demo(args.out):
+            print(line)
+        return 0
+    return graph_demo(args.out, args.system, args.law, args.duration)
