@@ -3,17 +3,23 @@ mirror-law nodes (no sim), and compare the references they produce with the reco
 
 1. **Record**: the whole spatial graph (sim, vision, mirror law, recorder) runs through
    :class:`juggler_bringup.launcher.Launcher` for ``RECORD_S`` seconds and writes a bag.
-2. **Replay**: new ``vision_node`` and ``mirror_law_node`` processes (the launcher's own
-   commands, ``graph_plan(sim=False)``, with ``use_sim_time:=true``) get
-   ``/camera/{left,right}/{image_raw,camera_info}`` and ``/joint_states`` from
-   ``juggler play --clock 1000``; a second recorder keeps the ``/joint_references``,
-   ``/ball/state`` and ``/diagnostics`` they publish.
-3. **Compare**: each replayed reference (by header stamp = the tick's ROS time, here bag time)
+2. **Replay**: the bag's ``/joint_states`` and the camera messages of the frames the
+   recorded vision node used (the exposure stamps of its /ball/state and /ball/detection) go
+   into a replay bag (:func:`replay_input`); new ``vision_node`` and ``mirror_law_node``
+   processes (the launcher's own commands, ``graph_plan(sim=False)``, with
+   ``use_sim_time:=true``) get them from ``juggler play --clock 1000 --rate 0.5`` (half speed
+   so that the vision node keeps up on 2 shared cores; the nodes' time is bag time from
+   /clock, so the rate does not change what they compute); a second recorder keeps the
+   ``/joint_references``, ``/ball/state`` and ``/diagnostics`` they publish.
+3. **Compare**: the estimates, matched by exposure stamp (same frames in, same filter out);
+   then each replayed reference (by header stamp = the tick's ROS time, here bag time)
    against the recorded reference interpolated linearly at that stamp (recorded ticks are
-   1 ms apart; a replayed tick with no recorded tick within ``MATCH_NS`` is not compared), over
-   the window where both sides track the flying ball: from the first impact, and at least
-   ``WARMUP_S`` after the replayed filter's first estimate, to the last camera frame.
-   The figure is, per tick, the largest position difference over the three joints [rad].
+   1 ms apart; a replayed tick with no recorded tick within ``MATCH_NS`` is not compared),
+   over the window where both sides track the flying ball: from the first impact, and at least
+   ``WARMUP_S`` after the replayed filter's first estimate, to the last replayed frame, at the
+   ticks whose newest frame is the same in both runs with an estimate that agrees
+   (:func:`comparable`). The figure is, per tick, the largest position difference over the
+   three joints [rad].
 
 Why the references are not bit-identical (and why the median nearly is). The law is a pure
 function of (estimate, tick time) -- the node propagates the newest estimate ballistically to
@@ -35,14 +41,21 @@ interpolation of the recorded reference (~1e-7 rad). Differences come from:
 - **filter start-up**: the replayed filter starts on the bag's first frame, the original one
   on whatever frame it saw first; they agree once the start is forgotten (``WARMUP_S``, and the
   window opens at the first impact);
-- **lost frames**: a best-effort image the recorder (or the replayed vision node) did not get
-  changes the filter's update sequence. At the default 640x480 the recorder lost a third of
-  the left images on this machine (see docs/hardware.md), so the run here uses 320x240 images
-  (``SMALL_IMAGES``), for which no frame was lost.
+- **lost frames**: a best-effort image the recorder or the replayed vision node did not get
+  changes the filter's update sequence, so its estimates differ until the filter has
+  forgotten it. The replay bag holds only the frames the recorded vision node used, and ticks
+  after a frame one side lost (until an agreeing common frame) are not compared. At the
+  default 640x480 the sim's participant loses a third to a half of the *left* images and
+  CameraInfos to every best-effort reader (recorder and vision node) on this machine (see
+  docs/hardware.md), so the run here uses 320x240 images (``SMALL_IMAGES``): no frame lost
+  while recording at normal load.
 
-Measured on 2 shared cores: median ~1e-6 mrad... 0.001 mrad, p95 0.2-3 mrad, p99 ~20 mrad.
-Asserted: median <= ``MEDIAN_TOLERANCE``, p95 <= ``P95_TOLERANCE`` (a wrong law, gain, rig
-pose, joint order or stamp gives medians of tens of mrad), and enough matched ticks.
+Measured on 2 shared cores (load 3-6): estimates identical (median 0 mm, max 0.003 mm) for
+99 % of the frames; references: median 0.0002 mrad, p95 2.5-7.4 mrad, p99 20-66 mrad (the
+tail right after impacts). Asserted: half of the estimates agree and their median difference
+<= ``ESTIMATE_TOLERANCE``; reference median <= ``MEDIAN_TOLERANCE`` (1 mrad) and p95 <=
+``P95_TOLERANCE`` (15 mrad): a wrong law, gain, rig pose, joint order or stamp gives medians of
+tens of mrad; enough ticks compared (half the window).
 """
 
 from __future__ import annotations
@@ -79,6 +92,7 @@ MATCH_NS = 1_500_000
 MIN_IMPACTS = 8
 MAX_ESTIMATE_AGE_NS = 100_000_000  # a tick whose newest estimate is older (either side): skipped
 ESTIMATE_TOLERANCE = 1e-4  # m, median over the matched estimates
+ESTIMATE_AGREEMENT = 1e-4  # m and m/s: an estimate "agrees" when every component is this close
 MEDIAN_TOLERANCE = 1e-3  # rad
 P95_TOLERANCE = 15e-3  # rad
 SMALL_IMAGES = """\
@@ -206,7 +220,7 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
         "--rate", str(REPLAY_RATE),
         "--delay", "1.0", "--topics", *REPLAYED])
     try:
-        player.wait(timeout=duration_s / REPLAY_RATE + 20.0)
+        player.wait(timeout=duration_s / REPLAY_RATE + 35.0)  # lags under load
     except subprocess.TimeoutExpired:
         pytest.fail(f"the player did not finish\n{processes.log('player')[-2000:]}")
     time.sleep(0.5)  # the last references reach the recorder
@@ -216,17 +230,31 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
     return processes.log("player")
 
 
-def fresh(ticks: np.ndarray, estimates: np.ndarray, max_age_ns: int) -> np.ndarray:
-    """Whether, at each tick, the newest estimate (by stamp) is at most ``max_age_ns`` old."""
+def newest_frame(ticks: np.ndarray, estimates: np.ndarray) -> np.ndarray:
+    """At each tick, the stamp of the newest estimate (exposure) at or before it; -1 if none."""
     newest = np.searchsorted(estimates, ticks, side="right") - 1
-    return (newest >= 0) & (ticks - estimates[np.maximum(newest, 0)] <= max_age_ns)
+    return np.where(newest >= 0, estimates[np.maximum(newest, 0)], -1)
+
+
+def comparable(ticks: np.ndarray, recorded: np.ndarray, replayed: np.ndarray,
+               agreeing: np.ndarray) -> np.ndarray:
+    """Ticks at which both runs track (newest estimate at most MAX_ESTIMATE_AGE_NS old) from
+    the same newest frame, whose estimate agrees in both runs (``agreeing``: those stamps). A
+    frame one side lost (best effort) excludes the ticks up to the next common frame, and the
+    filter states it changed until they agree again, so that what remains differs only in
+    when each estimate arrived relative to the ticks."""
+    frame = newest_frame(ticks, recorded)
+    return ((frame >= 0) & (frame == newest_frame(ticks, replayed))
+            & (ticks - frame <= MAX_ESTIMATE_AGE_NS) & np.isin(frame, agreeing))
 
 
 def _estimates(path: Path) -> dict[int, np.ndarray]:
     with BagReader(path) as bag:
         states = (deserialize_message(m.data, Odometry) for m in bag.messages(["/ball/state"]))
-        return {_stamp(s.header): np.array((s.pose.pose.position.x, s.pose.pose.position.y,
-                                            s.pose.pose.position.z)) for s in states}
+        return {_stamp(s.header): np.array((
+            s.pose.pose.position.x, s.pose.pose.position.y, s.pose.pose.position.z,
+            s.twist.twist.linear.x, s.twist.twist.linear.y, s.twist.twist.linear.z))
+            for s in states}
 
 
 @pytest.mark.timeout(150)
@@ -263,27 +291,31 @@ def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
     # The estimates themselves: same frames in, same filter out (matched by exposure stamp).
     original = _estimates(run_bag)
     common = [t for t in estimates if t in original and t >= impacts[0]]
-    estimate_error = np.array([np.linalg.norm(replayed[t] - original[t]) for t in common])
+    estimate_error = np.array([np.linalg.norm(replayed[t][:3] - original[t][:3])
+                               for t in common])
+    agreeing = np.array([t for t in common if np.all(np.abs(replayed[t] - original[t])
+                                                      <= ESTIMATE_AGREEMENT)], dtype=np.int64)
     expected = sum(1 for t in original if t >= impacts[0])
-    assert len(common) >= 0.8 * expected, f"{len(common)} of {expected} estimates replayed"
-    print(f"estimates: {len(common)} matched by stamp, median difference "
-          f"{np.median(estimate_error) * 1e3:.4f} mm, max {estimate_error.max() * 1e3:.3f} mm")
+    assert len(agreeing) >= 0.5 * expected, (
+        f"{len(agreeing)} of {expected} estimates agree ({len(common)} replayed)")
+    print(f"estimates: {len(common)} of {expected} replayed, {len(agreeing)} agree, median "
+          f"position difference {np.median(estimate_error) * 1e3:.4f} mm, max "
+          f"{estimate_error.max() * 1e3:.3f} mm")
 
     start = max(int(estimates[0]) + round(WARMUP_S * 1e9), int(impacts[0]))
     end = min(int(estimates[-1]), int(rec_stamps[-1]))  # the last replayed frame
     at, difference = compare_references((rec_stamps, rec_positions), (stamps, positions),
                                         start, end)
-    tracking = fresh(at, recorded_estimates, MAX_ESTIMATE_AGE_NS) & fresh(
-        at, estimates, MAX_ESTIMATE_AGE_NS)
+    tracking = comparable(at, recorded_estimates, estimates, agreeing)
     at, difference = at[tracking], difference[tracking]
     window_ticks = (end - start) * 1e-6
     median, p95, p99 = (float(np.percentile(difference, q)) for q in (50, 95, 99))
     # The tail sits just after the impacts (the filter re-converging): shown, not asserted.
     after_impact = np.min(np.abs(at[:, None] - impacts[None, :]), axis=1) < 100_000_000
     away = float(np.percentile(difference[~after_impact], 99)) if np.any(~after_impact) else 0.0
-    report = (f"{len(difference)} matched ticks while tracking over {window_ticks / 1e3:.1f} s "
-              f"({100 * tracking.mean():.1f} % of the window's): median {median * 1e3:.4f} mrad, "
-              f"p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, max "
+    report = (f"{len(difference)} ticks compared over {window_ticks / 1e3:.1f} s "
+              f"({100 * tracking.mean():.1f} % of the matched ones): median "
+              f"{median * 1e3:.4f} mrad, p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, max "
               f"{difference.max() * 1e3:.1f} mrad; p99 farther than 0.1 s from an impact "
               f"{away * 1e3:.2f} mrad")
     print(report)

@@ -1,0 +1,140 @@
+"""The recorder with the full graph: its CPU share and what it lost, per topic.
+
+``juggler launch spatial --record`` (sim with cameras, vision, mirror law, recorder ``--all``,
+the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.launcher.Launcher`.
+
+- **CPU share** of the recorder process: utime + stime from ``/proc/<pid>/stat`` over the wall
+  time of the measuring window (``WARMUP_S`` after start to the end), in % of one core; the
+  other nodes' shares alongside for context.
+- **Loss per topic**, over the same window: what the nodes say they published (their own
+  counters in /diagnostics, recorded in the bag: the sim's servo ``ticks`` = /joint_states, its
+  camera ``frames`` = each image and CameraInfo topic, its ``impacts`` = /impacts and
+  /ball/apex; the mirror law's ``ticks`` = /joint_references; /ball/state is counted by the
+  mirror-law node as ``estimates`` received, reliable) between the first diagnostics of the
+  window and the final one each node sends at exit, against the messages recorded with a
+  log_time in between (so ±2 at the edges is timing, not loss). Topics with no counter
+  (ground truth, markers, detections) are compared with their nominal rate x window.
+
+Every process runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID = the
+session's + 52 (this area's range is +50..+59). ``python bench/bench_record_graph.py``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray
+from juggler_bringup.bag.reader import BagReader
+from rclpy.serialization import deserialize_message
+
+from juggler_bringup import launcher
+
+DURATION_S = 30.0
+WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
+DOMAIN_OFFSET = 52
+CLOCK_TICK = os.sysconf("SC_CLK_TCK")
+COUNTED = {  # topic: (status name, counter key)
+    "/joint_states": ("sim_node: servo loop", "ticks"),
+    "/joint_references": ("mirror_law_node: servo loop", "ticks"),
+    "/camera/left/image_raw": ("sim_node: cameras", "frames"),
+    "/camera/right/image_raw": ("sim_node: cameras", "frames"),
+    "/camera/left/camera_info": ("sim_node: cameras", "frames"),
+    "/camera/right/camera_info": ("sim_node: cameras", "frames"),
+    "/impacts": ("sim_node: world", "impacts"),
+    "/ball/apex": ("sim_node: world", "impacts"),
+    "/ball/state": ("mirror_law_node: watchdog", "estimates"),
+}
+NOMINAL_HZ = {"/ball/ground_truth": 200.0, "/markers": 1000.0 / 33, "/ball/detection": 60.0}
+
+
+def cpu_seconds(pid: int) -> float:
+    """utime + stime of a process [s] (fields 14 and 15 of /proc/<pid>/stat)."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / CLOCK_TICK
+
+
+def diagnostics(bag: BagReader) -> list[tuple[int, dict[str, dict[str, str]]]]:
+    """(log_time, {status name: values}) of every /diagnostics message."""
+    out = []
+    for message in bag.messages(["/diagnostics"]):
+        array = deserialize_message(message.data, DiagnosticArray)
+        out.append((message.log_time, {s.name: {kv.key: kv.value for kv in s.values}
+                                       for s in array.status}))
+    return out
+
+
+def loss_per_topic(path: Path, window_start_ns: int) -> dict:
+    figures: dict = {}
+    with BagReader(path) as bag:
+        snapshots = diagnostics(bag)
+        log_times: dict[str, list[int]] = {t: [] for t in bag.topics}
+        for message in bag.messages(sorted(bag.topics)):
+            log_times[message.topic].append(message.log_time)
+    for topic, (status, key) in COUNTED.items():
+        seen = [(t, float(s[status][key])) for t, s in snapshots
+                if status in s and key in s[status]]
+        after = [(t, v) for t, v in seen if t >= window_start_ns]
+        if len(after) < 2:
+            figures[f"{topic}_published"] = "no counter"
+            continue
+        (t0, first), (t1, last) = after[0], after[-1]
+        published = round(last - first)
+        recorded = sum(1 for t in log_times.get(topic, []) if t0 < t <= t1)
+        name = topic.strip("/").replace("/", "_")
+        figures[f"{name}_published"] = published
+        figures[f"{name}_recorded"] = recorded
+        figures[f"{name}_lost"] = published - recorded
+        figures[f"{name}_lost_pct"] = round(100.0 * (published - recorded) / max(1, published), 3)
+    end = max(max(times) for times in log_times.values() if times)
+    for topic, rate in NOMINAL_HZ.items():
+        recorded = sum(1 for t in log_times.get(topic, []) if t > window_start_ns)
+        name = topic.strip("/").replace("/", "_")
+        figures[f"{name}_nominal"] = round(rate * (end - window_start_ns) * 1e-9)
+        figures[f"{name}_recorded"] = recorded
+    figures["bag_topics"] = len(log_times)
+    return figures
+
+
+def run(duration: float = DURATION_S) -> dict:
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    domain_id = (base + DOMAIN_OFFSET) % 101
+    with tempfile.TemporaryDirectory(prefix="bench_record_graph_") as folder:
+        bag_path = Path(folder) / "graph.mcap"
+        plan = launcher.graph_plan("spatial", record=bag_path)
+        log_path = Path(folder) / "launch.log"
+        with log_path.open("w") as log:
+            runner = launcher.Launcher(plan.nodes, launcher.environment(domain_id=domain_id),
+                                       out=log, cwd=launcher.REPO_CONFIG.parent)
+            try:
+                runner.start()
+                pids = runner.pids
+                time.sleep(WARMUP_S)
+                window_start_ns = time.time_ns()
+                wall0 = time.monotonic()
+                cpu0 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+                reason = runner.wait(duration)
+                wall = time.monotonic() - wall0
+                cpu1 = {name: cpu_seconds(pid) for name, pid in pids.items()}
+            finally:
+                outcome = runner.stop()
+        figures: dict = {"ros_domain_id": domain_id, "duration_s": round(wall, 2),
+                         "stop_reason": reason, "failed": outcome.failed,
+                         "load_average_1min": os.getloadavg()[0],
+                         "bag_size_mb": round(bag_path.stat().st_size / 2**20, 1)}
+        for name in pids:
+            share = 100.0 * (cpu1[name] - cpu0[name]) / wall
+            figures[f"{name}_cpu_pct_of_one_core"] = round(share, 1)
+        figures.update(loss_per_topic(bag_path, window_start_ns))
+    return figures
+
+
+if __name__ == "__main__":
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    json.dump(run(float(sys.argv[1]) if len(sys.argv) > 1 else DURATION_S), sys.stdout,
+              indent=1)
+    print()
