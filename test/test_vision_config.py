@@ -73,3 +73,39 @@ def test_camera_info_and_image_messages_round_trip() -> None:
     assert np.array_equal(decoded, image)
     with pytest.raises(ValueError):
         image_message(np.zeros((4, 4, 3), np.uint8), 0, "x")
+
+
+def test_image_cdr_is_exact_and_parsed_in_place() -> None:
+    """The sim's hand-built Image CDR (camera_publisher.image_cdr) decodes with an independent
+    CDR decoder (mcap_ros2) and with rclpy to the same message as image_message, has no
+    trailing bytes, and the vision node's parser (detection.parse_image_cdr) reads it back
+    without copying the pixels."""
+    from juggler_bringup.bag.schemas import SchemaLibrary
+    from juggler_sim.camera_publisher import image_cdr
+    from juggler_vision.detection import BadImageError, parse_image_cdr
+    from mcap_ros2._dynamic import generate_dynamic
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Image
+
+    schema = SchemaLibrary().definition("sensor_msgs/msg/Image").text
+    decode = generate_dynamic("sensor_msgs/msg/Image", schema)["sensor_msgs/msg/Image"]
+    rng = np.random.default_rng(3)
+    for shape, frame in (((480, 640), "camera_left_optical_frame"), ((3, 5), "a"), ((2, 2), "")):
+        image = rng.integers(0, 256, shape, dtype=np.uint8)
+        data = image_cdr(image, 1_234_567_890_123, frame)
+        reference = image_message(image, 1_234_567_890_123, frame)
+        assert deserialize_message(data, Image) == reference
+        decoded = decode(data)
+        assert (decoded.header.frame_id, decoded.height, decoded.width, decoded.step) == (
+            frame, shape[0], shape[1], shape[1])
+        assert bytes(decoded.data) == image.tobytes()
+        assert len(data) == 4 + 8 + 4 + len(frame) + 1 + (-(len(frame) + 1) % 4) + 8 + 4 + 6 \
+            + 1 + 1 + 4 + 4 + image.size  # exact: no trailing bytes
+        view = parse_image_cdr(data)
+        assert view.stamp_ns == 1_234_567_890_123 and view.frame_id == frame
+        pixels = view.mono8()
+        assert np.array_equal(pixels, image) and not pixels.flags.owndata
+    with pytest.raises(BadImageError):
+        parse_image_cdr(image_cdr(image, 0, "x")[:-1])
+    with pytest.raises(BadImageError):
+        parse_image_cdr(b"\x01\x02")

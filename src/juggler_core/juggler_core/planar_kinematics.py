@@ -30,10 +30,27 @@ from numpy.polynomial import polynomial as poly
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
+from juggler_core.params import ParamSpec
+
 FloatArray = NDArray[np.float64]
 
 #: Smallest distance from the pivot [m] used in divisions (the law is singular at the pivot).
 MIN_DISTANCE = 1e-9
+
+#: The incline and the bar, what both the world (juggler_sim.planar) and the mirror laws
+#: (juggler_control.planar_law, run by the mirror-law node, which may not import juggler_sim)
+#: need: declared once here, by name in the world's table.
+INCLINE = ParamSpec("incline", "float", 0.5, "the plane's inclination; the ball feels "
+                    "g·sin(incline)", unit="rad", minimum=0.0, maximum=math.pi / 2,
+                    exclusive_minimum=True)
+BAR_LENGTH = ParamSpec("bar_length", "float", 0.8, "length of the bar from its pivot to its tip",
+                       unit="m", minimum=0.0, maximum=20.0, exclusive_minimum=True)
+JOINT_LIMIT = ParamSpec("joint_limit", "float", 1.2, "bar angle limit |θ_r|", unit="rad",
+                        minimum=0.0, maximum=1.5, exclusive_minimum=True)
+SERVO_VELOCITY_LIMIT = ParamSpec("servo_velocity_limit", "float", 30.0,
+                                 "joint angular velocity limit", unit="rad/s", minimum=0.0,
+                                 maximum=1e4, exclusive_minimum=True)
+GEOMETRY_PARAMS: tuple[ParamSpec, ...] = (INCLINE, BAR_LENGTH, JOINT_LIMIT, SERVO_VELOCITY_LIMIT)
 
 
 def incline_gravity(gravity: float, incline: float) -> float:

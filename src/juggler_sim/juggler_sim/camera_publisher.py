@@ -17,6 +17,7 @@ frame's exposure time. A real stereo driver publishing the same four topics repl
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 import numpy as np
@@ -52,6 +53,23 @@ def image_message(image: NDArray[np.uint8], stamp_ns: int, frame_id: str) -> Ima
     message.step = int(image.shape[1])
     message.data = np.ascontiguousarray(image).tobytes()
     return message
+
+
+def image_cdr(image: NDArray[np.uint8], stamp_ns: int, frame_id: str) -> bytes:
+    """The same message as :func:`image_message`, serialized: its exact CDR bytes
+    (little-endian encapsulation), built with one copy of the pixels and no rclpy conversion,
+    ready for ``publisher.publish(bytes)``."""
+    if image.dtype != np.uint8 or image.ndim != 2:
+        raise ValueError(f"expected a 2-D uint8 image, got {image.dtype} {image.shape}")
+    height, width = int(image.shape[0]), int(image.shape[1])
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    name = frame_id.encode() + b"\0"
+    head = struct.pack("<4siiI", b"\0\1\0\0", sec, nanosec, len(name)) + name
+    head += b"\0" * (-(len(head) - 4) % 4)
+    head += struct.pack("<III6sB", height, width, 6, b"mono8\0", 0)
+    head += b"\0" * (-(len(head) - 4) % 4)
+    head += struct.pack("<II", width, height * width)
+    return b"".join((head, np.ascontiguousarray(image).data))
 
 
 def camera_info_message(info: CameraInfoData, stamp_ns: int) -> CameraInfo:
@@ -95,16 +113,25 @@ class StereoPublisher:
             node.create_publisher(CameraInfo, TOPICS["left_info"], qos),
             node.create_publisher(CameraInfo, TOPICS["right_info"], qos),
         )
+        self._info_messages = tuple(camera_info_message(info, 0) for info in self._infos)
         self.published = 0
 
     def publish(
         self, stamp_ns: int, left: NDArray[np.uint8] | None, right: NDArray[np.uint8] | None
     ) -> None:
         """Publish the frame exposed at ``stamp_ns`` [ns]: each camera's CameraInfo and Image;
-        a ``None`` image (a dropped frame) sends nothing for that camera."""
+        a ``None`` image (a dropped frame) sends nothing for that camera. Images go out as
+        their exact CDR bytes (:func:`image_cdr`), CameraInfos as one message per camera whose
+        stamp is updated."""
         for side, image in enumerate((left, right)):
             if image is None:
                 continue
-            self._info_publishers[side].publish(camera_info_message(self._infos[side], stamp_ns))
-            self._images[side].publish(image_message(image, stamp_ns, self._frames[side]))
+            self.publish_image(side, stamp_ns, image)
         self.published += 1
+
+    def publish_image(self, side: int, stamp_ns: int, image: NDArray[np.uint8]) -> None:
+        """One camera's CameraInfo and Image (side 0: left, 1: right), stamped ``stamp_ns``."""
+        info = self._info_messages[side]
+        info.header.stamp = stamp_of(stamp_ns)
+        self._info_publishers[side].publish(info)
+        self._images[side].publish(image_cdr(image, stamp_ns, self._frames[side]))

@@ -356,6 +356,7 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    qos.use_large_data_transport()  # before rclpy.init: images need a larger SHM segment
     return run_node(SimNode, args)
 
 

@@ -218,9 +218,11 @@ class CameraThread:
                 return
             _index, exposure, ball, paddle = item
             try:
-                left = self._rig.render(self._rig.left, ball, paddle)
-                right = self._rig.render(self._rig.right, ball, paddle)
-                self._publisher.publish(exposure, left, right)
+                # each image leaves as soon as it is drawn: the left one does not wait for
+                # the right one's rendering
+                for side, camera in enumerate(self._rig.cameras):
+                    self._publisher.publish_image(side, exposure,
+                                                  self._rig.render(camera, ball, paddle))
                 self.published += 1
             except Exception as error:  # reported on /diagnostics; the world goes on
                 self.failure = repr(error)

@@ -15,6 +15,7 @@ Pure numpy/scipy: no rclpy here (the node converts messages with :func:`decode_m
 
 from __future__ import annotations
 
+import struct
 from dataclasses import dataclass
 
 import numpy as np
@@ -160,6 +161,65 @@ def decode_mono8(encoding: str, height: int, width: int, step: int, data: bytes 
     if buffer.size < step * height:
         raise BadImageError(f"{buffer.size} bytes of data for {height} rows of {step} bytes")
     return buffer[: step * height].reshape(height, step)[:, :width]
+
+
+@dataclass(frozen=True)
+class ImageView:
+    """A serialized sensor_msgs/Image read in place (:func:`parse_image_cdr`): header stamp
+    [ns], fields, and ``data``, a zero-copy view of the pixel bytes in the CDR buffer."""
+
+    stamp_ns: int
+    frame_id: str
+    height: int
+    width: int
+    encoding: str
+    step: int
+    data: memoryview
+
+    def mono8(self) -> Image:
+        """The (height, width) uint8 view (:func:`decode_mono8`; BadImageError)."""
+        return decode_mono8(self.encoding, self.height, self.width, self.step, self.data)
+
+
+def parse_image_cdr(buffer: bytes) -> ImageView:
+    """sensor_msgs/Image from its CDR bytes (as a raw subscription delivers them), no copy.
+
+    The layout is fixed: 4-byte encapsulation header (CDR, little or big endian), then
+    ``header.stamp`` (int32 sec, uint32 nanosec), ``header.frame_id`` (string), ``height``,
+    ``width`` (uint32), ``encoding`` (string), ``is_bigendian`` (uint8), ``step`` (uint32),
+    ``data`` (uint8 sequence); strings are a uint32 length counting the NUL, then the bytes;
+    4-byte integers are aligned to 4 from the end of the encapsulation header. Raises
+    :class:`BadImageError` for anything truncated or malformed.
+    """
+    view = memoryview(buffer)
+    try:
+        if len(view) < 4 or view[0] != 0 or view[1] not in (0, 1):
+            raise BadImageError("not a CDR-encapsulated message")
+        order = "<" if view[1] == 1 else ">"
+        u32 = struct.Struct(order + "I")
+        sec, nanosec = struct.unpack_from(order + "iI", view, 4)
+        offset = 12
+
+        def string(at: int) -> tuple[str, int]:
+            length = u32.unpack_from(view, at)[0]
+            end = at + 4 + length
+            if length == 0 or end > len(view):
+                raise BadImageError("truncated string")
+            return bytes(view[at + 4 : end - 1]).decode("utf-8", "replace"), end
+
+        frame_id, offset = string(offset)
+        offset = (offset + 3) & ~3
+        height, width = struct.unpack_from(order + "II", view, offset)
+        encoding, offset = string(offset + 8)
+        offset = ((offset + 1) + 3) & ~3  # is_bigendian (uint8), then align
+        step, count = struct.unpack_from(order + "II", view, offset)
+        offset += 8
+        if offset + count > len(view):
+            raise BadImageError(f"{len(view) - offset} bytes of data, the header says {count}")
+    except struct.error:
+        raise BadImageError("truncated message") from None
+    return ImageView(sec * 1_000_000_000 + nanosec, frame_id, height, width, encoding, step,
+                     view[offset : offset + count])
 
 
 def check_image(image: object, width: int, height: int) -> Image:

@@ -2,7 +2,11 @@
 
 Subscribes (relative names, remappable; QoS ``SENSOR_IMAGE``, best effort):
 ``camera/left/image_raw``, ``camera/left/camera_info``, ``camera/right/image_raw``,
-``camera/right/camera_info``. Images (mono8) are paired by exposure stamp
+``camera/right/camera_info``. A camera thread (not the executor) waits on the four
+subscriptions and takes the images as their CDR bytes, read in place
+(:func:`~juggler_vision.detection.parse_image_cdr`: no deserialisation, no copy); with
+``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority (config/vision.yaml:
+18, below the servo processes' threads). Images (mono8) are paired by exposure stamp
 (:class:`~juggler_vision.tracker.FramePairer`, within ``pair_tolerance``), and each pair goes
 through :class:`~juggler_vision.tracker.StereoBallTracker` (detection in the attention window,
 triangulation with the CameraInfo projections, Kalman filter).
@@ -27,6 +31,7 @@ wrong encoding or size is logged (throttled) and counted, never a crash.
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import deque
 from typing import Any
@@ -37,19 +42,22 @@ from juggler_core.camera_model import CameraInfoData
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.node_main import run_node
+from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.parameters import NodeParameters
+from juggler_core.ros.polled import NeverExecutedGroup
 from nav_msgs.msg import Odometry
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from juggler_vision.detection import BadImageError, decode_mono8
+from juggler_vision.detection import BadImageError, parse_image_cdr
 from juggler_vision.estimator import TrackState
 from juggler_vision.tracker import TRACKER_PARAMS, FramePairer, StereoBallTracker, TrackerConfig
 from juggler_vision.triangulation import StereoGeometry
 
 NODE_NAME = "vision_node"
 UNKNOWN_ROTATION_VARIANCE = 1e6
+WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least this often
 
 # fmt: off
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -63,6 +71,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("prediction_horizon", "float", 0.0,
               "ball/state is predicted to the exposure plus this", "s", 0.0, 1.0),
     ParamSpec("diagnostics_period", "float", 1.0, "period of /diagnostics", "s", 0.05, 60.0),
+    ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the node's threads (0: normal "
+              "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
 )
 # fmt: on
 VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + NODE_PARAMS
@@ -105,32 +115,39 @@ class VisionNode(Node):
         self._diagnostics_pub = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS
         )
-        for side, name in enumerate(("left", "right")):
-            self.create_subscription(
-                Image,
-                f"camera/{name}/image_raw",
-                lambda msg, s=side: self._on_image(s, msg),
-                qos.SENSOR_IMAGE,
-            )
-            self.create_subscription(
-                CameraInfo,
-                f"camera/{name}/camera_info",
-                lambda msg, s=side: self._on_info(s, msg),
-                qos.SENSOR_IMAGE,
-            )
+        # The camera topics are taken by the camera thread (see :meth:`_run`), never by the
+        # executor: images as their CDR bytes (no deserialisation, a zero-copy view).
+        self._group = NeverExecutedGroup()
+        self._images = [
+            self.create_subscription(Image, f"camera/{name}/image_raw", _unused,
+                                     qos.SENSOR_IMAGE, callback_group=self._group, raw=True)
+            for name in ("left", "right")
+        ]
+        self._info_subscriptions = [
+            self.create_subscription(CameraInfo, f"camera/{name}/camera_info", _unused,
+                                     qos.SENSOR_IMAGE, callback_group=self._group)
+            for name in ("left", "right")
+        ]
+        self._lock = threading.Lock()  # tracker, pairer, statistics: camera thread vs executor
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="cameras", daemon=True)
+        self.skipped_pairs = 0
+        self.failure = ""
+        self.thread_priority = int(values["priority"])  # node_main: SCHED_FIFO for all threads
         self._timer = self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
         self._params.on_change(self._on_parameters)
         self.get_logger().info("vision node ready: waiting for camera/{left,right} frames")
 
     # ------------------------------------------------------------------ callbacks
     def _on_parameters(self, values: dict[str, ParamValue], config: TrackerConfig) -> None:
-        self._values = values
-        geometry = self._tracker.geometry
-        self._tracker = StereoBallTracker(config)
-        self._seen_bad_images = 0
-        self._pairer.tolerance_ns = round(values["pair_tolerance"] * 1e9)
-        if geometry is not None:
-            self._update_geometry()
+        with self._lock:
+            self._values = values
+            geometry = self._tracker.geometry
+            self._tracker = StereoBallTracker(config)
+            self._seen_bad_images = 0
+            self._pairer.tolerance_ns = round(values["pair_tolerance"] * 1e9)
+            if geometry is not None:
+                self._update_geometry()
         self.destroy_timer(self._timer)
         self._timer = self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info("tracker rebuilt with the new parameters (track restarted)")
@@ -157,18 +174,76 @@ class VisionNode(Node):
             f"calibration: {left.width}x{left.height} and {right.width}x{right.height}"
         )
 
-    def _on_image(self, side: int, message: Image) -> None:
+    # ------------------------------------------------------------------ camera thread
+    def start(self) -> None:
+        """Called by run_node once the node is built (and its priority set)."""
+        self._thread.start()
+
+    def _run(self) -> None:
+        """Wait on the four camera subscriptions; take every ready message; process the
+        newest complete pair. A backlog (the node was not scheduled for a while) is drained
+        and paired, and only its newest pair processed: an estimate from a stale pair is
+        worth less than a current one (the skipped ones are counted)."""
+        subscriptions = self._images + self._info_subscriptions
+        wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, self.context.handle)
+        handles = [subscription.handle for subscription in subscriptions]
         try:
-            image = decode_mono8(
-                message.encoding, message.height, message.width, message.step, message.data
-            )
+            self._loop(wait_set, handles)
+        except Exception as error:  # reported like an executor failure: the process exits 1
+            self.failure = f"camera thread: {error!r}"
+            self.get_logger().error(self.failure)
+            request_stop()
+
+    def _loop(self, wait_set: Any, handles: list) -> None:
+        while not self._stop.is_set():
+            wait_set.clear_entities()
+            for handle in handles:
+                wait_set.add_subscription(handle)
+            with self.context.handle:
+                wait_set.wait(WAIT_TIMEOUT_NS)
+            ready = set(wait_set.get_ready_entities("subscription"))
+            with self._lock:
+                for side in (0, 1):
+                    if handles[2 + side].pointer in ready:
+                        self._take_infos(side)
+                newest = None
+                for side in (0, 1):
+                    if handles[side].pointer in ready:
+                        newest = self._take_images(side, newest)
+                if newest is not None:
+                    self._process(*newest)
+
+    def _take_infos(self, side: int) -> None:
+        subscription = self._info_subscriptions[side]
+        with subscription.handle:
+            while (taken := subscription.handle.take_message(CameraInfo, False)) is not None:
+                self._on_info(side, taken[0])
+
+    def _take_images(self, side: int, newest: tuple | None) -> tuple | None:
+        subscription = self._images[side]
+        while True:
+            with subscription.handle:
+                taken = subscription.handle.take_message(Image, True)
+            if taken is None:
+                return newest
+            pair = self._on_image(side, taken[0])
+            if pair is not None:
+                if newest is not None:
+                    self.skipped_pairs += 1
+                newest = pair
+
+    def _on_image(self, side: int, data: bytes) -> tuple | None:
+        try:
+            view = parse_image_cdr(data)
+        except BadImageError as error:
+            self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
+            return None
+        try:
+            image = view.mono8()
         except BadImageError as error:
             image = None
             self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
-        stamp_ns = stamps.from_msg(message.header.stamp)
-        pair = self._pairer.add(side, stamp_ns, image)
-        if pair is not None:
-            self._process(*pair)
+        return self._pairer.add(side, view.stamp_ns, image)
 
     def _bad(self, reason: str) -> None:
         self.bad_frames += 1
@@ -220,6 +295,13 @@ class VisionNode(Node):
         self._state_pub.publish(message)
 
     def _publish_diagnostics(self) -> None:
+        with self._lock:
+            status = self._tracker_status()
+        self._diagnostics_pub.publish(
+            diagnostics.diagnostic_array(self.get_clock().now().to_msg(), [status])
+        )
+
+    def _tracker_status(self) -> Any:
         now = time.monotonic()
         recent = [t for t in self._processed if now - t <= 2.0]
         rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 else 0.0
@@ -240,6 +322,7 @@ class VisionNode(Node):
             "bad_frames": self.bad_frames,
             "missing_images": tracker.missing_images,
             "unpaired_images": self._pairer.unpaired,
+            "skipped_pairs": self.skipped_pairs,
             "uncalibrated_pairs": self.uncalibrated,
             "impacts": counters.impacts,
             "tracks_lost": counters.lost,
@@ -248,18 +331,24 @@ class VisionNode(Node):
             "processing_p50_ms": float(np.percentile(durations, 50)) if durations.size else 0.0,
             "processing_p99_ms": float(np.percentile(durations, 99)) if durations.size else 0.0,
         }
-        status = diagnostics.status(f"{NODE_NAME}: tracker", level, message, values, "stereo")
-        self._diagnostics_pub.publish(
-            diagnostics.diagnostic_array(self.get_clock().now().to_msg(), [status])
-        )
+        return diagnostics.status(f"{NODE_NAME}: tracker", level, message, values, "stereo")
 
     def close(self) -> None:
-        """Called by run_node before the node is destroyed: a last diagnostics message."""
+        """Called by run_node before the node is destroyed: stop the camera thread, send a
+        last diagnostics message."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=0.5)
         self._publish_diagnostics()
+
+
+def _unused(_message: Any) -> None:  # the executor never runs the camera subscriptions
+    return None
 
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``vision_node``: spin until SIGINT/SIGTERM (juggler_core.ros.node_main)."""
+    qos.use_large_data_transport()  # before rclpy.init: see juggler_core.ros.qos
     return run_node(VisionNode, args)
 
 

@@ -291,7 +291,9 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
     writer.open()  # an unwritable path fails here, before ROS starts
 
     import rclpy
+    from juggler_core.ros.qos import use_large_data_transport
 
+    use_large_data_transport()  # before rclpy.init: room for a burst of images and 1 kHz topics
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
                 for sig in (signal.SIGINT, signal.SIGTERM)}

@@ -9,7 +9,7 @@ subscription matches a reliable publisher; the reverse does not.
 =================  ===========  =============  ======================================
 profile            reliability  history        used for
 =================  ===========  =============  ======================================
-``SERVO_PUBLISH``  reliable     keep last 100  /joint_states, /joint_references,
+``SERVO_PUBLISH``  reliable     keep last 1000 /joint_states, /joint_references,
                                                /<controller>/commands (publishers)
 ``SERVO_LATEST``   best effort  keep last 1    subscriptions to those in servo loops
 ``SENSOR_IMAGE``   best effort  keep last 5    camera Image and CameraInfo
@@ -46,9 +46,11 @@ def _profile(reliability: ReliabilityPolicy, depth: int) -> QoSProfile:
 RELIABLE = ReliabilityPolicy.RELIABLE
 BEST_EFFORT = ReliabilityPolicy.BEST_EFFORT
 
-SERVO_PUBLISH = _profile(RELIABLE, 100)
-"""Servo-rate publishers: joint states, joint references, ros2_control commands. 100 samples
-(0.1 s at 1 kHz) of history let a slow reliable reader (the recorder) catch up without loss."""
+SERVO_PUBLISH = _profile(RELIABLE, 1000)
+"""Servo-rate publishers: joint states, joint references, ros2_control commands. 1000 samples
+(1 s at 1 kHz) of history let a slow reliable reader (the recorder) catch up without loss: on
+a loaded 2-core machine a normal-priority reader was seen to stall for 0.35 s, and 100 samples
+lost half of the 1 kHz topics."""
 
 SERVO_LATEST = _profile(BEST_EFFORT, 1)
 """Servo-rate subscriptions that only want the newest sample."""
@@ -91,3 +93,68 @@ def describe(profile: QoSProfile) -> str:
         "transient local" if profile.durability == DurabilityPolicy.TRANSIENT_LOCAL else "volatile"
     )
     return f"{reliability}, keep last {profile.depth}, {durability}"
+
+
+# --------------------------------------------------------------------------- transport profile
+SHM_SEGMENT_BYTES = 16 * 1024 * 1024
+"""Shared-memory segment of a participant that publishes camera images (Fast DDS default:
+512 KiB, which holds one 640x480 mono8 image: the next one evicts it, and every other message
+of that process waits for space, see docs/interfaces.md "Timing")."""
+
+SHM_PORT_QUEUE_CAPACITY = 4096
+"""Descriptors a shared-memory listening port queues (Fast DDS default 512: 0.2 s of the
+graph's ~2,300 msg/s for a recorder)."""
+
+FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <transport_descriptors>
+    <transport_descriptor>
+      <transport_id>juggler_shm</transport_id>
+      <type>SHM</type>
+      <segment_size>{SHM_SEGMENT_BYTES}</segment_size>
+      <port_queue_capacity>{SHM_PORT_QUEUE_CAPACITY}</port_queue_capacity>
+    </transport_descriptor>
+  </transport_descriptors>
+  <participant profile_name="juggler_large_data" is_default_profile="true">
+    <rtps>
+      <userTransports>
+        <transport_id>juggler_shm</transport_id>
+      </userTransports>
+      <useBuiltinTransports>false</useBuiltinTransports>
+    </rtps>
+  </participant>
+</profiles>
+"""
+"""Fast DDS XML profile: a large shared-memory transport first. rmw_fastrtps appends its own
+transports after it (with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: the default SHM and a UDPv4
+transport, multicast off, 127.0.0.1 as the initial peer), so discovery is unchanged and only
+the segment and queue sizes differ."""
+
+PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
+
+
+def use_large_data_transport() -> str | None:
+    """Point Fast DDS at :data:`FASTDDS_PROFILE` for this process, unless the user chose a
+    profiles file already (``FASTRTPS_DEFAULT_PROFILES_FILE``); call before ``rclpy.init``.
+
+    For the processes that move images: the image publisher (the sim, a camera driver) and
+    their readers (vision node, recorder). Returns the file in use (None when not writable).
+    """
+    import os
+    import tempfile
+    import zlib
+    from pathlib import Path
+
+    if os.environ.get(PROFILE_ENV):
+        return os.environ[PROFILE_ENV]
+    folder = Path(os.environ.get("XDG_RUNTIME_DIR") or tempfile.gettempdir())
+    path = folder / f"juggler_fastdds_{os.getuid()}_{zlib.crc32(FASTDDS_PROFILE.encode()):08x}.xml"
+    try:
+        if not path.exists() or path.read_text() != FASTDDS_PROFILE:
+            partial = path.with_suffix(f".{os.getpid()}.tmp")
+            partial.write_text(FASTDDS_PROFILE)
+            partial.replace(path)
+    except OSError:
+        return None
+    os.environ[PROFILE_ENV] = str(path)
+    return str(path)
