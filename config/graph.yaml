@@ -32,4 +32,9 @@ ros2_control_bridge:
   ros__parameters:
     controller: forward_position_controller   # publishes /<controller>/commands
     joints: robot                 # the controller's joints in its order, comma-separated (spatial: yaw,shoulder,roll)
+recorder:                         # juggler launch --record (recorder_node)
+  ros__parameters:
+    priority: 17                  # SCHED_FIFO of its taking thread, its other threads 16 (0: normal):
+                                  # below every thread of the control path (servo 20/19, vision 18),
+                                  # above the rest of the machine, so DDS histories never overflow
 # vision_node: see config/vision.yaml

@@ -122,7 +122,10 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
     if record is not None:
         nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
                                  "recorder_node", "juggler_bringup",
-                                 arguments=("--all", "-o", str(record))))
+                                 arguments=("--all", "-o", str(record)),
+                                 # graph.yaml's recorder section: its `priority`
+                                 ros_arguments=tuple(a for path in files
+                                                     for a in ("--params-file", str(path)))))
     return GraphPlan(system, law, files, tuple(nodes))
 
 

@@ -55,7 +55,7 @@ def nodes(context, *_args, **_kwargs):
     if record:
         actions.insert(0, Node(package="juggler_bringup", executable="recorder_node",
                                name="recorder", arguments=["--all", "-o", record],
-                               output="screen"))
+                               parameters=parameters, output="screen"))
     return actions
 
 

@@ -3,16 +3,26 @@
 Topics are discovered as they appear (``get_topic_names_and_types`` every ``discovery_period``);
 a selected topic is subscribed once it has a publisher, with the QoS rosbag2 would request
 (reliable only when every publisher offers reliable, transient-local only when every publisher
-offers it) and a deep history. Messages are taken as the CDR bytes exactly as they crossed the
-wire (``raw=True``) together with the rmw message info: ``log_time`` = the reception timestamp,
-``publish_time`` = the source timestamp (ns). Nothing is deserialized on the hot path.
+offers it) and a deep history (keep last ``depth``, at least the deepest publisher history, so
+DDS keeps what a publisher keeps while the taking thread is preempted). Messages are taken as
+the CDR bytes exactly as they crossed the wire (``raw=True``) together with the rmw message
+info: ``log_time`` = the reception timestamp, ``publish_time`` = the source timestamp (ns).
+Nothing is deserialized on the hot path.
 
-No executor: :meth:`Recorder.spin_once` waits on a wait set of the recorder's subscriptions and
-drains every ready subscription with ``take_message`` (the pattern of
-``rclpy.wait_for_message``). This takes ~30k small messages/s on one core with both timestamps,
-where the EventsExecutor of rclpy 7.1.6 cannot deliver message info (its two-argument callbacks
-fail) and can hang at shutdown, and the SingleThreadedExecutor manages ~3.6k/s. The loop returns
-to Python at least every ``timeout``, so SIGINT/SIGTERM handlers always run.
+Two threads. The **taking** thread (the one that calls :meth:`Recorder.spin_once`, optionally
+SCHED_FIFO at ``priority``) waits on a wait set of the recorder's subscriptions, drains every
+ready subscription with ``take_message`` (the pattern of ``rclpy.wait_for_message``) and only
+appends ``(topic, bytes, message info)`` to a bounded in-memory queue (``queue_bytes``). The
+**writer** thread pops the queue and does the MCAP work (records, chunks, compression, CRCs,
+the periodic chunk flush, file splits), so a slow write or a big image never delays taking.
+When the queue is full a message is dropped and counted per topic in :attr:`Recorder.lost`
+(logged, and reported at the end): a loss is never silent.
+
+No executor: the EventsExecutor of rclpy 7.1.6 cannot deliver message info (its two-argument
+callbacks fail) and can hang at shutdown, and the SingleThreadedExecutor manages ~3.6k msg/s.
+The taking loop returns to Python at least every ``timeout``, so SIGINT/SIGTERM handlers run.
+:meth:`Recorder.stop` takes what is still in DDS, lets the writer drain the queue and closes
+the bag (summary, index).
 
 :func:`record` is the whole process (``juggler record``, ``recorder_node``).
 """
@@ -23,6 +33,7 @@ import importlib
 import signal
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -65,23 +76,31 @@ def offered_from_endpoint(qos: object) -> OfferedQos:
 
 
 def request_qos(offers: tuple[OfferedQos, ...], depth: int) -> object:
-    """The subscription QoS matched to the offers (rosbag2 ``adapt_request_to_offers``)."""
+    """The subscription QoS matched to the offers (rosbag2 ``adapt_request_to_offers``), keep
+    last ``depth`` or the deepest keep-last history offered, whichever is larger."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     reliable = bool(offers) and all(o.reliability == RELIABILITY_RELIABLE for o in offers)
     latched = bool(offers) and all(o.durability == DURABILITY_TRANSIENT_LOCAL for o in offers)
+    offered_depth = max((o.depth for o in offers if o.history == int(HistoryPolicy.KEEP_LAST)),
+                        default=0)
     return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=depth,
+        history=HistoryPolicy.KEEP_LAST, depth=max(depth, offered_depth),
         reliability=ReliabilityPolicy(RELIABILITY_RELIABLE if reliable
                                       else RELIABILITY_BEST_EFFORT),
         durability=DurabilityPolicy(DURABILITY_TRANSIENT_LOCAL if latched
                                     else DURABILITY_VOLATILE))
 
 
+DEFAULT_QUEUE_BYTES = 256 * 1024 * 1024
+"""Byte budget of the queue between the taking and the writer thread (~7 s of the spatial
+graph's ~36 MB/s)."""
+
 class Recorder:
     """Records the selected topics of ``node``'s graph into ``writer``.
 
-    Drive it with :meth:`spin_once` (or :meth:`spin`) from one thread, then :meth:`stop`.
+    Drive it with :meth:`spin_once` (or :meth:`spin`) from one thread (the taking thread),
+    then :meth:`stop` from the same thread. A writer thread, started here, writes the bag.
 
     Args:
         node: an rclpy node (its logger reports topics and problems); it needs no executor.
@@ -90,13 +109,19 @@ class Recorder:
         discovery_period: seconds between topic-list polls.
         flush_interval: seconds between completions of the open chunk (0: only full chunks),
             bounding what a SIGKILL can lose.
-        depth: subscription history depth (keep last).
+        depth: subscription history depth (keep last; at least the publishers' depth).
         batch: at most this many messages taken from one subscription per wake-up.
+        queue_bytes: byte budget of the queue to the writer thread; a message that does not
+            fit is dropped and counted in :attr:`lost`.
+        priority: if > 0, the taking thread runs SCHED_FIFO at this priority (from its first
+            :meth:`spin_once`). The writer thread keeps the scheduling of the thread that
+            built the recorder (:func:`record` puts every thread at ``priority - 1``).
     """
 
     def __init__(self, node: object, writer: BagWriter, selection: TopicSelection, *,
                  discovery_period: float = 0.1, flush_interval: float = 1.0,
-                 depth: int = 1000, batch: int = 500) -> None:
+                 depth: int = 1000, batch: int = 500,
+                 queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
@@ -104,21 +129,46 @@ class Recorder:
         self._batch = batch
         self._discovery_period = discovery_period
         self._flush_interval = flush_interval
-        self._lock = threading.Lock()
+        self._queue_bytes = queue_bytes
+        self._priority = priority
+        self._priority_applied = False
+        self.realtime = False  # True once the taking thread runs SCHED_FIFO
         self._schemas = SchemaLibrary()
         self._subscriptions: dict[str, object] = {}
         self._wait_set: object | None = None
         self.skipped: dict[str, str] = {}  # topic -> why it is not recorded
         self.error: str | None = None
         self._stopped = False
-        now = time.monotonic()
-        self._next_discovery = now
-        self._next_flush = now + flush_interval
+        # Queue: appended by the taking thread only, popped by the writer thread only; each
+        # byte counter has one writer, so no lock is needed (deque operations are atomic).
+        self._queue: deque = deque()
+        self._bytes_in = 0  # taking thread
+        self._bytes_out = 0  # writer thread
+        self.peak_queue_bytes = 0
+        self._lost: dict[str, int] = {}  # taking thread
+        self._lost_reported = 0
+        self._next_loss_report = 0.0
+        self.unwritten = 0  # messages still queued when a write error stopped the writer
+        self._next_discovery = time.monotonic()
+        self._closing = threading.Event()
+        self._writer_thread = threading.Thread(target=self._write_loop, name="bag_writer",
+                                               daemon=True)
+        self._writer_thread.start()
 
     @property
     def counts(self) -> dict[str, int]:
-        """Messages recorded per subscribed topic."""
+        """Messages written to the bag per subscribed topic (final after :meth:`stop`)."""
         return self._writer.message_counts
+
+    @property
+    def lost(self) -> dict[str, int]:
+        """Messages dropped per topic because the queue to the writer was full (a copy)."""
+        return dict(self._lost)
+
+    @property
+    def queued_bytes(self) -> int:
+        """Bytes taken but not yet handed to the bag writer."""
+        return self._bytes_in - self._bytes_out
 
     @property
     def topics(self) -> list[str]:
@@ -154,29 +204,43 @@ class Recorder:
                 # The installed <Type>.json hash; the one discovery reports when it is missing.
                 type_hash = self._schemas.type_hash(type_name) or next(
                     (str(p.topic_type_hash) for p in publishers if p.topic_type == type_name), "")
-                with self._lock:
-                    self._writer.add_topic(name, type_name, offers, type_hash=type_hash)
+                definition = self._schemas.definition(type_name)
             except BagError as error:
                 self.skipped[name] = str(error)
                 node.get_logger().warning(f"not recording {name}: {error}")
                 continue
+            # The writer thread declares the topic before it meets the topic's first message.
+            self._queue.append((None, self._add_topic, (name, type_name, offers, type_hash,
+                                                        definition)))
+            qos = request_qos(offers, self._depth)
             self._subscriptions[name] = node.create_subscription(
-                msg_class, name, lambda _msg: None, request_qos(offers, self._depth), raw=True)
+                msg_class, name, lambda _msg: None, qos, raw=True)
             self._wait_set = None
-            node.get_logger().info(f"subscribed to {name} ({type_name})")
+            node.get_logger().info(f"subscribed to {name} ({type_name}, keep last {qos.depth})")
+
+    def _add_topic(self, name: str, type_name: str, offers: tuple, type_hash: str,
+                   definition: object) -> None:
+        self._writer.add_topic(name, type_name, offers, type_hash=type_hash,
+                               definition=definition)
 
     def spin_once(self, timeout: float = 0.05) -> int:
-        """Wait up to ``timeout`` s for messages, store every ready one; return how many.
+        """Wait up to ``timeout`` s for messages, queue every ready one; return how many.
 
-        Also runs discovery and the periodic chunk flush when they are due.
+        Also runs discovery when it is due. The writer thread writes them.
         """
+        if not self._priority_applied:
+            self._priority_applied = True
+            if self._priority > 0:
+                from juggler_core.ros.paced_loop import set_thread_priority
+
+                self.realtime = set_thread_priority(self._priority)
+                if not self.realtime:
+                    self._node.get_logger().warning(
+                        f"no real-time priority {self._priority} for the taking thread")
         now = time.monotonic()
         if now >= self._next_discovery:
             self._next_discovery = now + self._discovery_period
             self.discover()
-        if self._flush_interval > 0 and now >= self._next_flush:
-            self._next_flush = now + self._flush_interval
-            self._flush()
         if self._stopped:
             return 0
         timeout = max(0.0, min(timeout, self._next_discovery - now))
@@ -199,40 +263,83 @@ class Recorder:
         taken = 0
         for topic, subscription in subscriptions:
             if subscription.handle.pointer in ready:
-                taken += self._drain(topic, subscription)
+                taken += self._take(topic, subscription)
+        if len(self._lost) and sum(self._lost.values()) != self._lost_reported:
+            self._report_loss()
         return taken
 
-    def _drain(self, topic: str, subscription: object) -> int:
-        write = self._writer.write
+    def _take(self, topic: str, subscription: object) -> int:
+        """The hot path: take raw messages into the queue, nothing else."""
+        append = self._queue.append
         handle, msg_type = subscription.handle, subscription.msg_type
+        take = handle.take_message
+        budget = self._queue_bytes
         taken = 0
-        with self._lock, handle:
-            while taken < self._batch and not self._stopped:
-                result = handle.take_message(msg_type, True)
+        with handle:
+            while taken < self._batch:
+                result = take(msg_type, True)
                 if result is None:
                     break
-                data, info = result
-                received = info.get("received_timestamp") or time.time_ns()
-                try:
-                    write(topic, data, received, info.get("source_timestamp") or received)
-                except BagError as error:
-                    self._fail(str(error))
                 taken += 1
+                size = len(result[0])
+                queued = self._bytes_in - self._bytes_out + size
+                if queued > budget:
+                    self._lost[topic] = self._lost.get(topic, 0) + 1
+                    continue
+                self._bytes_in += size
+                if queued > self.peak_queue_bytes:
+                    self.peak_queue_bytes = queued
+                append((topic, result[0], result[1]))
         return taken
+
+    def _report_loss(self) -> None:
+        total = sum(self._lost.values())
+        if time.monotonic() < self._next_loss_report:
+            return
+        self._next_loss_report = time.monotonic() + 1.0
+        self._lost_reported = total
+        self._node.get_logger().error(
+            f"recorder queue full ({self._queue_bytes} bytes): {total} messages lost so far "
+            f"({', '.join(f'{t}: {n}' for t, n in sorted(self._lost.items()))})")
 
     def spin(self, stop: threading.Event, timeout: float = 0.05) -> None:
         """:meth:`spin_once` until ``stop`` is set or a write error happens."""
         while not stop.is_set() and not self._stopped:
             self.spin_once(timeout)
 
-    def _flush(self) -> None:
-        with self._lock:
-            if self._stopped:
-                return
-            try:
-                self._writer.flush()
-            except BagError as error:
-                self._fail(str(error))
+    # -- the writer thread -------------------------------------------------------------------
+    def _write_loop(self) -> None:
+        popleft = self._queue.popleft
+        write = self._writer.write
+        interval = self._flush_interval
+        next_flush = time.monotonic() + interval
+        try:
+            while True:
+                try:
+                    topic, data, info = popleft()
+                except IndexError:
+                    if self._closing.is_set():
+                        return  # closing is set after the last take: the queue is drained
+                    if interval > 0 and time.monotonic() >= next_flush:
+                        next_flush = time.monotonic() + interval
+                        self._writer.flush()
+                    time.sleep(0.005)
+                    continue
+                if topic is None:  # a topic declaration
+                    data(*info)
+                    continue
+                self._bytes_out += len(data)
+                received = info.get("received_timestamp") or time.time_ns()
+                write(topic, data, received, info.get("source_timestamp") or received)
+                if interval > 0 and time.monotonic() >= next_flush:
+                    next_flush = time.monotonic() + interval
+                    self._writer.flush()
+        except BagError as error:
+            self._fail(str(error))
+        except Exception as error:  # never die silently: the taking thread reports it
+            self._fail(f"bag writer thread failed: {error!r}")
+        self.unwritten = sum(1 for item in self._queue if item[0] is not None)
+        self._queue.clear()
 
     def _fail(self, message: str) -> None:
         if self.error is None:
@@ -240,19 +347,32 @@ class Recorder:
             self._stopped = True
             self._node.get_logger().error(message)
 
-    def stop(self) -> None:
-        """Stop taking messages, destroy the subscriptions, finish the bag. Idempotent."""
-        with self._lock:
-            self._stopped = True
+    def stop(self, drain_timeout: float = 1.0, write_timeout: float = 60.0) -> None:
+        """Take what DDS still holds (up to ``drain_timeout`` s), let the writer thread write
+        the queue, finish the bag (summary, index) and destroy the subscriptions. Idempotent."""
+        if not self._stopped and self._subscriptions:
+            deadline = time.monotonic() + drain_timeout
+            self._next_discovery = float("inf")
+            while time.monotonic() < deadline and self.spin_once(0.0) > 0:
+                pass
+        self._stopped = True
+        self._closing.set()
+        self._writer_thread.join(write_timeout)
+        if self._writer_thread.is_alive() and self.error is None:
+            self.error = f"the bag writer did not finish within {write_timeout} s"
+        else:
             try:
                 self._writer.close()
             except BagError as error:
                 if self.error is None:
                     self.error = str(error)
-            for subscription in self._subscriptions.values():
-                self._node.destroy_subscription(subscription)
-            self._subscriptions = {}
-            self._wait_set = None
+        if self._lost and sum(self._lost.values()) != self._lost_reported:
+            self._next_loss_report = 0.0
+            self._report_loss()
+        for subscription in self._subscriptions.values():
+            self._node.destroy_subscription(subscription)
+        self._subscriptions = {}
+        self._wait_set = None
 
 
 @dataclass
@@ -268,6 +388,23 @@ class RecordOptions:
     flush_interval: float = 1.0
     discovery_period: float = 0.1
     node_name: str = "juggler_recorder"
+    priority: int = 0  # SCHED_FIFO of the taking thread (0: normal); ROS parameter `priority`
+    queue_bytes: int = DEFAULT_QUEUE_BYTES
+
+
+def _priority_parameter(node: object, default: int) -> int:
+    """The read-only ROS parameter ``priority`` (params file or ``-p priority:=N``)."""
+    from rcl_interfaces.msg import IntegerRange, ParameterDescriptor
+
+    descriptor = ParameterDescriptor(
+        description="SCHED_FIFO priority of the taking thread (its other threads: one less); "
+                    "0: normal scheduling", read_only=True,
+        integer_range=[IntegerRange(from_value=0, to_value=99, step=1)])
+    try:
+        value = node.declare_parameter("priority", int(default), descriptor).value
+    except Exception as error:  # a value out of range or of the wrong type
+        raise BagError(f"parameter priority: {error}") from None
+    return int(value)
 
 
 def default_output() -> str:
@@ -305,14 +442,29 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         node = rclpy.create_node(options.node_name, context=context,
                                  start_parameter_services=False)
         logger = node.get_logger()
+        priority = _priority_parameter(node, options.priority)
+        if priority > 0:  # middleware threads, this one and the writer thread it starts
+            from juggler_core.ros.node_main import raise_process_priority
+
+            failure = raise_process_priority(priority - 1)
+            if failure is not None:
+                logger.warning(f"no real-time priority {priority - 1}: {failure}")
         writer.on_split = lambda old, new: logger.info(f"split: closed {old}, writing {new}")
         recorder = Recorder(node, writer, options.selection,
                             discovery_period=options.discovery_period,
-                            flush_interval=options.flush_interval)
-        logger.info(f"recording to {Path(output).resolve()}")
+                            flush_interval=options.flush_interval,
+                            queue_bytes=options.queue_bytes, priority=priority)
+        logger.info(f"recording to {Path(output).resolve()}"
+                    + (f" (taking thread SCHED_FIFO {priority})" if priority > 0 else ""))
         recorder.spin(stop)
         recorder.stop()
-        lines = [f"{topic}: {count} messages" for topic, count in sorted(recorder.counts.items())]
+        lost = recorder.lost
+        lines = [f"{topic}: {count} messages"
+                 + (f" ({lost[topic]} lost: recorder queue full)" if lost.get(topic) else "")
+                 for topic, count in sorted(recorder.counts.items())]
+        if lost:
+            lines.append(f"lost: {sum(lost.values())} messages (recorder queue full, "
+                         f"{options.queue_bytes} bytes)")
         lines += [f"{topic}: skipped ({why})" for topic, why in sorted(recorder.skipped.items())]
         lines.append("bag: " + ", ".join(str(p) for p in writer.paths))
         for line in lines:

@@ -90,8 +90,17 @@ def _raise_priority(node: Node) -> None:
     thread that holds a lock or the GIL the servo thread needs must not be preempted by the
     rest of the machine (priority inversion). The servo thread itself runs one level higher."""
     priority = int(getattr(node, "thread_priority", 0) or 0)
+    error = raise_process_priority(priority)
+    if error is not None:
+        node.get_logger().warning(f"no real-time priority {priority}: {error}")
+
+
+def raise_process_priority(priority: int) -> str | None:
+    """SCHED_FIFO at ``priority`` (if > 0) for every thread of this process now (found in
+    /proc/self/task, the middleware's included) and so for every thread they create later.
+    Returns None, or why it failed (no CAP_SYS_NICE ...)."""
     if priority <= 0 or not hasattr(os, "sched_setscheduler"):
-        return
+        return None
     try:
         threads = [int(tid) for tid in os.listdir("/proc/self/task")]
     except OSError:
@@ -100,7 +109,8 @@ def _raise_priority(node: Node) -> None:
         for tid in threads:
             os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
     except OSError as error:
-        node.get_logger().warning(f"no real-time priority {priority}: {error}")
+        return str(error)
+    return None
 
 
 def _spin(executor: SingleThreadedExecutor, stop: threading.Event, errors: list) -> None:

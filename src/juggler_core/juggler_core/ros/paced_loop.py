@@ -39,6 +39,18 @@ _PR_SET_TIMERSLACK = 29
 _EINTR = 4
 
 
+def set_thread_priority(priority: int) -> bool:
+    """SCHED_FIFO at ``priority`` for the calling thread (if > 0); True if it took effect
+    (it needs CAP_SYS_NICE or an RLIMIT_RTPRIO allowance)."""
+    if priority <= 0 or not hasattr(os, "sched_setscheduler"):
+        return False
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError:  # PermissionError included
+        return False
+    return True
+
+
 class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
@@ -231,13 +243,8 @@ class PacedLoop:
                 self._on_failure(error)
 
     def _try_realtime(self) -> None:
-        if self._priority <= 0 or not hasattr(os, "sched_setscheduler"):
-            return
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self._priority))
-            self.realtime = True
-        except (PermissionError, OSError):
-            self.realtime = False
+        if self._priority > 0:
+            self.realtime = set_thread_priority(self._priority)
 
     # -- measuring -------------------------------------------------------------------------
     def stats(self) -> LoopStats:
