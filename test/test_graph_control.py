@@ -170,12 +170,23 @@ def test_nodes_exit_within_two_seconds(tmp_path, module, sig):
     processes = Processes(domain_id, tmp_path)
     probe = Probe(domain_id)
     try:
-        topic = "joint_states" if "sim" in module else "joint_references"
-        probe.record(JointState, topic, qos.SERVO_LATEST, keep=lambda m: None)
+        # The sim publishes joint states at once; the mirror-law node, with no ball estimate,
+        # publishes no reference (it is not engaged) but its diagnostics show it running.
+        if "sim" in module:
+            topic, enough = "joint_states", 100
+            probe.record(JointState, topic, qos.SERVO_LATEST, keep=lambda m: None)
+        else:
+            topic, enough = "/diagnostics", 1
+            probe.record(DiagnosticArray, topic, qos.DIAGNOSTICS, keep=lambda m: None)
+            probe.record(JointState, "joint_references", qos.SERVO_LATEST, keep=lambda m: None)
         processes.start("node", node_command(module, "-p", "sim_node:cameras_enabled:=false",
+                                             "-p", "mirror_law_node:diagnostics_rate:=5.0",
                                              params=[CONFIG / "graph.yaml"]))
-        assert probe.wait_for(lambda: len(probe.messages(topic)) > 100, 20.0), (
+        assert probe.wait_for(lambda: len(probe.messages(topic)) >= enough, 20.0), (
             processes.log("node"))
+        if "control" in module:
+            time.sleep(0.5)
+            assert not probe.messages("joint_references"), "a reference before any estimate"
         took = processes.stop("node", sig)
         assert took < 2.0, f"{module} took {took:.2f} s to exit on {sig.name}"
         assert processes.children["node"].returncode == 0, processes.log("node")

@@ -15,6 +15,8 @@ thread, taking the subscriptions' newest samples itself) runs :class:`ReferenceL
   than ``safe_speed``; tracking resumes with the next fresh estimate;
 - the reference is clipped into the controller's joint limits (the velocity of a clipped
   joint is zero), so a reference never leaves them.
+- nothing is published before the first estimate: the arm holds its position meanwhile, and
+  the sim node releases a ball only once references flow, so the juggle starts engaged.
 
 Parameters: the node's own (:data:`NODE_PARAMS`) and the configured system's law table. All are
 runtime-settable except ``servo_rate``; a change is validated by building the controller from
@@ -362,6 +364,11 @@ class MirrorLawNode(Node):
                           np.array((twist.x, twist.y, twist.z)), received)
         if self._joint_states.take_latest() is not None:
             core.joint_state_received_ns = now
+        if core.estimate_stamp_ns < 0:
+            # Not engaged before the first estimate: the arm holds where it is (a driver holds
+            # its position when references stop), and the sim releases no ball before
+            # references flow, so a ball is never dropped on an arm that cannot see it.
+            return
         with self._lock:
             position, velocity = core.tick(now)
         message = self._message
