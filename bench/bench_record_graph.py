@@ -102,7 +102,7 @@ def loss_per_topic(path: Path, window_start_ns: int) -> dict:
 
 def run(duration: float = DURATION_S) -> dict:
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    domain_id = (base + DOMAIN_OFFSET) % 101
+    domain_id = 1 + (base + DOMAIN_OFFSET) % 100  # 1..100: never the default domain 0
     with tempfile.TemporaryDirectory(prefix="bench_record_graph_") as folder:
         bag_path = Path(folder) / "graph.mcap"
         plan = launcher.graph_plan("spatial", record=bag_path)

@@ -30,9 +30,12 @@ DOMAIN_OFFSET = 37  # keeps these tests' domains away from the other areas' base
 
 
 def domain(index: int) -> int:
-    """ROS_DOMAIN_ID of test ``index``: the session's domain + an offset, within 0..100."""
+    """ROS_DOMAIN_ID of test ``index``: the session's domain + an offset, within 1..100.
+
+    Never 0, the default domain that any unconfigured ROS 2 process on the machine joins.
+    """
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    return (base + DOMAIN_OFFSET + index) % 101
+    return 1 + (base + DOMAIN_OFFSET + index) % 100
 
 
 def ros_env(domain_id: int) -> dict[str, str]:
