@@ -15,9 +15,12 @@ from __future__ import annotations
 
 import importlib
 import pkgutil
+from collections.abc import Callable, Iterable
 from types import ModuleType
 
-from juggler_core.params import check_choice
+import numpy as np
+from juggler_core.errors import ParameterError
+from juggler_core.params import ParamSpec, ParamValue, check_choice
 
 
 def names() -> list[str]:
@@ -31,3 +34,23 @@ def load(name: str) -> ModuleType:
     """The system module called ``name``; a clear error for an unknown one."""
     check_choice("system", name, names())
     return importlib.import_module(f"{__name__}.{name}")
+
+
+def sweep_grid(specs: Iterable[ParamSpec], system: str, param: str, start: float, stop: float,
+               steps: int, check: Callable[[str, ParamValue], object],
+               ) -> tuple[np.ndarray, ParamSpec]:
+    """The values a bifurcation diagram sweeps (shape ``(steps,)``) and the parameter's spec.
+
+    Both ends are validated by the parameter's spec and by ``check(param, value)`` (which
+    builds the system's configuration), so a sweep that would leave the physical range fails
+    before any simulation runs, naming the parameter.
+    """
+    spec = {s.name: s for s in specs}.get(param)
+    if spec is None or spec.kind != "float":
+        raise ParameterError("param", f"'{param}' is not a numeric parameter of {system}")
+    if steps < 2:
+        raise ParameterError("steps", "must be at least 2")
+    grid = np.linspace(start, stop, steps)
+    for value in (grid[0], grid[-1]):
+        check(param, spec.validate(float(value)))
+    return grid, spec

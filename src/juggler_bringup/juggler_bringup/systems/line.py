@@ -11,10 +11,10 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 
+from juggler_bringup.systems import sweep_grid
 from juggler_control import line_law
 from juggler_sim import line as line_world
 
@@ -98,14 +98,8 @@ def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float
     anything else runs one simulation per value. Returns a JSON-able mapping.
     """
     _check(tracking, law)
-    spec = {s.name: s for s in PARAMS}.get(param)
-    if spec is None or spec.kind != "float":
-        raise ParameterError("param", f"'{param}' is not a numeric parameter of {NAME}")
-    if steps < 2:
-        raise ParameterError("steps", "must be at least 2")
-    grid = np.linspace(start, stop, steps)
-    for value in (grid[0], grid[-1]):
-        configs({**values, param: spec.validate(float(value))})
+    grid, spec = sweep_grid(PARAMS, NAME, param, start, stop, steps,
+                            lambda name, value: configs({**values, name: value}))
     ideal = tracking == "ideal"
     impacts, kept = (1200, 200) if ideal else (80, 24)
     base_law, base_world = configs(values)

@@ -17,7 +17,7 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.records import RunResult
 
-from juggler_bringup.systems import _planar_basin
+from juggler_bringup.systems import _planar_basin, sweep_grid
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
 from juggler_control import planar_stability as ps
@@ -203,14 +203,8 @@ def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float
                 tracking: str, law: str, seed: int) -> dict[str, Any]:
     """Apex heights after transients against one parameter, from the simulation. JSON-able."""
     _check(tracking, law)
-    spec = {s.name: s for s in PARAMS}.get(param)
-    if spec is None or spec.kind != "float":
-        raise ParameterError("param", f"'{param}' is not a numeric parameter of {NAME}")
-    if steps < 2:
-        raise ParameterError("steps", "must be at least 2")
-    grid = np.linspace(start, stop, steps)
-    for value in (grid[0], grid[-1]):
-        configs({**values, param: spec.validate(float(value))})
+    grid, spec = sweep_grid(PARAMS, NAME, param, start, stop, steps,
+                            lambda name, value: configs({**values, name: value}))
     impacts, kept = (300, 100) if tracking == "ideal" else (60, 20)
     base_law, _ = configs(values)
     apex, apex_x, dropped, reasons = [], [], [], []
