@@ -113,3 +113,19 @@ def test_plot_skips_missing_topics_with_a_note(tmp_path):
     assert {p.name for p in written} == {"ball_height.png", "apex.png", "return_map.png"}
     assert any("/joint_states is not in the bag" in n for n in notes)
     assert any("/ball/apex is not in the bag" in n for n in notes)
+
+
+def test_spatial_overlay_is_the_closed_form_return_map_with_its_fixed_point():
+    from juggler_bringup.bag.plot import _line_apex_map
+    from juggler_bringup.systems import spatial as spatial_system
+    from juggler_core.params import resolve
+
+    apex_map, why = _line_apex_map({"system": "spatial", "law": "modified"})
+    assert apex_map is not None, why
+    target = resolve(spatial_system.PARAMS, {})["apex_height"]
+    heights = apex_map(np.array([target - 0.05, target, target + 0.05]))
+    assert heights[1] == pytest.approx(target, abs=1e-9)  # the target apex is a fixed point
+    slope = (heights[2] - heights[0]) / 0.1
+    assert 0.0 < slope < 1.0  # the vertical subsystem contracts towards it
+    refused, reason = _line_apex_map({"system": "spatial", "restitution": 3.0})
+    assert refused is None and "restitution" in reason

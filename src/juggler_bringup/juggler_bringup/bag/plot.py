@@ -23,6 +23,8 @@ import numpy as np
 
 from .reader import BagReader
 
+APEX_MAP_LABEL = {"line": "analytic apex map (9)",
+                  "spatial": "closed-form return map (18), over the target"}
 LINE_KEYS = ("gravity", "restitution", "apex_height", "kappa1", "kappa0")
 
 
@@ -72,11 +74,43 @@ def parameters_from_events(bag: BagReader) -> dict[str, object]:
     return values
 
 
+def _spatial_apex_map(parameters: dict[str, object]):
+    """The spatial juggler's closed-form return map Φ (18) restricted to apexes over the
+    target at rest: apex height k → apex height k+1, from the recorded parameters."""
+    from juggler_core.errors import ParameterError
+    from juggler_core.params import known_values, resolve
+
+    from juggler_control import spatial_law, spatial_return_map
+    from juggler_core import spatial_arm
+
+    specs = spatial_arm.SPATIAL_PHYSICS_PARAMS + spatial_arm.ARM_PARAMS + spatial_law.LAW_PARAMS
+    recorded = known_values(specs, parameters)
+    if recorded.get("kappa0") is not None and float(recorded["kappa0"]) < 0:
+        recorded["kappa0"] = None  # the nodes' "default" sentinel
+    try:
+        values = resolve(specs, recorded)
+        law = str(parameters.get("law", "original"))
+        controller = spatial_law.make_controller(spatial_law.SpatialLawConfig.from_params(
+            values, law))
+    except ParameterError as error:
+        return None, f"analytic return map not drawn: {error}"
+    target = controller.config.target_apex
+
+    def apex_map(heights: np.ndarray) -> np.ndarray:
+        return np.array([spatial_return_map.return_map(
+            controller, (target[0], target[1], float(height), 0.0, 0.0)).apex[2]
+            for height in heights])
+
+    return apex_map, None
+
+
 def _line_apex_map(parameters: dict[str, object]):
     """The line juggler's apex map from the recorded parameters, or None with the reason."""
     system = parameters.get("system", "line")
+    if system == "spatial":
+        return _spatial_apex_map(parameters)
     if system != "line":
-        return None, f"no analytic apex map for the {system} system (line only)"
+        return None, f"no analytic apex map for the {system} system (line and spatial only)"
     missing = [k for k in LINE_KEYS[:4] if k not in parameters]
     if missing:
         return None, "analytic apex map not drawn: the bag does not record " + ", ".join(missing)
@@ -149,9 +183,11 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> tuple[list[
             span = max(high - low, 0.05 * max(high, 1e-3))
             grid = np.linspace(max(low - span, 1e-4), high + span, 200)
             ax.plot(grid, grid, "k:", lw=0.8, label="identity")
-            apex_map, why = _line_apex_map(parameters_from_events(bag))
+            recorded = parameters_from_events(bag)
+            apex_map, why = _line_apex_map(recorded)
             if apex_map is not None:
-                ax.plot(grid, apex_map(grid), "r-", lw=1.2, label="analytic apex map (9)")
+                label = APEX_MAP_LABEL.get(str(recorded.get("system", "line")), "analytic")
+                ax.plot(grid, apex_map(grid), "r-", lw=1.2, label=label)
             else:
                 notes.append(why)
             ax.set(xlabel="apex k [m]", ylabel="apex k+1 [m]", title="Return map")
