@@ -268,17 +268,25 @@ def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = 
         row_offset, col_offset = window.row0, window.col0
         background = border_level(region)
     mask = region > background + config.threshold
-    if not mask.any():
+    bright_rows = np.flatnonzero(mask.any(axis=1))
+    if not bright_rows.size:
         return []
-    labels, _count = ndimage.label(mask, structure=_EIGHT_CONNECTED)
+    # labelled only in the bounding box of the bright pixels grown by one pixel (a full frame
+    # holds a few blobs: labelling all of it cost ~1 ms); the same labels, in raster order
+    bright_cols = np.flatnonzero(mask.any(axis=0))
+    top, bottom = max(int(bright_rows[0]) - 1, 0), min(int(bright_rows[-1]) + 2, mask.shape[0])
+    left, right = max(int(bright_cols[0]) - 1, 0), min(int(bright_cols[-1]) + 2, mask.shape[1])
+    labels, _count = ndimage.label(mask[top:bottom, left:right], structure=_EIGHT_CONNECTED)
     blobs: list[Blob] = []
-    for label, box in enumerate(ndimage.find_objects(labels), start=1):
-        if box is None:
+    for label, crop_box in enumerate(ndimage.find_objects(labels), start=1):
+        if crop_box is None:
             continue
+        box = (slice(crop_box[0].start + top, crop_box[0].stop + top),
+               slice(crop_box[1].start + left, crop_box[1].stop + left))
         # the blob's bounding box grown by one pixel (clipped to the region)
         r0, r1 = max(box[0].start - 1, 0), min(box[0].stop + 1, region.shape[0])
         c0, c1 = max(box[1].start - 1, 0), min(box[1].stop + 1, region.shape[1])
-        own = labels[r0:r1, c0:c1] == label
+        own = labels[r0 - top : r1 - top, c0 - left : c1 - left] == label
         area = int(own.sum())
         if not config.min_blob_area <= area <= config.max_blob_area:
             continue
