@@ -129,6 +129,20 @@ class StereoPublisher:
             self.publish_image(side, stamp_ns, image)
         self.published += 1
 
+    def publish_frame(self, stamp_ns: int, left: NDArray[np.uint8], right: NDArray[np.uint8]
+                      ) -> None:
+        """Both images first (serialized before either is sent), then both CameraInfos: the
+        pair reaches its readers as early as possible."""
+        frames = (image_cdr(left, stamp_ns, self._frames[0]),
+                  image_cdr(right, stamp_ns, self._frames[1]))
+        for publisher, data in zip(self._images, frames, strict=True):
+            publisher.publish(data)
+        stamp = stamp_of(stamp_ns)
+        for publisher, info in zip(self._info_publishers, self._info_messages, strict=True):
+            info.header.stamp = stamp
+            publisher.publish(info)
+        self.published += 1
+
     def publish_image(self, side: int, stamp_ns: int, image: NDArray[np.uint8]) -> None:
         """One camera's CameraInfo and Image (side 0: left, 1: right), stamped ``stamp_ns``."""
         info = self._info_messages[side]

@@ -201,6 +201,14 @@ def disk_coverage(
     return np.clip(radius + 0.5 - distance, 0.0, 1.0)
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``np.cross(a, b)`` over the last axis (length 3), the same products and differences
+    without np.cross's axis bookkeeping (which cost most of a paddle-occluded render)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def _paddle_occludes(
     camera: PinholeCamera,
     polygon: FloatArray,
@@ -216,7 +224,7 @@ def _paddle_occludes(
     pixels = np.stack(np.broadcast_arrays(cols, rows), axis=-1)
     rays = camera.back_project(pixels)  # (r, c, 3) unit directions
     centre = np.asarray(camera.position)
-    normal = np.cross(polygon[1] - polygon[0], polygon[2] - polygon[0])
+    normal = _cross(polygon[1] - polygon[0], polygon[2] - polygon[0])
     denominator = rays @ normal
     with np.errstate(divide="ignore", invalid="ignore"):
         distance = (
@@ -227,7 +235,7 @@ def _paddle_occludes(
     sign = None
     for i in range(len(polygon)):
         edge = polygon[(i + 1) % len(polygon)] - polygon[i]
-        side = np.cross(edge, hit - polygon[i]) @ normal
+        side = _cross(edge, hit - polygon[i]) @ normal
         current = side >= 0
         if sign is None:
             sign = current

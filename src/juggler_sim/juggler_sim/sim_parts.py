@@ -218,11 +218,13 @@ class CameraThread:
                 return
             _index, exposure, ball, paddle = item
             try:
-                # each image leaves as soon as it is drawn: the left one does not wait for
-                # the right one's rendering
-                for side, camera in enumerate(self._rig.cameras):
-                    self._publisher.publish_image(side, exposure,
-                                                  self._rig.render(camera, ball, paddle))
+                # both images are drawn first, then leave back to back (the vision node needs
+                # the pair: the left one waiting for the right one's rendering costs nothing,
+                # a publish between the two renderings delays the pair); the CameraInfos,
+                # needed once for the calibration, go after the images
+                left, right = (self._rig.render(camera, ball, paddle)
+                               for camera in self._rig.cameras)
+                self._publisher.publish_frame(exposure, left, right)
                 self.published += 1
             except Exception as error:  # reported on /diagnostics; the world goes on
                 self.failure = repr(error)

@@ -259,12 +259,12 @@ class VisionNode(Node):
         started = time.perf_counter()
         exposure = stamp_ns * 1e-9
         result = self._tracker.process(exposure, left, right)
-        if result.measurement is not None and result.measurement.finite:
-            self._publish_detection(stamp_ns, result.measurement.position)
         horizon = float(self._values["prediction_horizon"])
         estimate = self._tracker.estimate(exposure + horizon)
-        if estimate is not None:
+        if estimate is not None:  # the estimate first: the controller is waiting for it
             self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+        if result.measurement is not None and result.measurement.finite:
+            self._publish_detection(stamp_ns, result.measurement.position)
         self._durations.append(time.perf_counter() - started)
         self._processed.append(time.monotonic())
         if self._tracker.counters.bad_images > self._seen_bad_images:
