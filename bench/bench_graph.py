@@ -1,21 +1,23 @@
 """Benchmark of the node graph: the spatial juggler for 60 s with the recorder running.
 
 ``run() -> dict`` starts the graph exactly as ``juggler launch spatial --record`` does (separate
-processes over DDS on loopback) and measures, **from message stamps in the bag**:
+processes over DDS on loopback) and reports:
 
-- servo periods delivered: every /joint_references (and /joint_states) message is stamped with
-  its tick's deadline on the servo grid, so the distinct stamps over the span count the
-  periods that were delivered (target >= 99.5 %);
-- arrival jitter: |inter-arrival time - period| of /joint_references at the recorder
-  (log_time), p99 [ms] (includes DDS delivery and the recorder's own scheduling);
-- exposure → estimate: /ball/state's log_time minus its stamp (the exposure it is for) [ms];
-- estimate → reference: from an estimate's arrival to the arrival of the first
-  /joint_references stamped at or after it [ms]; their sum is exposure → first reference
-  (target p99 <= 3 ms).
-
-It also reports what the nodes measured themselves (their final /diagnostics): each servo
-loop's delivered ratio and p99 period jitter of the tick starts (target <= 0.5 ms), and the
-control node's own latency split (DDS receive time → publish of the first reference).
+- **latency, as the mirror-law node measures it** (its final /diagnostics): for every estimate,
+  exposure → estimate received (DDS receive time − the exposure stamp) and estimate received →
+  first reference computed from it published, and their sum per estimate: exposure → first
+  reference (target p99 <= 3 ms). The camera node's exposure → images published and the vision
+  node's processing time per pair come from their /diagnostics too;
+- **cross-checks from the bag's stamps** (every message's publish_time is its DDS source
+  timestamp, log_time the recorder's receive time): servo periods delivered (every
+  /joint_references and /joint_states message is stamped with its tick's deadline on the servo
+  grid, so the distinct stamps over the span count the periods delivered; target >= 99.5 %),
+  exposure → images published, exposure → estimate published, estimate published → next
+  reference published, and the arrival jitter |inter-arrival − period| of /joint_references at
+  the recorder (which includes DDS delivery, the recorder's own scheduling and the early ticks);
+- what the servo loops measured themselves: delivered ratio, p99 period jitter of the ticks
+  that ran on their deadline (target <= 0.5 ms), early ticks (the mirror-law node runs the
+  coming tick at once when an estimate arrives).
 """
 
 from __future__ import annotations
@@ -39,17 +41,18 @@ TOPICS = ("/joint_references", "/joint_states", "/ball/state", "/camera/left/ima
           "/camera/right/image_raw")
 
 
-def _read_bag(path: Path) -> dict[str, list[tuple[int, int]]]:
-    """(log_time ns, header stamp ns) of the topics the figures need, read from the CDR bytes
-    without deserialising (every one of these types starts with a std_msgs/Header: after the
-    4-byte encapsulation header come stamp.sec (int32) and stamp.nanosec (uint32))."""
+def _read_bag(path: Path) -> dict[str, list[tuple[int, int, int]]]:
+    """(log_time, publish_time, header stamp) [ns] of the topics the figures need, read from the
+    CDR bytes without deserialising (every one of these types starts with a std_msgs/Header:
+    after the 4-byte encapsulation header come stamp.sec (int32) and stamp.nanosec (uint32))."""
     from mcap.reader import make_reader
 
-    out: dict[str, list[tuple[int, int]]] = {topic: [] for topic in TOPICS}
+    out: dict[str, list[tuple[int, int, int]]] = {topic: [] for topic in TOPICS}
     with open(path, "rb") as stream:
         for _schema, channel, message in make_reader(stream).iter_messages(topics=TOPICS):
             sec, nanosec = struct.unpack_from("<iI", message.data, 4)
-            out[channel.topic].append((message.log_time, sec * 1_000_000_000 + nanosec))
+            out[channel.topic].append(
+                (message.log_time, message.publish_time, sec * 1_000_000_000 + nanosec))
     return out
 
 
@@ -66,40 +69,41 @@ def bag_figures(path: Path, period_ns: int, skip_s: float = 5.0) -> dict[str, fl
     """The stamp-based figures (see the module docstring); the first ``skip_s`` are start-up."""
     data = _read_bag(path)
     figures: dict[str, float] = {}
-    references = np.array(data["/joint_references"], dtype=np.int64).reshape(-1, 2)
+    references = np.array(data["/joint_references"], dtype=np.int64).reshape(-1, 3)
     if references.size == 0:
         return {"bag_error": "no /joint_references in the bag"}
     start = references[0, 0] + int(skip_s * 1e9)
     references = references[references[:, 0] >= start]
-    states = np.array(data["/joint_states"], dtype=np.int64).reshape(-1, 2)
+    states = np.array(data["/joint_states"], dtype=np.int64).reshape(-1, 3)
     states = states[states[:, 0] >= start]
-    figures["references_delivered_pct"] = 100.0 * _delivered(references[:, 1], period_ns)
-    figures["joint_states_delivered_pct"] = 100.0 * _delivered(states[:, 1], period_ns)
+    figures["references_delivered_pct"] = 100.0 * _delivered(references[:, 2], period_ns)
+    figures["joint_states_delivered_pct"] = 100.0 * _delivered(states[:, 2], period_ns)
     arrivals = np.sort(references[:, 0])
     jitter = np.abs(np.diff(arrivals) - period_ns) * 1e-6
     figures["references_arrival_jitter_p99_ms"] = float(np.percentile(jitter, 99))
-    images = np.array(data["/camera/left/image_raw"], dtype=np.int64).reshape(-1, 2)
+    images = np.array(data["/camera/left/image_raw"], dtype=np.int64).reshape(-1, 3)
     images = images[images[:, 0] >= start]
     if images.size:
-        transport = (images[:, 0] - images[:, 1]) * 1e-6
-        figures["exposure_to_image_received_p50_ms"] = float(np.percentile(transport, 50))
-        figures["exposure_to_image_received_p99_ms"] = float(np.percentile(transport, 99))
-    estimates = np.array(data["/ball/state"], dtype=np.int64).reshape(-1, 2)
+        published = (images[:, 1] - images[:, 2]) * 1e-6
+        figures["bag_exposure_to_image_published_p50_ms"] = float(np.percentile(published, 50))
+        figures["bag_exposure_to_image_published_p99_ms"] = float(np.percentile(published, 99))
+    estimates = np.array(data["/ball/state"], dtype=np.int64).reshape(-1, 3)
     estimates = estimates[estimates[:, 0] >= start]
     if estimates.size:
-        exposure_to_estimate = (estimates[:, 0] - estimates[:, 1]) * 1e-6
-        index = np.searchsorted(references[:, 1], estimates[:, 0], side="left")
-        valid = index < len(references)
-        first = references[index[valid]]
-        estimate_to_reference = (first[:, 0] - estimates[valid, 0]) * 1e-6
-        total = exposure_to_estimate[valid] + estimate_to_reference
+        exposure_to_estimate = (estimates[:, 1] - estimates[:, 2]) * 1e-6
+        order = np.argsort(references[:, 1], kind="stable")
+        reference_published = references[order, 1]
+        index = np.searchsorted(reference_published, estimates[:, 1], side="right")
+        valid = index < len(reference_published)
+        estimate_to_reference = (reference_published[index[valid]] - estimates[valid, 1]) * 1e-6
         figures.update(
             estimates=int(estimates.shape[0]),
-            exposure_to_estimate_p50_ms=float(np.percentile(exposure_to_estimate, 50)),
-            exposure_to_estimate_p99_ms=float(np.percentile(exposure_to_estimate, 99)),
-            estimate_to_reference_p50_ms=float(np.percentile(estimate_to_reference, 50)),
-            estimate_to_reference_p99_ms=float(np.percentile(estimate_to_reference, 99)),
-            exposure_to_reference_p99_ms=float(np.percentile(total, 99)),
+            bag_exposure_to_estimate_published_p50_ms=float(
+                np.percentile(exposure_to_estimate, 50)),
+            bag_exposure_to_estimate_published_p99_ms=float(
+                np.percentile(exposure_to_estimate, 99)),
+            bag_estimate_to_next_reference_p50_ms=float(np.percentile(estimate_to_reference, 50)),
+            bag_estimate_to_next_reference_p99_ms=float(np.percentile(estimate_to_reference, 99)),
         )
     return figures
 
@@ -138,8 +142,8 @@ def run(duration: float = DURATION_S, system: str = "spatial",
             if key.startswith(("sim_node_", "mirror_law_node_")):
                 figures[key.replace("delivered_ratio", "delivered_pct")] = (
                     100.0 * value if key.endswith("delivered_ratio") else value)
-            elif key.endswith("_p99_ms"):
-                figures[f"node_{key}"] = value
+            elif key.endswith("_ms"):
+                figures[key] = value
         if outcome.failed:
             figures["launch_log_tail"] = log_path.read_text()[-2000:]
     return figures

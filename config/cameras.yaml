@@ -1,13 +1,19 @@
 # The simulated stereo rig (juggler_sim.cameras): a parallel pinhole pair, mono8 images of the lit
-# ball on a dark background. ROS 2 params file for the sim node (it renders and publishes
-# camera/{left,right}/{image_raw,camera_info}); also `juggler sim closed_loop --config config/cameras.yaml`.
-# World frame: z up, metres, the arm's base at the origin. See docs/vision.md.
+# ball on a dark background. ROS 2 params file: the sim node triggers the exposures (it sends the
+# scene at each instant on sim/exposure/{paddle,ball}); the camera node renders and publishes
+# camera/{left,right}/{image_raw,camera_info}. Also `juggler sim closed_loop --config config/cameras.yaml`
+# (which merges both sections). World frame: z up, metres, the arm's base at the origin. See docs/vision.md.
 # If you move the rig, update rig_position / rig_orientation in config/vision.yaml (the pose of
 # the left optical frame, what tf would give on a full ROS install): test_vision_config checks it.
 sim_node:
   ros__parameters:
     frame_rate: 60.0                   # [Hz] exposures at t_k = exposure_offset + k / frame_rate
     exposure_offset: 0.0               # [s] time of the first exposure
+camera_node:
+  ros__parameters:
+    priority: 19                       # SCHED_FIFO priority of the node's threads (0: normal scheduling)
+    readout_time: 0.0                  # [s] images leave no earlier than exposure + this (0: ideal sensor)
+    seed: 0                            # pixel noise, centroid jitter, drops
     image_width: 640                   # [px]
     image_height: 480                  # [px]
     focal_length: 600.0                # [px] fx = fy, principal point at the image centre

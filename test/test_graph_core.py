@@ -15,7 +15,7 @@ from juggler_core.ros.parameters import descriptor_for
 from rcl_interfaces.msg import ParameterType
 
 from juggler_control import control_node, ros2_control_bridge
-from juggler_sim import sim_node
+from juggler_sim import camera_node, sim_node
 
 
 @pytest.mark.timeout(30)
@@ -42,6 +42,43 @@ def test_paced_loop_ticks_on_the_deadline_grid_and_counts_skipped_periods():
     assert stats.periods == stats.ticks + stats.missed
     assert stats.delivered_ratio == pytest.approx(stats.ticks / stats.periods)
     assert not loop.running
+
+
+@pytest.mark.timeout(30)
+def test_paced_loop_runs_the_coming_tick_early_when_its_waiter_reports_an_event():
+    """An event in mid-period runs the coming deadline's tick at once (one tick per period,
+    on the grid, ahead of its deadline); without events the ticks wait for their deadlines."""
+    events = threading.Event()
+    records: list[tuple[int, int]] = []  # (deadline, start)
+    done = threading.Event()
+
+    def waiter(timeout_ns: int) -> bool:
+        return events.wait(timeout_ns * 1e-9)
+
+    def tick(deadline: int) -> None:
+        records.append((deadline, time.monotonic_ns()))
+        events.clear()
+        if len(records) >= 200:
+            done.set()
+
+    loop = PacedLoop(500.0, tick, waiter=waiter)
+    loop.start()
+    for _ in range(40):  # 40 events, each in mid-period
+        time.sleep(0.0073)
+        events.set()
+    assert done.wait(20.0)
+    loop.stop()
+    stats = loop.stats()
+    deadlines = np.array([d for d, _ in records])
+    starts = np.array([s for _, s in records])
+    steps = np.diff(deadlines)
+    assert np.all(steps % loop.period_ns == 0) and np.all(steps >= loop.period_ns)
+    ahead = deadlines - starts  # > 0: ran before its deadline
+    assert 30 <= stats.early_ticks <= 40
+    # a tick that waited for its deadline never starts before it; early ones mostly well before
+    assert 30 <= np.count_nonzero(ahead > 0) <= stats.early_ticks
+    assert stats.ticks == len(records) and stats.periods == stats.ticks + stats.missed
+    assert stats.wake_latency_p50_ms >= 0.0  # early ticks stay out of the latency figures
 
 
 def test_paced_loop_keeps_a_failing_tick():
@@ -88,10 +125,12 @@ def test_every_profile_is_named_once_and_publishers_match_best_effort_readers():
 
 def test_the_contract_documents_every_node_parameter_and_topic():
     text = (REPO_ROOT / "docs" / "interfaces.md").read_text()
-    tables = (sim_node.NODE_PARAMS, control_node.NODE_PARAMS, ros2_control_bridge.PARAMS)
+    tables = (sim_node.NODE_PARAMS, control_node.NODE_PARAMS, ros2_control_bridge.PARAMS,
+              camera_node.NODE_PARAMS)
     for table in tables:
         for spec in table:
             assert f"`{spec.name}`" in text, f"{spec.name} is not in docs/interfaces.md"
     for topic in ("joint_references", "joint_states", "ball/state", "ball/ground_truth",
-                  "impacts", "ball/apex", "markers", "/diagnostics", "camera/left/image_raw"):
+                  "impacts", "ball/apex", "markers", "/diagnostics", "camera/left/image_raw",
+                  "sim/exposure/ball", "sim/exposure/paddle"):
         assert f"`{topic}" in text, topic

@@ -57,7 +57,8 @@ def test_launch_for_a_duration_prints_a_summary_and_leaves_no_process(tmp_path):
                       "--record", str(tmp_path / "run.mcap"))
     output = _finish(process, 60)
     pids = _started_pids(output)
-    assert set(pids) == {"recorder", "vision_node", "mirror_law_node", "sim_node"}, output
+    assert set(pids) == {"recorder", "vision_node", "mirror_law_node", "camera_node",
+                         "sim_node"}, output
     _assert_all_gone(pids, output)
     assert process.returncode == 0, output[-4000:]
     figures = json.loads(output.strip().splitlines()[-1])
@@ -88,7 +89,7 @@ def test_a_signal_stops_every_node(sig):
     process.send_signal(sig)
     output = "".join(lines) + _finish(process, 30)
     pids = _started_pids(output)
-    assert len(pids) == 3, output
+    assert set(pids) == {"vision_node", "mirror_law_node", "camera_node", "sim_node"}, output
     _assert_all_gone(pids, output)
     assert process.returncode == 0, output[-3000:]
     assert f"stopped: {sig.name}" in output

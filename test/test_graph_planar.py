@@ -125,6 +125,7 @@ def test_planar_graph_juggles_for_30_s(tmp_path, law):
         for name in ("vision_node", "mirror_law_node"):
             processes.start(name, nodes[name].command())
         assert probe.wait_for(lambda: _reported(probe, "vision_node: tracker"), 40.0), logs()
+        processes.start("camera_node", nodes["camera_node"].command())
         processes.start("sim_node", nodes["sim_node"].command())
         assert probe.wait_for(
             lambda: _status(probe, "sim_node: world").get("ball") == "flying", 40.0), logs()

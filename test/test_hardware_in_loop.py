@@ -90,8 +90,8 @@ def _stop_launcher(processes: Processes, node_pids: dict[str, int]) -> None:
 @pytest.mark.timeout(120)
 def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_path):
     domain_id = domain(DOMAIN_INDEX)
-    hardware = next(spec for spec in launcher.graph_plan("spatial").nodes
-                    if spec.name == "sim_node")
+    nodes = {spec.name: spec for spec in launcher.graph_plan("spatial").nodes}
+    hardware, cameras = nodes["sim_node"], nodes["camera_node"]
     processes = Processes(domain_id, tmp_path)
     probe = Probe(domain_id, name="hil_probe")
     node_pids: dict[str, int] = {}
@@ -106,6 +106,7 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
         probe.record(JointState, "joint_references", qos.SERVO_LATEST,
                      keep=lambda m: np.array(m.position))
         probe.record(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        processes.start("cameras", cameras.command())  # the rig stays; the arm dies
         processes.start("hardware", hardware.command())
         processes.start("launch", [sys.executable, "-m", "juggler_bringup.cli", "launch",
                                    "spatial", "--no-sim", "--domain-id", str(domain_id)])

@@ -96,7 +96,7 @@ ESTIMATE_AGREEMENT = 1e-4  # m and m/s: an estimate "agrees" when every componen
 MEDIAN_TOLERANCE = 1e-3  # rad
 P95_TOLERANCE = 15e-3  # rad
 SMALL_IMAGES = """\
-sim_node:
+camera_node:
   ros__parameters:
     image_width: 320
     image_height: 240

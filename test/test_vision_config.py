@@ -19,14 +19,15 @@ from juggler_vision.vision_node import VISION_PARAMS, build
 
 
 def _files() -> tuple[dict, dict]:
-    cameras = load_params_file(REPO_ROOT / "config" / "cameras.yaml", "sim_node")
+    cameras = load_params_file(REPO_ROOT / "config" / "cameras.yaml")  # sim and camera nodes
     vision = load_params_file(REPO_ROOT / "config" / "vision.yaml", "vision_node")
     return cameras, vision
 
 
 def test_params_files_resolve_against_the_tables() -> None:
     cameras, vision = _files()
-    camera_values = resolve(CAMERA_PARAMS, cameras)
+    camera_values = resolve(CAMERA_PARAMS, {k: v for k, v in cameras.items()
+                                            if k in {spec.name for spec in CAMERA_PARAMS}})
     assert CameraRigConfig.from_params(camera_values) == CameraRigConfig()  # the file = defaults
     config = build(resolve(VISION_PARAMS, vision))
     assert config.estimator.pixel_sigma == pytest.approx(camera_values["centroid_jitter"])
@@ -36,7 +37,9 @@ def test_params_files_resolve_against_the_tables() -> None:
 
 def test_vision_rig_pose_matches_the_simulated_rig() -> None:
     cameras, vision = _files()
-    rig = StereoRig(CameraRigConfig.from_params(resolve(CAMERA_PARAMS, cameras)))
+    names = {spec.name for spec in CAMERA_PARAMS}
+    rig = StereoRig(CameraRigConfig.from_params(
+        resolve(CAMERA_PARAMS, {k: v for k, v in cameras.items() if k in names})))
     np.testing.assert_allclose(vision["rig_position"], rig.left.position, atol=1e-9)
     q = np.asarray(vision["rig_orientation"])
     q_rig = rig.left.pose_quaternion()

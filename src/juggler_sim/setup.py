@@ -20,6 +20,7 @@ setup(
     entry_points={
         "console_scripts": [
             "sim_node = juggler_sim.sim_node:main",
+            "camera_node = juggler_sim.camera_node:main",
         ],
     },
 )

@@ -116,7 +116,9 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
         NodeSpec("mirror_law_node", "juggler_control.control_node", "mirror_law_node",
                  "juggler_control", ros_arguments=ros_arguments("mirror_law_node")),
     ]
-    if sim:
+    if sim:  # the simulated world and its stereo rig (a real arm and real cameras replace both)
+        nodes.append(NodeSpec("camera_node", "juggler_sim.camera_node", "camera_node",
+                              "juggler_sim", ros_arguments=ros_arguments("camera_node")))
         nodes.append(NodeSpec("sim_node", "juggler_sim.sim_node", "sim_node", "juggler_sim",
                               ros_arguments=ros_arguments("sim_node")))
     if record is not None:
@@ -386,13 +388,18 @@ class SummaryCollector:
                 figures["balls_lost"] = int(values.get("balls_lost", 0))
                 figures["sim_impacts"] = int(values.get("impacts", 0))
             elif part == "servo loop":
-                for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed"):
+                for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed",
+                            "early_ticks"):
                     if key in values:
                         figures[f"{node}_{key}"] = float(values[key])
             elif part == "latency":
-                for key in ("exposure_to_estimate_p99_ms", "estimate_to_reference_p99_ms"):
-                    if key in values:
-                        figures[key] = float(values[key])
+                for key, value in values.items():
+                    if key.endswith("_ms"):
+                        figures[key] = float(value)
+            elif part in ("cameras", "tracker"):  # camera node, vision node: their timings
+                for key, value in values.items():
+                    if key.endswith("_ms"):
+                        figures[f"{node}_{key}"] = float(value)
         return figures
 
 
@@ -412,7 +419,9 @@ def format_summary(figures: Mapping[str, Any]) -> list[str]:
             lines.append(f"{node} servo rate: {rate:.1f} Hz, {delivered:.2f} % of periods "
                          f"delivered, p99 jitter {jitter:.3f} ms")
     if "estimate_to_reference_p99_ms" in figures:
+        total = figures.get("exposure_to_reference_p99_ms")
         lines.append(f"latency p99: exposure to estimate "
                      f"{figures['exposure_to_estimate_p99_ms']:.2f} ms, estimate to reference "
-                     f"{figures['estimate_to_reference_p99_ms']:.2f} ms")
+                     f"{figures['estimate_to_reference_p99_ms']:.2f} ms"
+                     + (f", exposure to first reference {total:.2f} ms" if total else ""))
     return lines

@@ -45,7 +45,8 @@ def nodes(context, *_args, **_kwargs):
         ("juggler_vision", "vision_node", "vision_node"),
         ("juggler_control", "mirror_law_node", "mirror_law_node"),
     ]
-    if use_sim:
+    if use_sim:  # the simulated world and its stereo rig
+        graph.append(("juggler_sim", "camera_node", "camera_node"))
         graph.append(("juggler_sim", "sim_node", "sim_node"))
     actions = [
         Node(package=package, executable=executable, name=name, parameters=parameters,

@@ -40,7 +40,7 @@ from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
-from juggler_core.ros.polled import PolledSubscription
+from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -59,6 +59,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=10.0, maximum=10000.0),
     ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
+    ParamSpec("early_update", "bool", True, "when a ball estimate arrives, run the coming "
+              "servo tick at once instead of at its deadline (its reference, for that "
+              "deadline, leaves up to a period sooner; read-only)"),
     ParamSpec("estimate_timeout", "float", 0.25, "an older ball estimate sends the arm to its "
               "safe pose", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("joint_state_timeout", "float", 0.2, "older joint states (arm gone) send it to its "
@@ -284,12 +287,15 @@ class _Latency:
         self.estimate_to_reference[index] = estimate_to_reference
         self.count += 1
 
-    def p99_ms(self) -> tuple[float, float]:
+    def figures(self) -> dict[str, float]:
+        """p50 and p99 [ms] of both halves and of their sum (per estimate, not added p99s)."""
         n = min(self.count, self._size)
-        if n == 0:
-            return math.nan, math.nan
-        return (float(np.percentile(self.exposure_to_estimate[:n], 99)) * 1e-6,
-                float(np.percentile(self.estimate_to_reference[:n], 99)) * 1e-6)
+        halves = {"exposure_to_estimate": self.exposure_to_estimate[:n],
+                  "estimate_to_reference": self.estimate_to_reference[:n]}
+        halves["exposure_to_reference"] = halves["exposure_to_estimate"] + halves[
+            "estimate_to_reference"]
+        return {f"{name}_p{q}_ms": (float(np.percentile(values, q)) * 1e-6 if n else math.nan)
+                for name, values in halves.items() for q in (50, 99)}
 
 
 class MirrorLawNode(Node):
@@ -304,7 +310,7 @@ class MirrorLawNode(Node):
         specs = NODE_PARAMS + tuple(s for s in self._system.params
                                     if s.name not in {n.name for n in NODE_PARAMS})
         self._params = NodeParameters(self, specs, self._build,
-                                      read_only=("servo_rate", "servo_priority"))
+                                      read_only=("servo_rate", "servo_priority", "early_update"))
         values = self._params.values
         self._stamps = stamps.StampClock(self.get_clock())
         rate = float(values["servo_rate"])
@@ -314,17 +320,22 @@ class MirrorLawNode(Node):
         self._params.on_change(self._apply)
         self._latency = _Latency()
         self._estimates = PolledSubscription(self, Odometry, "ball/state", qos.BALL_STATE)
+        # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
-                                                qos.SERVO_LATEST)
+                                                qos.SERVO_LATEST, raw=True)
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
         self._diagnostics = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self._message = JointState()
         self._message.name = list(self._core.controller.joint_names)
+        waiter = None
+        if values["early_update"]:  # wake on a new estimate (docs/interfaces.md, "Timing")
+            estimates = SubscriptionWaiter(self, [self._estimates.subscription])
+            waiter = lambda timeout_ns: estimates.wait(timeout_ns)[0]  # noqa: E731
         self._loop = PacedLoop(rate, self._tick, name="reference-loop",
                                on_failure=self._loop_failed,
-                               priority=int(values["servo_priority"]))
+                               priority=int(values["servo_priority"]), waiter=waiter)
         self._diagnostics_timer = self.create_timer(
             1.0 / float(values["diagnostics_rate"]), self._publish_diagnostics)
         self.failure = ""
@@ -401,7 +412,6 @@ class MirrorLawNode(Node):
         name = self.get_name()
         now_ns = self.get_clock().now().nanoseconds
         age = (now_ns - core.estimate_stamp_ns) * 1e-6 if core.estimate_stamp_ns >= 0 else -1.0
-        exposure_p99, reference_p99 = self._latency.p99_ms()
         statuses = [
             diagnostics.loop_status(name, stats, self._system.name),
             diagnostics.status(
@@ -412,9 +422,8 @@ class MirrorLawNode(Node):
                  "estimates": self._estimates.taken}, self._system.name),
             diagnostics.status(
                 f"{name}: latency", diagnostics.OK, "exposure to first reference",
-                {"exposure_to_estimate_p99_ms": exposure_p99,
-                 "estimate_to_reference_p99_ms": reference_p99,
-                 "samples": self._latency.count}, self._system.name),
+                {**self._latency.figures(), "samples": self._latency.count},
+                self._system.name),
         ]
         self._diagnostics.publish(diagnostics.diagnostic_array(
             stamps.to_msg(now_ns), statuses))

@@ -129,14 +129,22 @@ class StereoPublisher:
             self.publish_image(side, stamp_ns, image)
         self.published += 1
 
-    def publish_frame(self, stamp_ns: int, left: NDArray[np.uint8], right: NDArray[np.uint8]
-                      ) -> None:
+    def set_rig(self, rig: Any) -> None:
+        """Publish the CameraInfos of ``rig`` from now on (a reconfigured rig)."""
+        self._infos = rig.camera_infos()
+        self._frames = (rig.left.frame_id, rig.right.frame_id)
+        self._info_messages = tuple(camera_info_message(info, 0) for info in self._infos)
+
+    def publish_frame(self, stamp_ns: int, left: NDArray[np.uint8] | None,
+                      right: NDArray[np.uint8] | None) -> None:
         """Both images first (serialized before either is sent), then both CameraInfos: the
-        pair reaches its readers as early as possible."""
-        frames = (image_cdr(left, stamp_ns, self._frames[0]),
-                  image_cdr(right, stamp_ns, self._frames[1]))
+        pair reaches its readers as early as possible. A ``None`` image (dropped) is not sent;
+        its CameraInfo is."""
+        frames = tuple(None if image is None else image_cdr(image, stamp_ns, frame)
+                       for image, frame in zip((left, right), self._frames, strict=True))
         for publisher, data in zip(self._images, frames, strict=True):
-            publisher.publish(data)
+            if data is not None:
+                publisher.publish(data)
         stamp = stamp_of(stamp_ns)
         for publisher, info in zip(self._info_publishers, self._info_messages, strict=True):
             info.header.stamp = stamp

@@ -38,9 +38,14 @@ Image = NDArray[np.uint8]
 NOISE_BANK_FRAMES = 3
 NOISE_BANK_MARGIN = 64  # px of extra noise around a frame, for random offsets
 
-CAMERA_PARAMS: tuple[ParamSpec, ...] = (
+EXPOSURE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("frame_rate", "float", 60.0, "camera frame rate", "Hz", 1.0, 1000.0),
     ParamSpec("exposure_offset", "float", 0.0, "time of the first exposure", "s", 0.0, 1.0),
+)
+"""When the rig exposes: the world (the sim node) triggers the exposures, as a hardware trigger
+line would, and sends the camera node the scene at each instant."""
+
+RIG_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("image_width", "int", 640, "image width", "px", 16, 8192),
     ParamSpec("image_height", "int", 480, "image height", "px", 16, 8192),
     ParamSpec(
@@ -125,6 +130,10 @@ CAMERA_PARAMS: tuple[ParamSpec, ...] = (
     ),
     ParamSpec("drop_probability", "float", 0.0, "probability that an image is lost", "", 0.0, 1.0),
 )
+"""What the rig sees and how it renders it (the camera node's parameters)."""
+
+CAMERA_PARAMS: tuple[ParamSpec, ...] = EXPOSURE_PARAMS + RIG_PARAMS
+"""Every parameter of the simulated rig (the in-process closed loop reads them all)."""
 
 
 @dataclass(frozen=True)
@@ -243,6 +252,20 @@ def _paddle_occludes(
     return inside & np.isfinite(distance) & (distance > 0) & (distance < ball_distance)
 
 
+def _may_overlap(camera: PinholeCamera, polygon: FloatArray,
+                 patch: tuple[int, int, int, int]) -> bool:
+    """Whether the polygon's image can reach the patch (rows r0:r1, cols c0:c1): False only
+    when every vertex is in front of the camera and their bounding box misses the patch
+    (the image of a convex polygon in front of the camera lies in the convex hull of its
+    vertices' images), so the per-pixel ray test runs only near the paddle."""
+    pixels, depth = camera.project(polygon)
+    if not np.all(depth > 0):
+        return True
+    r0, r1, c0, c1 = patch
+    low, high = pixels.min(axis=0), pixels.max(axis=0)  # (u, v) bounds [px]
+    return bool(low[0] <= c1 and high[0] >= c0 - 1 and low[1] <= r1 and high[1] >= r0 - 1)
+
+
 class StereoRig:
     """The two cameras, their frame clock and their renderer (seeded by ``seed``)."""
 
@@ -311,13 +334,21 @@ class StereoRig:
         ``paddle_polygon`` (n, 3) [m]: the paddle's convex outline in the world, or ``None``.
         """
         stamp = self.exposure_time(index)
-        images = [
+        left, right = self.render_pair(ball_position, paddle_polygon)
+        return StereoFrame(index, stamp, round(stamp * 1e9), left, right)
+
+    def render_pair(
+        self, ball_position: ArrayLike | None, paddle_polygon: ArrayLike | None = None
+    ) -> tuple[Image | None, Image | None]:
+        """(left, right) images of one exposure; an image is ``None`` when it is dropped
+        (probability ``drop_probability`` each)."""
+        left, right = (
             None
             if self._rng.random() < self.config.drop_probability
             else self.render(camera, ball_position, paddle_polygon)
             for camera in self.cameras
-        ]
-        return StereoFrame(index, stamp, round(stamp * 1e9), images[0], images[1])
+        )
+        return left, right
 
     def render(
         self,
@@ -365,7 +396,7 @@ class StereoRig:
         if r0 >= r1 or c0 >= c1:
             return
         coverage = disk_coverage((r1 - r0, c1 - c0), (u, v), radius_px, (r0, c0))
-        if polygon is not None:
+        if polygon is not None and _may_overlap(camera, polygon, (r0, r1, c0, c1)):
             rows = np.arange(r0, r1, dtype=float)[:, None]
             cols = np.arange(c0, c1, dtype=float)[None, :]
             distance = float(np.linalg.norm(position - np.asarray(camera.position))) - radius

@@ -12,8 +12,9 @@ own thread) the node
 4. publishes each impact on ``impacts`` (nav_msgs/Odometry: position at the impact, velocity
    just after) and the apex of the flight it starts on ``ball/apex`` (PointStamped), and, at
    their own rates, ``ball/ground_truth`` (Odometry, evaluation only), ``markers``
-   (MarkerArray: ball, paddle, arm) and the stereo camera frames (on a camera thread, stamped
-   with their exposure time).
+   (MarkerArray: ball, paddle, arm), and in the period holding an exposure instant the scene
+   at that instant for the camera node (``sim/exposure/paddle``, ``sim/exposure/ball``: see
+   :mod:`juggler_sim.exposure`; the images are rendered there, in their own process).
 
 A new ball is held at its start (visible to the cameras) until joint references have been
 arriving for ``release_delay``, then released. A lost ball (dropped, below the floor, at rest)
@@ -61,14 +62,15 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=10000.0, exclusive_minimum=True),
     ParamSpec("marker_rate", "float", 30.0, "rate of the RViz/Foxglove markers", "Hz",
               minimum=0.0, maximum=1000.0, exclusive_minimum=True),
-    ParamSpec("cameras_enabled", "bool", True, "render and publish the stereo camera frames"),
+    ParamSpec("cameras_enabled", "bool", True, "trigger the camera node: publish the scene at "
+              "each exposure instant (fixed at start)"),
     ParamSpec("relaunch_delay", "float", 1.0, "time after a lost ball before a new one appears "
               "at its start", "s", minimum=0.0, maximum=60.0),
     ParamSpec("release_delay", "float", 3.0, "a new ball is held at its start until joint "
               "references have been arriving for this long", "s", minimum=0.0, maximum=60.0),
     ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
               minimum=0.0, maximum=100.0, exclusive_minimum=True),
-    ParamSpec("seed", "int", 0, "seed of the world's and the cameras' random generators",
+    ParamSpec("seed", "int", 0, "seed of the world's random generator",
               minimum=0),
 )
 
@@ -114,7 +116,9 @@ class ReferenceInput:
             zero = np.zeros_like(measured_position)
             return JointReference(self.hold_position, zero, zero)
         self.holding = False
-        elapsed = max(age, 0) * 1e-9
+        # an early reference (docs/interfaces.md, "Timing") is for a deadline still ahead:
+        # the same polynomial, evaluated back to now
+        elapsed = age * 1e-9
         position = self.position + self.velocity * elapsed + 0.5 * self.acceleration * elapsed**2
         velocity = self.velocity + self.acceleration * elapsed
         return JointReference(position, velocity, self.acceleration)
@@ -130,7 +134,7 @@ class SimNode(Node):
         self.undeclare_parameter("system")
         self._system: WorldSystem = world_system(requested)
         own = {spec.name for spec in NODE_PARAMS}
-        extra = self._system.params + sim_parts.camera_params()
+        extra = self._system.params + sim_parts.exposure_params()
         specs = NODE_PARAMS + tuple(
             spec for name, spec in {s.name: s for s in reversed(extra)}.items() if name not in own)
         self._params = NodeParameters(self, specs, self._system.validate,
@@ -170,7 +174,7 @@ class SimNode(Node):
         self._joint_msg.name = self._joint_names
         self._truth_msg = odometry("world", "ball")
         self._markers = MarkerSet("world")
-        self._cameras = (sim_parts.make_cameras(self, values, self._system.gravity(values))
+        self._cameras = (sim_parts.ExposureTrigger(self, values, self._system.gravity(values))
                          if values["cameras_enabled"] else None)
         self._loop = PacedLoop(self._rate, self._tick, name="world-loop",
                                on_failure=self._loop_failed,
@@ -215,7 +219,7 @@ class SimNode(Node):
                     self._publish_impact(impact, start_ns + round((impact.time - start) * 1e9))
         if self._held:
             self._hold_ball(now)
-        self._after_step(now)
+        self._after_step(now + periods * self._period_ns)
 
     def _hold_ball(self, now: int) -> None:
         """A new ball stays at its start until references have been fresh for release_delay."""
@@ -271,27 +275,30 @@ class SimNode(Node):
         self._impacts += 1
         self._apexes.append(float(impact.apex[-1]))
 
-    def _after_step(self, now: int) -> None:
+    def _after_step(self, world_ns: int) -> None:
+        """Publish what the stepped world shows; its state is for ``world_ns`` [ns], the end of
+        the period just integrated (the next tick's deadline)."""
         world = self._world
         ball_position = xyz(self._system.axes, world.ball_position)
         ball_velocity = xyz(self._system.axes, world.ball_velocity)
+        if self._cameras is not None:  # first: the camera node renders while the rest goes out
+            self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
+                               self._system.paddle(world))
         counters = self._counters
         counters["ground_truth"] += 1
         if counters["ground_truth"] >= self._decimation["ground_truth"]:
             counters["ground_truth"] = 0
-            stamps.to_msg(now, self._truth_msg.header.stamp)
+            stamps.to_msg(world_ns, self._truth_msg.header.stamp)
             fill_odometry(self._truth_msg, ball_position, ball_velocity)
             self._truth_pub.publish(self._truth_msg)
         counters["markers"] += 1
         if counters["markers"] >= self._decimation["markers"]:
             counters["markers"] = 0
             self._marker_pub.publish(self._markers.update(
-                now, ball_position, self._system.paddle(world), self._system.arm_points(world)))
-        cameras = self._cameras
-        if cameras is not None and cameras.due(now, self._period_ns):
-            cameras.expose(now, ball_position, ball_velocity, self._system.paddle(world))
+                world_ns, ball_position, self._system.paddle(world),
+                self._system.arm_points(world)))
         if not self._held and self._system.lost(world):
-            self._ball_lost(now)
+            self._ball_lost(world_ns)
 
     def _ball_lost(self, now: int) -> None:
         if self._lost_at_ns < 0:
@@ -311,14 +318,10 @@ class SimNode(Node):
 
     # -- lifecycle and diagnostics ----------------------------------------------------------
     def start(self) -> None:
-        if self._cameras is not None:
-            self._cameras.start()
         self._loop.start()
 
     def close(self) -> None:
         self._loop.stop()
-        if self._cameras is not None:
-            self._cameras.stop()
         self._publish_diagnostics()
         time.sleep(0.05)  # let the last diagnostics leave before the node goes
 
@@ -356,7 +359,6 @@ class SimNode(Node):
 
 
 def main(args: list[str] | None = None) -> int:
-    qos.use_large_data_transport()  # before rclpy.init: images need a larger SHM segment
     return run_node(SimNode, args)
 
 

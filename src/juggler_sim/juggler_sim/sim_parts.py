@@ -1,15 +1,13 @@
-"""What the sim node needs per system, and its camera thread (used only by :mod:`sim_node`).
+"""What the sim node needs per system, and its exposure trigger (used only by :mod:`sim_node`).
 
 A :class:`WorldSystem` says how to build a system's world from parameter values, its joint
-names, how its vectors map to world axes, and the geometry drawn on /markers. The camera
-thread renders the stereo frames away from the servo thread and publishes them with the
-vision part's :mod:`juggler_sim.camera_publisher`, stamped with their exposure times.
+names, how its vectors map to world axes, and the geometry drawn on /markers. The exposure
+trigger sends the camera node (:mod:`juggler_sim.camera_node`) the scene at each exposure
+instant; rendering happens there, in its own process.
 """
 
 from __future__ import annotations
 
-import queue
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -156,108 +154,56 @@ def world_system(name: str) -> WorldSystem:
         raise ParameterError("system", f"'{name}' is not installed ({error})") from None
 
 
-class CameraThread:
-    """Renders and publishes the stereo frames off the servo thread.
+class ExposureTrigger:
+    """The rig's exposure clock on the servo thread; publishes the scene at each exposure.
 
-    The servo thread calls :meth:`expose` every tick; when an exposure instant
-    ``t_k = start + k / frame_rate`` falls inside the coming period, the ball is propagated
-    ballistically to it and the frame is queued. The thread renders it and publishes both
-    images and CameraInfos, stamped ``t_k``. A full queue drops the frame (counted).
+    After every tick's step the world's state is for the next deadline ``world_ns``;
+    :meth:`tick` asks the :class:`~juggler_sim.exposure.ExposureClock` whether an exposure
+    instant ``t_k`` falls in the period ``[world_ns, world_ns + period)``; if so, the ball is
+    propagated ballistically from ``world_ns`` to ``t_k`` (< 1 period), and the paddle's
+    outline (at ``world_ns``), then the ball's centre, are published stamped ``t_k``
+    (sim/exposure/paddle, sim/exposure/ball) for the camera node to render. They leave up to
+    two periods before ``t_k``: the camera node renders meanwhile and publishes at ``t_k``.
     """
 
-    def __init__(self, rig: Any, publisher: Any, gravity: float, axes_to_xyz: bool = True
-                 ) -> None:
-        self._rig = rig
-        self._publisher = publisher
+    def __init__(self, node: Any, values: Mapping[str, Any], gravity: float) -> None:
+        from geometry_msgs.msg import PointStamped, PolygonStamped
+        from juggler_core.ros import qos
+
+        from juggler_sim import exposure
+
+        self._exposure = exposure
+        self._clock = exposure.ExposureClock(float(values["frame_rate"]),
+                                             float(values["exposure_offset"]))
         self._gravity = gravity
-        self._frame_ns = round(1e9 / rig.config.frame_rate)
-        self._offset_ns = round(rig.config.exposure_offset * 1e9)
-        self._start_ns = -1
-        self._next_index = 0
-        self._queue: queue.Queue = queue.Queue(maxsize=2)
-        self._thread = threading.Thread(target=self._run, name="cameras", daemon=True)
-        self._stop = threading.Event()
-        self.queued = 0
-        self.published = 0
-        self.dropped = 0
-        self.failure = ""
+        self.frame_rate = float(values["frame_rate"])
+        self._paddle_pub = node.create_publisher(PolygonStamped, exposure.TOPICS["paddle"],
+                                                 qos.EXPOSURE)
+        self._ball_pub = node.create_publisher(PointStamped, exposure.TOPICS["ball"],
+                                               qos.EXPOSURE)
+        self.sent = 0
 
-    def start(self) -> None:
-        self._thread.start()
-
-    def stop(self) -> None:
-        self._stop.set()
-        self._queue.put(None) if not self._queue.full() else None
-        self._thread.join(timeout=0.5)
-
-    def due(self, now_ns: int, period_ns: int) -> bool:
-        """Whether an exposure falls inside the period starting at ``now_ns``."""
-        if self._start_ns < 0:
-            self._start_ns = now_ns + self._offset_ns
-        return self._start_ns + self._next_index * self._frame_ns < now_ns + period_ns
-
-    def expose(self, now_ns: int, position: tuple, velocity: tuple,
-               paddle: np.ndarray | None) -> None:
-        """Queue the exposure that :meth:`due` found, the ball propagated to its instant."""
-        index = self._next_index
-        exposure = self._start_ns + index * self._frame_ns
-        self._next_index = max(index + 1, (now_ns - self._start_ns) // self._frame_ns + 1)
-        elapsed = max(0, exposure - now_ns) * 1e-9
-        ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity), elapsed,
-                                    self._gravity)
-        try:
-            self._queue.put_nowait((index, exposure, ball, paddle))
-            self.queued += 1
-        except queue.Full:
-            self.dropped += 1
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            item = self._queue.get()
-            if item is None:
-                return
-            _index, exposure, ball, paddle = item
-            try:
-                # both images are drawn first, then leave back to back (the vision node needs
-                # the pair: the left one waiting for the right one's rendering costs nothing,
-                # a publish between the two renderings delays the pair); the CameraInfos,
-                # needed once for the calibration, go after the images
-                left, right = (self._rig.render(camera, ball, paddle)
-                               for camera in self._rig.cameras)
-                self._publisher.publish_frame(exposure, left, right)
-                self.published += 1
-            except Exception as error:  # reported on /diagnostics; the world goes on
-                self.failure = repr(error)
+    def tick(self, world_ns: int, period_ns: int, position: tuple, velocity: tuple,
+             paddle: np.ndarray | None) -> None:
+        exposure_ns = self._clock.due(world_ns, period_ns)
+        if exposure_ns is None:
+            return
+        ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity),
+                                    (exposure_ns - world_ns) * 1e-9, self._gravity)
+        if paddle is not None:
+            self._paddle_pub.publish(self._exposure.paddle_message(exposure_ns, paddle))
+        self._ball_pub.publish(self._exposure.ball_message(exposure_ns, ball))
+        self.sent += 1
 
     def status(self, node_name: str) -> Any:
-        level = diagnostics.ERROR if self.failure else diagnostics.OK
         return diagnostics.status(
-            f"{node_name}: cameras", level, self.failure or "publishing",
-            {"frame_rate_hz": self._rig.config.frame_rate, "frames": self.published,
-             "dropped_frames": self.dropped}, "stereo")
+            f"{node_name}: exposures", diagnostics.OK, "triggering the camera node",
+            {"frame_rate_hz": self.frame_rate, "exposures": self.sent,
+             "skipped_exposures": self._clock.skipped}, "stereo")
 
 
-def make_cameras(node: Any, values: Mapping[str, Any], gravity: float) -> CameraThread | None:
-    """The camera thread, or None (with a warning) while the camera part is not installed."""
-    try:
-        from juggler_sim import camera_publisher, cameras
-    except ImportError as error:
-        node.get_logger().warning(f"no cameras: {error}")
-        return None
-    config = cameras.CameraRigConfig.from_params(dict(values))
-    rig = cameras.StereoRig(config, seed=int(values.get("seed", 0)))
-    publisher = camera_publisher.StereoPublisher(node, rig)
-    return CameraThread(rig, publisher, gravity)
+def exposure_params() -> tuple[ParamSpec, ...]:
+    """The exposure clock's parameters (frame_rate, exposure_offset)."""
+    from juggler_sim.cameras import EXPOSURE_PARAMS
 
-
-
-def camera_params() -> tuple[ParamSpec, ...]:
-    """The camera rig's parameters (empty while the camera part is not installed)."""
-    try:
-        from juggler_sim import (
-            camera_publisher,  # noqa: F401
-            cameras,
-        )
-    except ImportError:
-        return ()
-    return tuple(cameras.CAMERA_PARAMS)
+    return EXPOSURE_PARAMS

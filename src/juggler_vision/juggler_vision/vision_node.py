@@ -203,14 +203,19 @@ class VisionNode(Node):
                 wait_set.wait(WAIT_TIMEOUT_NS)
             ready = set(wait_set.get_ready_entities("subscription"))
             with self._lock:
-                for side in (0, 1):
-                    if handles[2 + side].pointer in ready:
-                        self._take_infos(side)
+                # images first: a completed pair is processed before the CameraInfos that
+                # follow it are decoded (they only matter when the calibration changes)
                 newest = None
                 for side in (0, 1):
                     if handles[side].pointer in ready:
                         newest = self._take_images(side, newest)
-                if newest is not None:
+                if newest is not None and self._tracker.geometry is not None:
+                    self._process(*newest)
+                    newest = None
+                for side in (0, 1):
+                    if handles[2 + side].pointer in ready:
+                        self._take_infos(side)
+                if newest is not None:  # the first pair: its calibration came with it
                     self._process(*newest)
 
     def _take_infos(self, side: int) -> None:

@@ -86,6 +86,7 @@ def loop_values(stats: Any) -> dict[str, Any]:
         "delivered_ratio": stats.delivered_ratio,
         "ticks": stats.ticks,
         "missed": stats.missed,
+        "early_ticks": getattr(stats, "early_ticks", 0),
         "overruns": stats.overruns,
         "jitter_p99_ms": stats.jitter_p99_ms,
         "jitter_max_ms": stats.jitter_max_ms,

@@ -18,6 +18,15 @@ Measured per tick (ring buffers of the last ``window`` ticks): wake latency (sta
 and period jitter (time between consecutive tick starts − nominal period), and the tick's own
 duration. :meth:`PacedLoop.stats` summarises them (p50/p99/max, ms).
 
+**Early ticks.** Given a ``waiter`` (``waiter(timeout_ns) -> bool``: block at most that long,
+True when an event arrived, such as a new ball estimate), the loop waits on it until
+``wake_guard`` before each deadline, then sleeps exactly to the deadline. When the event comes
+first, the tick of the coming deadline runs at once, ahead of it: the period still gets
+exactly one tick, for its own deadline, but information that arrived in mid-period leaves
+without waiting for the period to end. Early ticks are counted (``early_ticks``) and kept out
+of the wake-latency and jitter figures, which describe the ticks that ran on their deadline
+(jitter = change of the wake latency between consecutive on-deadline ticks).
+
 Use it in its own thread (:meth:`start` / :meth:`stop`) or as the main loop (:meth:`run`).
 """
 
@@ -110,6 +119,7 @@ class LoopStats:
     ticks: int
     periods: int
     missed: int
+    early_ticks: int
     overruns: int
     elapsed_s: float
     achieved_rate_hz: float
@@ -148,6 +158,9 @@ class PacedLoop:
         window: number of recent ticks kept for percentiles.
         priority: if > 0, try SCHED_FIFO at this priority (needs CAP_SYS_NICE; off by default
             on a shared machine); :attr:`realtime` says whether it was granted.
+        waiter: ``waiter(timeout_ns) -> bool`` for early ticks (see the module docstring).
+        wake_guard_ns: the waiter is not waited on in the last ``wake_guard_ns`` before a
+            deadline (its timeout is less exact than the deadline sleep).
     """
 
     def __init__(
@@ -159,6 +172,8 @@ class PacedLoop:
         window: int = 1 << 16,
         priority: int = 0,
         on_failure: Callable[[BaseException], None] | None = None,
+        waiter: Callable[[int], bool] | None = None,
+        wake_guard_ns: int = 100_000,
     ) -> None:
         if not rate_hz > 0:
             raise ValueError("rate_hz must be positive")
@@ -168,6 +183,8 @@ class PacedLoop:
         self._name = name
         self._priority = priority
         self._on_failure = on_failure
+        self._waiter = waiter
+        self._wake_guard_ns = int(wake_guard_ns)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._sleeper = AbsoluteSleeper()
@@ -176,6 +193,8 @@ class PacedLoop:
         self._jitter = np.zeros(window, dtype=np.int64)
         self._duration = np.zeros(window, dtype=np.int64)
         self.ticks = 0
+        self.samples = 0  # on-deadline ticks (the wake-latency and jitter windows)
+        self.early_ticks = 0
         self.missed = 0
         self.overruns = 0
         self.start_ns = 0
@@ -212,12 +231,18 @@ class PacedLoop:
         monotonic_ns = time.monotonic_ns
         tick = self._tick
         stop = self._stop
+        waiter, guard = self._waiter, self._wake_guard_ns
         deadline = monotonic_ns() + period
         self.start_ns = deadline
-        previous_start = 0
+        previous_late = None
         try:
             while not stop.is_set():
-                self._sleeper.sleep_until(deadline)
+                early = False
+                if waiter is not None:
+                    timeout = deadline - guard - monotonic_ns()
+                    early = timeout > 0 and waiter(timeout)
+                if not early:
+                    self._sleeper.sleep_until(deadline)
                 started = monotonic_ns()
                 late = started - deadline
                 if late >= period:
@@ -225,14 +250,18 @@ class PacedLoop:
                     self.missed += skipped
                     deadline += skipped * period
                     late -= skipped * period
-                index = self.ticks % window
-                latency[index] = late
-                jitter[index] = abs(started - previous_start - period) if previous_start else 0
-                previous_start = started
+                if early:
+                    self.early_ticks += 1
+                else:
+                    index = self.samples % window
+                    latency[index] = late
+                    jitter[index] = abs(late - previous_late) if previous_late is not None else 0
+                    previous_late = late
+                    self.samples += 1
                 self.last_deadline_ns = deadline
                 tick(deadline)
                 finished = monotonic_ns()
-                duration[index] = finished - started
+                duration[self.ticks % window] = finished - started
                 self.ticks += 1
                 deadline += period
                 if finished > deadline:
@@ -250,12 +279,12 @@ class PacedLoop:
     def stats(self) -> LoopStats:
         """Counters since the start and percentiles over the last ``window`` ticks."""
         ticks, missed, overruns = self.ticks, self.missed, self.overruns
-        count = min(ticks, self._window)
-        latency = self._latency[:count].copy()
-        jitter = self._jitter[:count].copy()
-        if ticks > 1 and count == ticks:
+        samples = min(self.samples, self._window)
+        latency = self._latency[:samples].copy()
+        jitter = self._jitter[:samples].copy()
+        if self.samples > 1 and samples == self.samples:
             jitter = jitter[1:]  # the first tick has no previous one
-        duration = self._duration[:count].copy()
+        duration = self._duration[:min(ticks, self._window)].copy()
         periods = ticks + missed
         elapsed = periods * self.period_ns * 1e-9
         lat = _percentiles(latency)
@@ -266,6 +295,7 @@ class PacedLoop:
             ticks=ticks,
             periods=periods,
             missed=missed,
+            early_ticks=self.early_ticks,
             overruns=overruns,
             elapsed_s=elapsed,
             achieved_rate_hz=ticks / elapsed if elapsed > 0 else 0.0,

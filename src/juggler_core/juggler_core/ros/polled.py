@@ -35,13 +35,17 @@ class PolledSubscription:
     ``take()`` returns ``(message, received_ns)`` for the next message in the subscription's
     queue, or None; ``received_ns`` is the middleware's receive time (system clock, ns) and
     ``source_ns`` of the last taken message the publisher's source time.
-    ``take_latest()`` drains the queue and returns the newest.
+    ``take_latest()`` drains the queue and returns the newest. With ``raw`` the message is
+    its serialized CDR bytes (no deserialisation: for a reader that only needs to know that
+    messages arrive, or parses them itself).
     """
 
-    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile) -> None:
+    def __init__(self, node: Node, msg_type: type, topic: str, qos: QoSProfile,
+                 raw: bool = False) -> None:
         self._group = NeverExecutedGroup()
+        self._raw = raw
         self.subscription = node.create_subscription(
-            msg_type, topic, self._unused, qos, callback_group=self._group
+            msg_type, topic, self._unused, qos, callback_group=self._group, raw=raw
         )
         self._handle = self.subscription.handle
         self._type = msg_type
@@ -54,7 +58,7 @@ class PolledSubscription:
 
     def take(self) -> tuple[Any, int] | None:
         with self._handle:
-            taken = self._handle.take_message(self._type, False)
+            taken = self._handle.take_message(self._type, self._raw)
         if taken is None:
             return None
         message, info = taken
@@ -69,3 +73,31 @@ class PolledSubscription:
             if taken is None:
                 return latest
             latest = taken
+
+
+class SubscriptionWaiter:
+    """Block the calling thread until some of ``subscriptions`` have messages (rcl wait set).
+
+    For threads that take their subscriptions themselves (a camera thread, a renderer):
+    ``wait(timeout_ns)`` returns one flag per subscription, True when it has a message to
+    take. The subscriptions should be in a :class:`NeverExecutedGroup`, so that no executor
+    takes them first.
+    """
+
+    def __init__(self, node: Node, subscriptions: list[Any]) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation
+
+        self._context = node.context
+        self._handles = [subscription.handle for subscription in subscriptions]
+        self._wait_set = rclpy_implementation.WaitSet(
+            len(self._handles), 0, 0, 0, 0, 0, self._context.handle)
+
+    def wait(self, timeout_ns: int) -> list[bool]:
+        wait_set = self._wait_set
+        wait_set.clear_entities()
+        for handle in self._handles:
+            wait_set.add_subscription(handle)
+        with self._context.handle:
+            wait_set.wait(timeout_ns)
+        ready = set(wait_set.get_ready_entities("subscription"))
+        return [handle.pointer in ready for handle in self._handles]

@@ -16,6 +16,7 @@ profile            reliability  history        used for
                                                (= ``qos_profile_sensor_data``)
 ``BALL_STATE``     reliable     keep last 10   /ball/state, /ball/ground_truth
 ``EVENTS``         reliable     keep last 100  /impacts, /ball/apex (none lost)
+``EXPOSURE``       reliable     keep last 10   sim/exposure/{ball,paddle} (sim → camera)
 ``DIAGNOSTICS``    reliable     keep last 10   /diagnostics
 ``MARKERS``        reliable     keep last 5    /markers (visualization_msgs/MarkerArray)
 ``CLOCK``          best effort  keep last 1    /clock (as rclpy's TimeSource subscribes)
@@ -64,6 +65,10 @@ BALL_STATE = _profile(RELIABLE, 10)
 EVENTS = _profile(RELIABLE, 100)
 """One message per event (impacts): deep enough that a slow subscriber loses none."""
 
+EXPOSURE = _profile(RELIABLE, 10)
+"""The simulated world's exposure triggers (the scene at each exposure instant, sim node →
+camera node): a lost one would be a lost frame."""
+
 DIAGNOSTICS = _profile(RELIABLE, 10)
 """/diagnostics (diagnostic_msgs/DiagnosticArray)."""
 
@@ -79,6 +84,7 @@ PROFILES: dict[str, QoSProfile] = {
     "SENSOR_IMAGE": SENSOR_IMAGE,
     "BALL_STATE": BALL_STATE,
     "EVENTS": EVENTS,
+    "EXPOSURE": EXPOSURE,
     "DIAGNOSTICS": DIAGNOSTICS,
     "MARKERS": MARKERS,
     "CLOCK": CLOCK,

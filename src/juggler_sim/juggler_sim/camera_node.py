@@ -1,0 +1,233 @@
+"""The simulated stereo rig as a node: exposure triggers in, camera images out.
+
+Subscribes (relative names, remappable; QoS ``EXPOSURE``) the sim node's triggers
+``sim/exposure/paddle`` (geometry_msgs/PolygonStamped) and ``sim/exposure/ball``
+(geometry_msgs/PointStamped), see :mod:`juggler_sim.exposure`. For every ball trigger a render
+thread (not the executor: it waits on the two subscriptions itself) draws both images of the
+exposure with the paddle of the same stamp (:class:`~juggler_sim.cameras.StereoRig`) and
+publishes, stamped with the exposure (QoS ``SENSOR_IMAGE``), what a real stereo driver would:
+``camera/left/image_raw``, ``camera/right/image_raw`` (sensor_msgs/Image, mono8) and then
+``camera/left/camera_info``, ``camera/right/camera_info``. A real rig replaces this node (and
+the sim node: there is then no trigger); nothing downstream changes.
+
+It is its own process so that rendering never competes with the world's 1 kHz servo thread
+for a GIL. With ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority.
+Parameters: the rig's (:data:`~juggler_sim.cameras.RIG_PARAMS`, runtime-settable: a change
+rebuilds the rig, and the new CameraInfo follows) and the node's own. Diagnostics on
+``/diagnostics``: frames, dropped images, skipped triggers, render-and-publish time, and the
+latency from the exposure instant to the images' publication. An image never leaves before
+its exposure instant plus ``readout_time`` (default 0: an ideal sensor; set it to model a real
+camera's readout and transfer).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import OrderedDict, deque
+from typing import Any
+
+import numpy as np
+from geometry_msgs.msg import PointStamped, PolygonStamped
+from juggler_core.params import ParamSpec, ParamValue
+from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.node_main import request_stop, run_node
+from juggler_core.ros.paced_loop import AbsoluteSleeper
+from juggler_core.ros.parameters import NodeParameters
+from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
+from rclpy.node import Node
+
+from juggler_sim import exposure
+from juggler_sim.camera_publisher import StereoPublisher
+from juggler_sim.cameras import RIG_PARAMS, CameraRigConfig, StereoRig
+
+NODE_NAME = "camera_node"
+WAIT_TIMEOUT_NS = 50_000_000  # the render thread checks its stop flag at least this often
+PADDLES_KEPT = 8  # paddle outlines waiting for their ball trigger
+
+NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("seed", "int", 0, "seed of the rig's random generator (noise, jitter, drops; "
+              "read-only)", minimum=0),
+    ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the node's threads (0: normal "
+              "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
+    ParamSpec("readout_time", "float", 0.0, "the images leave no earlier than the exposure "
+              "instant plus this (a sensor's readout and transfer)", "s",
+              minimum=0.0, maximum=0.1),
+    ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
+              minimum=0.0, maximum=100.0, exclusive_minimum=True),
+)
+CAMERA_NODE_PARAMS: tuple[ParamSpec, ...] = NODE_PARAMS + RIG_PARAMS
+
+
+def build(values: dict[str, ParamValue]) -> CameraRigConfig:
+    """The rig's configuration from a full parameter set (raises ParameterError)."""
+    return CameraRigConfig.from_params(values)
+
+
+class CameraNode(Node):
+    """Triggers → rendered stereo pair → camera topics, /diagnostics."""
+
+    def __init__(self) -> None:
+        super().__init__(NODE_NAME)
+        self._params = NodeParameters(self, CAMERA_NODE_PARAMS, build,
+                                      read_only=("seed", "priority"))
+        values = self._params.values
+        self._seed = int(values["seed"])
+        self._readout_ns = round(float(values["readout_time"]) * 1e9)
+        self._stamps = stamps.StampClock(self.get_clock())
+        self._sleeper = AbsoluteSleeper()
+        self._rig = StereoRig(self._params.built, seed=self._seed)
+        self._publisher = StereoPublisher(self, self._rig, qos.SENSOR_IMAGE)
+        self._group = NeverExecutedGroup()
+        self._balls = self.create_subscription(PointStamped, exposure.TOPICS["ball"], _unused,
+                                               qos.EXPOSURE, callback_group=self._group)
+        self._paddles = self.create_subscription(PolygonStamped, exposure.TOPICS["paddle"],
+                                                 _unused, qos.EXPOSURE,
+                                                 callback_group=self._group)
+        self._waiter = SubscriptionWaiter(self, [self._paddles, self._balls])
+        self._outlines: OrderedDict[int, np.ndarray | None] = OrderedDict()
+        self._lock = threading.Lock()  # the rig and the statistics: render thread vs executor
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="renderer", daemon=True)
+        self.frames = 0
+        self.dropped_images = 0
+        self.skipped_triggers = 0
+        self._arrivals: deque[int] = deque(maxlen=1000)  # trigger taken - exposure [ns]
+        self._renders: deque[int] = deque(maxlen=1000)  # rendering both images [ns]
+        self._durations: deque[int] = deque(maxlen=1000)  # publishing both images [ns]
+        self._latencies: deque[int] = deque(maxlen=1000)  # exposure → images published [ns]
+        self._diagnostics = self.create_publisher(diagnostics.DiagnosticArray, "/diagnostics",
+                                                  qos.DIAGNOSTICS)
+        self._timer = self.create_timer(1.0 / float(values["diagnostics_rate"]),
+                                        self._publish_diagnostics)
+        self._params.on_change(self._on_parameters)
+        self.failure = ""
+        self.thread_priority = int(values["priority"])  # node_main: SCHED_FIFO for all threads
+        config = self._params.built
+        self.get_logger().info(f"stereo rig {config.image_width}x{config.image_height}, "
+                               f"waiting for {exposure.TOPICS['ball']}")
+
+    def _on_parameters(self, values: dict[str, ParamValue], config: CameraRigConfig) -> None:
+        with self._lock:
+            self._rig = StereoRig(config, seed=self._seed)
+            self._publisher.set_rig(self._rig)
+            self._readout_ns = round(float(values["readout_time"]) * 1e9)
+        self.destroy_timer(self._timer)
+        self._timer = self.create_timer(1.0 / float(values["diagnostics_rate"]),
+                                        self._publish_diagnostics)
+
+    # ------------------------------------------------------------------ render thread
+    def start(self) -> None:
+        """Called by run_node once the node is built (and its priority set)."""
+        self._thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=0.5)
+        self._publish_diagnostics()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                paddles_ready, balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)
+                if paddles_ready:
+                    self._take_paddles()
+                if balls_ready:
+                    self._take_balls()
+        except Exception as error:  # reported like an executor failure: the process exits 1
+            self.failure = f"render thread: {error!r}"
+            self.get_logger().error(self.failure)
+            request_stop()
+
+    def _take_paddles(self) -> None:
+        while (taken := _take(self._paddles, PolygonStamped)) is not None:
+            self._outlines[exposure.stamp_ns_of(taken)] = exposure.polygon_of(taken)
+            while len(self._outlines) > PADDLES_KEPT:
+                self._outlines.popitem(last=False)
+
+    def _take_balls(self) -> None:
+        """Render the newest trigger; older ones waiting behind it are skipped (counted): a
+        stale frame is worth less to the tracker than a current one."""
+        newest = None
+        while (taken := _take(self._balls, PointStamped)) is not None:
+            if newest is not None:
+                self.skipped_triggers += 1
+            newest = taken
+        if newest is None:
+            return
+        stamp_ns = exposure.stamp_ns_of(newest)
+        if stamp_ns not in self._outlines:
+            self._take_paddles()  # its paddle was sent first: it may have arrived meanwhile
+        self._expose(stamp_ns, exposure.ball_of(newest), self._outlines.get(stamp_ns))
+
+    def _expose(self, stamp_ns: int, ball: np.ndarray, paddle: np.ndarray | None) -> None:
+        """Render the exposure at ``stamp_ns``; publish it once its instant (plus the readout
+        time) has come: the trigger arrives up to a servo period early, and an image must
+        never leave before it was exposed."""
+        clock = self.get_clock()
+        taken_ns = clock.now().nanoseconds
+        with self._lock:
+            started = time.perf_counter_ns()
+            left, right = self._rig.render_pair(ball, paddle)
+            rendered = time.perf_counter_ns()
+            if not self._stamps.sim_time:
+                self._sleeper.sleep_until(self._stamps.monotonic_ns(stamp_ns + self._readout_ns))
+            released = time.perf_counter_ns()
+            self._publisher.publish_frame(stamp_ns, left, right)
+            self._durations.append(time.perf_counter_ns() - released)
+            self._renders.append(rendered - started)
+            self._arrivals.append(taken_ns - stamp_ns)
+            self.frames += 1
+            self.dropped_images += (left is None) + (right is None)
+            self._latencies.append(self.get_clock().now().nanoseconds - stamp_ns)
+
+    # ------------------------------------------------------------------ diagnostics
+    def _publish_diagnostics(self) -> None:
+        with self._lock:
+            durations = np.asarray(self._durations) * 1e-6
+            renders = np.asarray(self._renders) * 1e-6
+            arrivals = np.asarray(self._arrivals) * 1e-6
+            latencies = np.asarray(self._latencies) * 1e-6
+            values = {
+                "frames": self.frames, "dropped_images": self.dropped_images,
+                "skipped_triggers": self.skipped_triggers,
+                "trigger_after_exposure_p50_ms": _percentile(arrivals, 50),
+                "trigger_after_exposure_p99_ms": _percentile(arrivals, 99),
+                "render_p50_ms": _percentile(renders, 50),
+                "render_p99_ms": _percentile(renders, 99),
+                "publish_p50_ms": _percentile(durations, 50),
+                "publish_p99_ms": _percentile(durations, 99),
+                "exposure_to_publish_p50_ms": _percentile(latencies, 50),
+                "exposure_to_publish_p99_ms": _percentile(latencies, 99),
+            }
+        level = diagnostics.ERROR if self.failure else diagnostics.OK
+        message = self.failure or ("publishing" if self.frames else "waiting for triggers")
+        status = diagnostics.status(f"{self.get_name()}: cameras", level, message, values,
+                                    "stereo")
+        now_ns = self.get_clock().now().nanoseconds
+        self._diagnostics.publish(diagnostics.diagnostic_array(stamps.to_msg(now_ns), [status]))
+
+
+def _take(subscription: Any, msg_type: type) -> Any:
+    with subscription.handle:
+        taken = subscription.handle.take_message(msg_type, False)
+    return None if taken is None else taken[0]
+
+
+def _percentile(values: np.ndarray, q: float) -> float:
+    return float(np.percentile(values, q)) if values.size else 0.0
+
+
+def _unused(_message: Any) -> None:  # the executor never runs the trigger subscriptions
+    return None
+
+
+def main(args: list[str] | None = None) -> int:
+    """Entry point ``camera_node``: spin until SIGINT/SIGTERM (juggler_core.ros.node_main)."""
+    qos.use_large_data_transport()  # before rclpy.init: images need a larger SHM segment
+    return run_node(CameraNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,89 @@
+"""The simulated rig's exposure clock, trigger messages and renderer shortcuts (no ROS graph)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from juggler_sim import cameras, exposure
+from juggler_sim.cameras import CameraRigConfig, StereoRig
+
+PERIOD_NS = 1_000_000
+
+
+def test_every_exposure_is_due_once_in_the_period_that_holds_it() -> None:
+    clock = exposure.ExposureClock(60.0, 0.0025)
+    start = 7_000_000_000
+    found = [(now, clock.due(now, PERIOD_NS)) for now in range(start, start + 10**9, PERIOD_NS)]
+    exposures = [(now, t) for now, t in found if t is not None]
+    instants = np.array([t for _now, t in exposures])
+    assert len(instants) == 60
+    np.testing.assert_array_equal(instants, start + 2_500_000 + clock.frame_ns * np.arange(60))
+    assert all(now <= t < now + PERIOD_NS for now, t in exposures)
+    assert clock.skipped == 0
+
+
+def test_exposures_slept_through_are_skipped_and_counted() -> None:
+    clock = exposure.ExposureClock(100.0, 0.0)
+    assert clock.due(0, PERIOD_NS) == 0
+    # the servo sleeps 35 ms: exposures at 10, 20 and 30 ms can no longer be taken
+    assert clock.due(35 * PERIOD_NS, PERIOD_NS) is None
+    assert clock.skipped == 3
+    assert clock.due(40 * PERIOD_NS, PERIOD_NS) == 40 * PERIOD_NS
+    with pytest.raises(ValueError):
+        exposure.ExposureClock(0.0, 0.0)
+
+
+def test_trigger_messages_round_trip() -> None:
+    ball = np.array([0.41, -0.02, 0.83])
+    paddle = np.array([[0.3, -0.1, 0.5], [0.6, -0.1, 0.5], [0.6, 0.1, 0.52], [0.3, 0.1, 0.52]])
+    point = exposure.ball_message(12_345_678_901, ball)
+    polygon = exposure.paddle_message(12_345_678_901, paddle)
+    assert exposure.stamp_ns_of(point) == exposure.stamp_ns_of(polygon) == 12_345_678_901
+    assert point.header.frame_id == polygon.header.frame_id == "world"
+    np.testing.assert_array_equal(exposure.ball_of(point), ball)
+    np.testing.assert_allclose(exposure.polygon_of(polygon), paddle, atol=1e-7)  # float32
+    polygon.polygon.points = polygon.polygon.points[:2]
+    assert exposure.polygon_of(polygon) is None
+
+
+def test_the_paddle_overlap_shortcut_never_skips_an_occluding_paddle() -> None:
+    """Whenever the shortcut says the paddle's image misses the ball's patch, the exact
+    per-pixel ray test finds no occluded pixel there (so images are unchanged by it); and it
+    does let the ray test run when the paddle hides the ball."""
+    rig = StereoRig(CameraRigConfig(), seed=0)
+    rng = np.random.default_rng(5)
+    skipped = hidden = 0
+    for _ in range(400):
+        ball = np.array([0.45, 0.0, 0.55]) + rng.uniform(-0.3, 0.3, 3)
+        centre = ball + rng.uniform(-0.25, 0.25, 3)
+        u, v = rng.normal(size=3), rng.normal(size=3)
+        u /= np.linalg.norm(u)
+        v -= (v @ u) * u
+        v /= np.linalg.norm(v)
+        polygon = np.array([centre + 0.08 * (np.cos(a) * u + np.sin(a) * v)
+                            for a in np.linspace(0, 2 * np.pi, 6, endpoint=False)])
+        camera = rig.left
+        pixel, _depth = camera.project(ball)
+        half = 8
+        r0, c0 = int(pixel[1]) - half, int(pixel[0]) - half
+        patch = (r0, r0 + 2 * half, c0, c0 + 2 * half)
+        rows = np.arange(patch[0], patch[1], dtype=float)[:, None]
+        cols = np.arange(patch[2], patch[3], dtype=float)[None, :]
+        distance = float(np.linalg.norm(ball - camera.position))
+        occluded = cameras._paddle_occludes(camera, polygon, rows, cols, distance).any()
+        if not cameras._may_overlap(camera, polygon, patch):
+            skipped += 1
+            assert not occluded
+        hidden += bool(occluded)
+    assert skipped > 100 and hidden > 10  # both branches exercised
+
+
+def test_render_pair_drops_images_with_the_configured_probability() -> None:
+    rig = StereoRig(CameraRigConfig(drop_probability=0.3), seed=3)
+    pairs = [rig.render_pair(np.array([0.45, 0.0, 0.7])) for _ in range(400)]
+    dropped = sum(image is None for pair in pairs for image in pair)
+    assert 0.22 < dropped / 800 < 0.38
+    again = StereoRig(CameraRigConfig(drop_probability=0.3), seed=3)
+    first = again.render_pair(np.array([0.45, 0.0, 0.7]))
+    for image, expected in zip(first, pairs[0], strict=True):  # seeded: reproducible
+        assert (image is None and expected is None) or np.array_equal(image, expected)
