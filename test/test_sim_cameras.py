@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from juggler_sim import cameras, exposure
 from juggler_sim.cameras import CameraRigConfig, StereoRig
+
+from juggler_sim import cameras, exposure
 
 PERIOD_NS = 1_000_000
 
