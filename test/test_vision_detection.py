@@ -12,12 +12,18 @@ from juggler_sim.cameras import CAMERA_PARAMS, CameraRigConfig, StereoRig, disk_
 from juggler_vision.detection import (
     DETECTION_PARAMS,
     BadImageError,
+    Blob,
     DetectionConfig,
     Window,
+    border_level,
+    bright_runs,
     check_image,
+    connected_runs,
     decode_mono8,
     detect_blobs,
+    dilated,
 )
+from scipy import ndimage
 
 
 def _positions(count: int, seed: int) -> np.ndarray:
@@ -157,3 +163,115 @@ def test_decode_and_check_bad_images() -> None:
     ):
         with pytest.raises(BadImageError, match=reason):
             check_image(bad, 640, 480)
+
+
+# ---------------------------------------------------------------- the fast paths, pinned
+def _labelled_blobs(image: np.ndarray, config: DetectionConfig, window: Window | None) -> list:
+    """The generic detection (scipy labelling, dilation and medians) the fast one replaces."""
+    eight = np.ones((3, 3), dtype=bool)
+    if window is None:
+        region, row_offset, col_offset = image, 0, 0
+        background = float(np.median(image[::8, ::8]))
+    else:
+        if window.empty:
+            return []
+        region = image[window.row0 : window.row1, window.col0 : window.col1]
+        row_offset, col_offset = window.row0, window.col0
+        if region.shape[0] < 3 or region.shape[1] < 3:
+            background = float(np.median(region))
+        else:
+            background = float(np.median(np.concatenate(
+                [region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])))
+    labels, _ = ndimage.label(region > background + config.threshold, structure=eight)
+    blobs = []
+    for label, box in enumerate(ndimage.find_objects(labels), start=1):
+        r0, r1 = max(box[0].start - 1, 0), min(box[0].stop + 1, region.shape[0])
+        c0, c1 = max(box[1].start - 1, 0), min(box[1].stop + 1, region.shape[1])
+        own = labels[r0:r1, c0:c1] == label
+        area = int(own.sum())
+        if not config.min_blob_area <= area <= config.max_blob_area:
+            continue
+        patch = region[r0:r1, c0:c1].astype(float)
+        weights = np.where(ndimage.binary_dilation(own, structure=eight),
+                           np.maximum(patch - background, 0.0), 0.0)
+        flux = float(weights.sum())
+        if flux <= 0.0:
+            continue
+        u = float((weights * np.arange(c0, c1)[None, :]).sum() / flux) + col_offset
+        v = float((weights * np.arange(r0, r1)[:, None]).sum() / flux) + row_offset
+        clipped = window is not None and (
+            (box[0].start == 0 and window.row0 > 0) or (box[1].start == 0 and window.col0 > 0)
+            or (box[0].stop == region.shape[0] and window.row1 < image.shape[0])
+            or (box[1].stop == region.shape[1] and window.col1 < image.shape[1]))
+        extent = max(box[0].stop - box[0].start, box[1].stop - box[1].start)
+        blobs.append(Blob(u, v, area, float(patch[own].max()), background, flux, extent, clipped))
+    blobs.sort(key=lambda blob: -blob.flux)
+    return blobs[: config.max_candidates]
+
+
+def _random_scene(rng: np.random.Generator) -> np.ndarray:
+    """A small image: dark noise, a few disks of random brightness, sometimes salt noise."""
+    height, width = rng.integers(1, 45, 2)
+    image = rng.integers(0, 40, (height, width)).astype(np.uint8)
+    rows, cols = np.mgrid[:height, :width]
+    for _ in range(rng.integers(0, 7)):
+        centre, radius = rng.uniform(-3, [height + 3, width + 3]), rng.uniform(0.5, 7.0)
+        disk = (rows - centre[0]) ** 2 + (cols - centre[1]) ** 2 < radius**2
+        image = np.where(disk, np.maximum(image, rng.integers(60, 256)), image).astype(np.uint8)
+    if rng.random() < 0.3:
+        image[rng.random(image.shape) < rng.uniform(0.05, 0.5)] = 255
+    return image
+
+
+def test_run_based_detection_equals_the_labelling_it_replaces() -> None:
+    """Bit for bit, on random scenes, windows and settings (one blob, many, touching ones,
+    salt noise, blobs cut by the window or the image, half-integer backgrounds)."""
+    rng = np.random.default_rng(21)
+    configs = (DetectionConfig(),
+               DetectionConfig(threshold=30.5, min_blob_area=1, max_candidates=100),
+               DetectionConfig(threshold=1.0, min_blob_area=2, max_blob_area=6, max_candidates=2))
+    for _ in range(600):
+        image = _random_scene(rng)
+        height, width = image.shape
+        row0, col0 = rng.integers(0, height), rng.integers(0, width)
+        row1, col1 = rng.integers(row0, height + 1), rng.integers(col0, width + 1)
+        windows = [None, Window(0, height, 0, width), Window(row0, row1, col0, col1)]
+        for config in configs:
+            for window in windows:
+                assert detect_blobs(image, config, window) == _labelled_blobs(image, config, window)
+
+
+def test_runs_components_and_dilation_match_scipy() -> None:
+    rng = np.random.default_rng(22)
+    eight = np.ones((3, 3), dtype=bool)
+    for _ in range(1000):
+        region = (rng.random(rng.integers(1, 30, 2)) < rng.uniform(0.05, 0.95)).astype(np.uint8)
+        bordered, runs = bright_runs(region, 0)
+        np.testing.assert_array_equal(bordered[1:-1, 1:-1], region > 0)
+        assert not bordered[[0, -1]].any() and not bordered[:, [0, -1]].any()
+        labels, count = ndimage.label(region, structure=eight)
+        components = connected_runs(runs)
+        assert len(components) == count
+        for label, component in enumerate(components, start=1):  # same pixels, same numbering
+            pixels = {(row, col) for row, first, last in component
+                      for col in range(first, last + 1)}
+            assert pixels == set(zip(*np.nonzero(labels == label), strict=True))
+        np.testing.assert_array_equal(dilated(bordered),
+                                      ndimage.binary_dilation(region > 0, structure=eight))
+
+
+def test_border_level_and_window_match_the_numpy_forms() -> None:
+    rng = np.random.default_rng(23)
+    for _ in range(500):
+        region = rng.integers(0, 256, rng.integers(3, 40, 2)).astype(np.uint8)
+        ring = np.concatenate([region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])
+        assert border_level(region) == float(np.median(ring))
+    shape = (480, 640)
+    centres = [*rng.uniform(-200, 900, (500, 2)), (np.inf, 10.0), (-np.inf, np.inf)]
+    for (u, v), half in zip(centres, rng.uniform(0, 90, len(centres)), strict=True):
+        expected = [int(np.clip(np.floor(c) + offset, 0, size)) for c, size in ((v, 480), (u, 640))
+                    for offset in (-int(np.ceil(half)), int(np.ceil(half)) + 2)]
+        window = Window.around((u, v), half, shape)
+        assert [window.row0, window.row1, window.col0, window.col1] == expected
+    with pytest.raises(ValueError):
+        Window.around((np.nan, 3.0), 5.0, shape)

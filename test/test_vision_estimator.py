@@ -6,6 +6,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from filterpy.kalman import KalmanFilter
 from juggler_core.ballistics import flight
 from juggler_core.params import resolve
 from juggler_vision.estimator import (
@@ -15,6 +16,8 @@ from juggler_vision.estimator import (
     Outcome,
     PaddleHint,
     TrackState,
+    mahalanobis_squared,
+    transition,
 )
 from scipy.stats import chi2
 
@@ -190,3 +193,67 @@ def test_far_jump_is_an_outlier_not_an_impact() -> None:
     above = flight(p0, v0, 10 * FRAME, GRAVITY)[0] + [0.0, 0.0, 0.5]  # bound: 8 m/s × 1/60 s
     assert filt.update(10 * FRAME, above, R) == Outcome.REJECTED
     assert filt.counters.impacts == 0
+
+
+def test_mahalanobis_closed_form_matches_a_solve() -> None:
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        # a rotated covariance with standard deviations from 0.1 to 10 mm (condition ≤ 1e4)
+        rotation = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        covariance = rotation @ np.diag(10.0 ** rng.uniform(-4, -2, 3)) ** 2 @ rotation.T
+        innovation = rng.normal(size=3) * 1e-3
+        expected = innovation @ np.linalg.solve(covariance, innovation)
+        assert mahalanobis_squared(innovation, covariance) == pytest.approx(expected, rel=1e-9)
+    with pytest.raises(np.linalg.LinAlgError):
+        mahalanobis_squared(np.ones(3), np.zeros((3, 3)))
+
+
+def test_update_and_estimate_equal_filterpy_predict_then_update() -> None:
+    """Bit for bit: each accepted update is filterpy's predict (F, B u, Q of the interval, the
+    velocity covariance inflated at an impact) then update, and estimates are flight with
+    F P Fᵀ + Q(|dt|), whatever the gate and the window searches computed before."""
+    config = EstimatorConfig()
+    rng = np.random.default_rng(8)
+    filt = BallFilter(config)
+    p0, v0 = np.array([0.4, 0.0, 0.4]), np.array([0.1, 0.0, 3.0])
+    times = np.arange(1, 50) * FRAME + rng.uniform(-2e-4, 2e-4, 49)
+    hint_at = 30  # falling, the ball crosses a paddle plane just above it: an impact
+    for k, t in enumerate(times):
+        before = filt.estimate()
+        truth = flight(p0, v0, t, GRAVITY)[0]
+        z = rng.multivariate_normal(truth, R)
+        for probe in (t, t + 0.01, t - 0.002):  # a window search and latency compensation
+            if before is not None:
+                filt.mahalanobis(probe, z, R)
+                estimate = filt.estimate(probe)
+                dt = probe - before.time
+                position, velocity = flight(before.position, before.velocity, dt, GRAVITY)
+                f, _, _ = transition(dt, GRAVITY, config.acceleration_noise)
+                q = transition(abs(dt), GRAVITY, config.acceleration_noise)[2]
+                np.testing.assert_array_equal(estimate.position, position)
+                np.testing.assert_array_equal(estimate.velocity, velocity)
+                np.testing.assert_array_equal(estimate.covariance, f @ before.covariance @ f.T + q)
+        paddle = None
+        if k == hint_at:
+            paddle = PaddleHint(truth + np.array([0.0, 0.0, 0.015]), np.array([0.0, 0.0, 1.0]))
+        outcome = filt.update(t, z, R, paddle)
+        if before is None:
+            continue
+        assert outcome == (Outcome.IMPACT if k == hint_at else Outcome.ACCEPTED)
+        reference = KalmanFilter(dim_x=6, dim_z=3, dim_u=1)
+        reference.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        reference.x = np.concatenate([before.position, before.velocity]).reshape(6, 1)
+        reference.P = before.covariance.copy()
+        if k == hint_at:
+            reference.P[3:, 3:] += config.impact_velocity_sigma**2 * np.eye(3)
+        f, b, q = transition(t - before.time, GRAVITY, config.acceleration_noise)
+        reference.predict(u=np.array([[-GRAVITY]]), B=b, F=f, Q=q)
+        reference.update(z.reshape(3, 1), R=R)
+        after = filt.estimate()
+        np.testing.assert_array_equal(np.concatenate([after.position, after.velocity]),
+                                      reference.x[:, 0])
+        if k == hint_at:  # the velocity re-initialised as unknown
+            reference.P[3:, 3:] = config.impact_velocity_sigma**2 * np.eye(3)
+            reference.P[:3, 3:] = reference.P[3:, :3] = 0.0
+        np.testing.assert_array_equal(after.covariance, reference.P)
+    assert filt.counters.impacts == 1

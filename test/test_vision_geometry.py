@@ -139,3 +139,37 @@ def test_degenerate_correspondence_is_not_finite() -> None:
     assert not result.finite or result.reprojection_error > 1.0 or result.position[1] > 1e3
     nan = triangulate(geometry, (np.nan, 200.0), (300.0, 200.0), 0.1)
     assert not nan.finite
+
+
+def test_scalar_linearisation_and_triangulation_equal_the_array_forms() -> None:
+    """Bit for bit: the per-view projection and Jacobian, and the triangulated point, its
+    covariance and reprojection error as the generic numpy formulas give them."""
+    rig = StereoRig(CameraRigConfig(baseline=0.35, focal_length=700.0), seed=4)
+    geometry = StereoGeometry.from_camera_infos(
+        *rig.camera_infos(), rig.left.position, rig.left.pose_quaternion())
+    rng = np.random.default_rng(5)
+    for point in _points(400, seed=6):
+        for view, seen in zip(geometry.views, geometry.linearise(point), strict=True):
+            pixel, depth = view.project(point)
+            assert (seen.u, seen.v, seen.depth) == (pixel[0], pixel[1], depth)
+            np.testing.assert_array_equal(np.array(seen.jacobian), view.jacobian(point))
+            assert view.linearise(point) == seen
+        pixels = [rig.left.project(point)[0] + rng.normal(0, 0.3, 2),
+                  rig.right.project(point)[0] + rng.normal(0, 0.3, 2)]
+        result = triangulate(geometry, pixels[0], pixels[1], pixel_sigma=0.15)
+        # the generic forms: DLT rows normalised by np.linalg.norm, inverse of Jᵀ J
+        rows = []
+        for p, (u, v) in zip(geometry.projections, pixels, strict=True):
+            rows += [u * p[2] - p[0], v * p[2] - p[1]]
+        a = np.array(rows)
+        a /= np.linalg.norm(a, axis=1, keepdims=True)
+        homogeneous = np.linalg.svd(a)[2][-1]
+        position = homogeneous[:3] / homogeneous[3]
+        np.testing.assert_array_equal(result.position, position)
+        j = np.vstack([view.jacobian(position) for view in geometry.views])
+        np.testing.assert_array_equal(result.covariance, 0.15**2 * np.linalg.inv(j.T @ j))
+        errors = [np.linalg.norm(view.project(position)[0] - pixel)
+                  for view, pixel in zip(geometry.views, pixels, strict=True)]
+        assert result.reprojection_error == max(errors)
+    with pytest.raises(ValueError, match="projections"):
+        triangulate_dlt(tuple(geometry.projections), [(1.0, 2.0)])

@@ -4,13 +4,22 @@ from __future__ import annotations
 
 import dataclasses
 
+import juggler_vision.tracker as tracker_module
 import numpy as np
 import pytest
 from juggler_core.ballistics import flight
 from juggler_core.params import resolve
 from juggler_sim.cameras import CameraRigConfig, StereoRig
+from juggler_vision.detection import DetectionConfig, Window, detect_in_window
 from juggler_vision.estimator import Outcome, TrackState
-from juggler_vision.tracker import PAIRING_PARAMS, TRACKER_PARAMS, StereoBallTracker, TrackerConfig
+from juggler_vision.tracker import (
+    PAIRING_PARAMS,
+    TRACKER_PARAMS,
+    StereoBallTracker,
+    TrackerConfig,
+    _largest_eigenvalue,
+    _pixel_covariance,
+)
 from juggler_vision.triangulation import StereoGeometry
 
 GRAVITY = 9.81
@@ -130,3 +139,62 @@ def test_rendered_bounces_are_followed(drop_probability: float) -> None:
             assert np.linalg.norm(result.estimate.velocity - v) < 0.15
     assert bounces >= 3
     assert tracker.filter.counters.impacts == bounces
+
+
+def test_attention_windows_follow_the_array_formula(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The windows searched while tracking (scalar closed forms) are those of the generic
+    formula: σ_px² = largest eigenvalue of J Σ_p Jᵀ + σ_c², half-size clipped as documented."""
+    rig, _ = _rig_and_tracker(seed=6)
+    # windows sized by σ_px alone (not by the clipping): every digit of σ_px counts
+    detection = DetectionConfig(window_sigmas=80.0, window_min_half_size=2,
+                                window_max_half_size=10000)
+    geometry = StereoGeometry.from_camera_infos(
+        *rig.camera_infos(), rig.left.position, rig.left.pose_quaternion())
+    tracker = StereoBallTracker(TrackerConfig(detection=detection), geometry)
+    searched: list[Window] = []
+
+    def recording(image: np.ndarray, config: DetectionConfig, window: Window) -> list:
+        searched.append(window)
+        return detect_in_window(image, config, window)
+
+    monkeypatch.setattr(tracker_module, "detect_in_window", recording)
+    config = tracker.config
+    p0, v0 = np.array([0.45, 0.02, 0.35]), np.array([0.1, 0.0, 3.1])
+    for k in range(1, 30):
+        t = rig.exposure_time(k)
+        predicted = tracker.estimate(t) if tracker.state != TrackState.LOST else None
+        searched.clear()
+        frame = rig.capture(k, flight(p0, v0, t, GRAVITY)[0])
+        tracker.process(t, frame.left, frame.right)
+        if predicted is None:
+            continue
+        expected = []
+        for view in tracker.geometry.views:
+            pixel, _ = view.project(predicted.position)
+            jacobian = view.jacobian(predicted.position)
+            eigenvalues = np.linalg.eigvalsh(jacobian @ predicted.covariance[:3, :3] @ jacobian.T)
+            sigma = np.sqrt(eigenvalues.max() + config.estimator.pixel_sigma**2)
+            distance = np.linalg.norm(predicted.position - view.centre)
+            radius = view.focal_length * config.ball_radius / np.sqrt(
+                distance**2 - config.ball_radius**2)
+            half = np.clip(config.detection.window_sigmas * sigma + 2.0 * radius + 3.0,
+                           config.detection.window_min_half_size,
+                           config.detection.window_max_half_size)
+            half = max(half, 1.5 * radius + 3.0)
+            expected.append(Window.around(tuple(pixel), half, (view.height, view.width)))
+        assert searched == expected
+    assert tracker.state == TrackState.TRACKING
+
+
+def test_pixel_covariance_eigenvalue_closed_form_matches_numpy() -> None:
+    rng = np.random.default_rng(9)
+    for _ in range(2000):
+        jacobian = rng.normal(size=(2, 3)) * 10.0 ** rng.uniform(1, 4)  # px/m
+        root = rng.normal(size=(3, 3)) * 10.0 ** rng.uniform(-4, -1, 3)  # m
+        covariance = root @ root.T
+        expected = np.linalg.eigvalsh(jacobian @ covariance @ jacobian.T).max()
+        entries = _pixel_covariance(tuple(map(tuple, jacobian.tolist())), covariance)
+        pixel_covariance = jacobian @ covariance @ jacobian.T
+        np.testing.assert_allclose(entries, pixel_covariance[[0, 0, 1], [0, 1, 1]],
+                                   rtol=1e-12, atol=1e-12 * expected)
+        assert _largest_eigenvalue(entries) == pytest.approx(expected, rel=1e-12)

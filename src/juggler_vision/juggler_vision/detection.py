@@ -10,11 +10,18 @@ Its position is the intensity-weighted centroid (sub-pixel) over the blob dilate
 While a track exists the search runs only inside an attention window around the predicted
 projection (the Yale system's "attention"), whose size follows the predicted uncertainty, so
 its cost does not depend on the image size; without a track the whole frame is searched.
-Pure numpy/scipy: no rclpy here (the node converts messages with :func:`decode_mono8`).
+
+The blobs are the 8-connected components of the horizontal runs of bright pixels (a
+union-find over runs, in raster order: the components and the numbering of
+``scipy.ndimage.label``), which on a window costs far less than a labelling call.
+Pure numpy: no rclpy here (the node converts messages with :func:`decode_mono8`).
 """
 
 from __future__ import annotations
 
+import itertools
+import math
+import operator
 import struct
 from dataclasses import dataclass
 
@@ -22,7 +29,6 @@ import numpy as np
 from juggler_core.errors import JugglerError, ParameterError
 from juggler_core.params import ParamSpec, ParamValue, known_values
 from numpy.typing import NDArray
-from scipy import ndimage
 
 Image = NDArray[np.uint8]
 
@@ -111,7 +117,7 @@ class Blob:
     def radius(self) -> float:
         """Radius [px] of the uniform disk with this blob's flux and contrast."""
         contrast = max(self.peak - self.background, 1e-9)
-        return float(np.sqrt(self.flux / (np.pi * contrast)))
+        return math.sqrt(self.flux / (math.pi * contrast))
 
 
 @dataclass(frozen=True)
@@ -128,17 +134,23 @@ class Window:
         cls, centre: tuple[float, float], half_size: float, shape: tuple[int, int]
     ) -> Window:
         """The window of ``half_size`` [px] around ``centre`` (u, v), clipped to ``shape``."""
-        u, v = centre
-        half = int(np.ceil(half_size))
-        row0 = int(np.clip(np.floor(v) - half, 0, shape[0]))
-        row1 = int(np.clip(np.floor(v) + half + 2, 0, shape[0]))
-        col0 = int(np.clip(np.floor(u) - half, 0, shape[1]))
-        col1 = int(np.clip(np.floor(u) + half + 2, 0, shape[1]))
-        return cls(row0, row1, col0, col1)
+        u, v = float(centre[0]), float(centre[1])
+        half = math.ceil(half_size)
+        # ⌊u⌋, ⌊v⌋ (an infinite coordinate stays infinite and is clipped below)
+        column = math.floor(u) if math.isfinite(u) else u
+        row = math.floor(v) if math.isfinite(v) else v
+        rows, columns = shape[0], shape[1]
+        return cls(_clip_index(row - half, rows), _clip_index(row + half + 2, rows),
+                   _clip_index(column - half, columns), _clip_index(column + half + 2, columns))
 
     @property
     def empty(self) -> bool:
         return self.row1 <= self.row0 or self.col1 <= self.col0
+
+
+def _clip_index(index: float, size: int) -> int:
+    """``index`` clipped to [0, size] [px] (NaN raises ``ValueError``)."""
+    return int(min(max(index, 0), size))
 
 
 def decode_mono8(encoding: str, height: int, width: int, step: int, data: bytes | NDArray) -> Image:
@@ -248,11 +260,95 @@ def border_level(region: Image) -> float:
     a ball inside it, however much of the window the ball fills."""
     if region.shape[0] < 3 or region.shape[1] < 3:
         return background_level(region)
-    ring = np.concatenate([region[0], region[-1], region[1:-1, 0], region[1:-1, -1]])
-    return float(np.median(ring))
+    # a few hundred integers: a list sort is cheaper than np.median's machinery
+    ring = region[0].tolist() + region[-1].tolist()
+    ring += region[1:-1, 0].tolist() + region[1:-1, -1].tolist()
+    ring.sort()
+    middle = len(ring) // 2
+    # median: the middle value, or the mean of the two middle values for an even count
+    return float(ring[middle]) if len(ring) % 2 else (ring[middle - 1] + ring[middle]) / 2
 
 
-_EIGHT_CONNECTED = np.ones((3, 3), dtype=bool)
+Run = tuple[int, int, int]
+"""A horizontal run of bright pixels: (row, first column, last column) [px, inclusive]."""
+
+
+def bright_runs(region: Image, level: int) -> tuple[NDArray[np.bool_], list[Run]]:
+    """The pixels of ``region`` (rows, columns) brighter than ``level`` and their runs.
+
+    Returns the mask (rows + 2, columns + 2) of I > level with a border of unset pixels
+    around it (the region's pixel (row, column) is its (row + 1, column + 1)), and the runs of
+    set pixels in raster order (region coordinates).
+    """
+    height, width = region.shape
+    bordered = np.zeros((height + 2, width + 2), dtype=bool)
+    np.greater(region, level, out=bordered[1:-1, 1:-1])
+    # in raster order a run starts after, and ends at, a change between neighbours (the
+    # unset border columns end every row's last run)
+    flat = bordered.ravel()
+    changes = np.flatnonzero(flat[1:] != flat[:-1]).tolist()
+    stride = width + 2
+    runs: list[Run] = []
+    for before_first, last in zip(changes[0::2], changes[1::2], strict=True):
+        row, first = divmod(before_first + 1, stride)
+        runs.append((row - 1, first - 1, last - row * stride - 1))
+    return bordered, runs
+
+
+def connected_runs(runs: list[Run]) -> list[list[Run]]:
+    """The 8-connected components of ``runs`` (raster order), each as its runs in raster order,
+    ordered by their first pixel in raster order (the numbering of ``ndimage.label``).
+
+    Runs on adjacent rows touch when their column ranges, each grown by one, overlap.
+    """
+    # the common case, a ball: one run per row, on consecutive rows, each touching the next
+    if all(
+        below[0] == above[0] + 1 and below[1] <= above[2] + 1 and above[1] <= below[2] + 1
+        for above, below in itertools.pairwise(runs)
+    ):
+        return [runs] if runs else []
+    parent = list(range(len(runs)))  # union-find forest over run indices, roots the smallest
+
+    def root(index: int) -> int:
+        while parent[index] != index:
+            parent[index] = parent[parent[index]]  # path halving
+            index = parent[index]
+        return index
+
+    # run indices of the previous row that may still touch a run of the current row: [above, end)
+    above = above_end = row_start = 0
+    current_row = -2
+    for index, (row, first, last) in enumerate(runs):
+        if row != current_row:
+            above, above_end = (row_start, index) if row == current_row + 1 else (index, index)
+            row_start, current_row = index, row
+        while above < above_end and runs[above][2] < first - 1:
+            above += 1  # ends left of this run, so left of every later run of the row
+        mine = index  # the root of this run's component so far
+        touching = above
+        while touching < above_end and runs[touching][1] <= last + 1:
+            theirs = root(touching)
+            if theirs < mine:
+                parent[mine] = theirs
+                mine = theirs
+            elif theirs > mine:
+                parent[theirs] = mine
+            touching += 1
+    components: dict[int, list[Run]] = {}
+    for index, run in enumerate(runs):
+        components.setdefault(root(index), []).append(run)
+    return list(components.values())
+
+
+def dilated(bordered: NDArray[np.bool_]) -> NDArray[np.bool_]:
+    """The inside (rows - 2, columns - 2) of a mask with an unset border, dilated by the 3x3
+    square (8-connected): ``ndimage.binary_dilation`` of the inside with that structure."""
+    # OR of the 3x3 neighbourhood, separably: over three rows, then over three columns
+    rows = bordered[:-2] | bordered[1:-1]
+    rows |= bordered[2:]
+    grown = rows[:, :-2] | rows[:, 1:-1]
+    grown |= rows[:, 2:]
+    return grown
 
 
 def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = None) -> list[Blob]:
@@ -267,47 +363,54 @@ def detect_blobs(image: Image, config: DetectionConfig, window: Window | None = 
         region = image[window.row0 : window.row1, window.col0 : window.col1]
         row_offset, col_offset = window.row0, window.col0
         background = border_level(region)
-    mask = region > background + config.threshold
-    bright_rows = np.flatnonzero(mask.any(axis=1))
-    if not bright_rows.size:
-        return []
-    # labelled only in the bounding box of the bright pixels grown by one pixel (a full frame
-    # holds a few blobs: labelling all of it cost ~1 ms); the same labels, in raster order
-    bright_cols = np.flatnonzero(mask.any(axis=0))
-    top, bottom = max(int(bright_rows[0]) - 1, 0), min(int(bright_rows[-1]) + 2, mask.shape[0])
-    left, right = max(int(bright_cols[0]) - 1, 0), min(int(bright_cols[-1]) + 2, mask.shape[1])
-    labels, _count = ndimage.label(mask[top:bottom, left:right], structure=_EIGHT_CONNECTED)
+    # I > background + threshold  ⇔  I > ⌊background + threshold⌋ for integer grey levels I
+    # (an integer comparison: no conversion of the image to float)
+    bordered, runs = bright_runs(region, math.floor(background + config.threshold))
+    components = connected_runs(runs)
     blobs: list[Blob] = []
-    for label, crop_box in enumerate(ndimage.find_objects(labels), start=1):
-        if crop_box is None:
-            continue
-        box = (slice(crop_box[0].start + top, crop_box[0].stop + top),
-               slice(crop_box[1].start + left, crop_box[1].stop + left))
-        # the blob's bounding box grown by one pixel (clipped to the region)
-        r0, r1 = max(box[0].start - 1, 0), min(box[0].stop + 1, region.shape[0])
-        c0, c1 = max(box[1].start - 1, 0), min(box[1].stop + 1, region.shape[1])
-        own = labels[r0 - top : r1 - top, c0 - left : c1 - left] == label
-        area = int(own.sum())
+    for component in components:
+        rows, firsts, lasts = zip(*component, strict=True)
+        area = sum(lasts) - sum(firsts) + len(component)
         if not config.min_blob_area <= area <= config.max_blob_area:
             continue
-        support = ndimage.binary_dilation(own, structure=_EIGHT_CONNECTED)
-        patch = region[r0:r1, c0:c1].astype(float)
-        weights = np.where(support, np.maximum(patch - background, 0.0), 0.0)
-        flux = float(weights.sum())
+        # the blob's bounding box rows [top, bottom), columns [left, right) in the region
+        top, bottom = rows[0], rows[-1] + 1
+        left, right = min(firsts), max(lasts) + 1
+        # that box grown by one pixel (clipped to the region)
+        r0, r1 = max(top - 1, 0), min(bottom + 1, region.shape[0])
+        c0, c1 = max(left - 1, 0), min(right + 1, region.shape[1])
+        patch = region[r0:r1, c0:c1]
+        if len(components) == 1:
+            # the only blob: every bright pixel is its own, and it holds the brightest pixel
+            own = bordered[r0 : r1 + 2, c0 : c1 + 2]
+            peak = float(patch.max())
+        else:
+            own = np.zeros((r1 - r0 + 2, c1 - c0 + 2), dtype=bool)
+            for row, first, last in component:
+                own[row - r0 + 1, first - c0 + 1 : last - c0 + 2] = True
+            peak = float(patch[own[1:-1, 1:-1]].max())
+        # w = max(I - background, 0) on the blob dilated by one pixel, 0 elsewhere
+        weights = np.zeros(patch.shape)
+        np.subtract(patch, background, out=weights, where=dilated(own))
+        np.maximum(weights, 0.0, out=weights)
+        # the weights are multiples of 1/2 (as the median background is) and the sums below
+        # stay far under 2⁵³: every sum is exact, whatever its order
+        column_sums = weights.sum(axis=0).tolist()
+        flux = sum(column_sums)
         if flux <= 0.0:
             continue
-        rows = np.arange(r0, r1, dtype=float)[:, None]
-        cols = np.arange(c0, c1, dtype=float)[None, :]
-        u = float((weights * cols).sum() / flux) + col_offset
-        v = float((weights * rows).sum() / flux) + row_offset
+        # u = Σ w·col / Σ w,  v = Σ w·row / Σ w  (region columns and rows, then the offsets)
+        u = sum(map(operator.mul, column_sums, range(c0, c1))) / flux + col_offset
+        row_sums = weights.sum(axis=1).tolist()
+        v = sum(map(operator.mul, row_sums, range(r0, r1))) / flux + row_offset
         clipped = window is not None and (
-            (box[0].start == 0 and window.row0 > 0)
-            or (box[1].start == 0 and window.col0 > 0)
-            or (box[0].stop == region.shape[0] and window.row1 < image.shape[0])
-            or (box[1].stop == region.shape[1] and window.col1 < image.shape[1])
+            (top == 0 and window.row0 > 0)
+            or (left == 0 and window.col0 > 0)
+            or (bottom == region.shape[0] and window.row1 < image.shape[0])
+            or (right == region.shape[1] and window.col1 < image.shape[1])
         )
-        extent = max(box[0].stop - box[0].start, box[1].stop - box[1].start)
-        blobs.append(Blob(u, v, area, float(patch[own].max()), background, flux, extent, clipped))
+        extent = max(bottom - top, right - left)
+        blobs.append(Blob(u, v, area, peak, background, flux, extent, clipped))
     blobs.sort(key=lambda blob: -blob.flux)
     return blobs[: config.max_candidates]
 

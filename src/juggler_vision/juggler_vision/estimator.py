@@ -174,6 +174,23 @@ class PaddleHint:
     normal: FloatArray
 
 
+def mahalanobis_squared(innovation: ArrayLike, covariance: ArrayLike) -> float:
+    """d² = yᵀ S⁻¹ y of an innovation y (3,) [m], covariance S (3, 3) [m²] (symmetric), in
+    closed form, S⁻¹ = adj(S) / det(S); ``numpy.linalg.LinAlgError`` for a singular S."""
+    y0, y1, y2 = np.asarray(innovation, dtype=float).tolist()
+    (s00, s01, s02), (_, s11, s12), (_, _, s22) = np.asarray(covariance, dtype=float).tolist()
+    # cofactors of the symmetric S, and det(S) = Σ_j s_0j c_0j
+    c00, c11, c22 = s11 * s22 - s12 * s12, s00 * s22 - s02 * s02, s00 * s11 - s01 * s01
+    c01, c02, c12 = s02 * s12 - s01 * s22, s01 * s12 - s02 * s11, s01 * s02 - s00 * s12
+    determinant = s00 * c00 + s01 * c01 + s02 * c02
+    if determinant == 0.0:
+        raise np.linalg.LinAlgError("Singular matrix")
+    # d² = yᵀ adj(S) y / det(S)
+    quadratic = (c00 * y0 * y0 + c11 * y1 * y1 + c22 * y2 * y2
+                 + 2.0 * (c01 * y0 * y1 + c02 * y0 * y2 + c12 * y1 * y2))
+    return quadratic / determinant
+
+
 def transition(dt: float, gravity: float, q: float) -> tuple[FloatArray, FloatArray, FloatArray]:
     """F (6, 6), B (6, 1) and Q (6, 6) over ``dt`` [s] (see the module docstring)."""
     f = np.eye(6)
@@ -197,6 +214,18 @@ class _Posterior:
     p: FloatArray
 
 
+@dataclass(frozen=True)
+class _Prior:
+    """The prediction from ``posterior`` to ``time``, the previous velocity covariance inflated
+    by ``inflation`` [m²/s²]: x⁻ (6, 1), P⁻ (6, 6) (read-only)."""
+
+    posterior: _Posterior
+    time: float
+    inflation: float
+    x: FloatArray
+    p: FloatArray
+
+
 class BallFilter:
     """The ball-state filter: :meth:`update` once per stereo frame, :meth:`estimate` any time."""
 
@@ -207,7 +236,10 @@ class BallFilter:
         self.state = TrackState.LOST
         self._kf = KalmanFilter(dim_x=6, dim_z=3, dim_u=1)
         self._kf.H = np.hstack([np.eye(3), np.zeros((3, 3))])
+        self._gravity_input = np.array([[-config.gravity]])  # u (1, 1) [m/s²]
+        self._transitions: dict[float, tuple[FloatArray, FloatArray, FloatArray]] = {}
         self._posterior: _Posterior | None = None
+        self._prior: _Prior | None = None
         self._confirmations = 0
         self._rejections = 0
         self._last_accepted = -np.inf
@@ -220,14 +252,40 @@ class BallFilter:
         """Time [s] of the last posterior, ``None`` when lost."""
         return None if self._posterior is None else self._posterior.time
 
-    def _predicted(
-        self, time: float, extra_velocity_variance: float = 0.0
-    ) -> tuple[FloatArray, FloatArray]:
-        post = self._posterior
-        f, b, q = transition(time - post.time, self.config.gravity, self.config.acceleration_noise)
-        p = post.p.copy()
-        p[3:, 3:] += extra_velocity_variance * np.eye(3)
-        return f @ post.x + b[:, 0] * -self.config.gravity, f @ p @ f.T + q
+    def _transition(self, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """:func:`transition` over ``dt`` [s] (read-only arrays), kept for the few time steps
+        a frame uses: its prediction, gate, update and estimates share them."""
+        cached = self._transitions.get(dt)
+        if cached is None:
+            if len(self._transitions) >= 8:  # a frame uses one or two time steps
+                self._transitions.clear()
+            cached = transition(dt, self.config.gravity, self.config.acceleration_noise)
+            for matrix in cached:
+                matrix.setflags(write=False)
+            self._transitions[dt] = cached
+        return cached
+
+    def _predicted(self, time: float, extra_velocity_variance: float = 0.0) -> _Prior:
+        """The prior at ``time`` (filterpy's predict from the posterior, the previous velocity
+        covariance inflated by ``extra_velocity_variance`` [m²/s²]), computed once for all the
+        gating and the update of a frame."""
+        post, prior = self._posterior, self._prior
+        if (prior is not None and prior.posterior is post and prior.time == time
+                and prior.inflation == extra_velocity_variance):
+            return prior
+        f, b, q = self._transition(time - post.time)
+        p = post.p  # filterpy's predict replaces x and P: the posterior's arrays stay as they are
+        if extra_velocity_variance:
+            p = p.copy()
+            p[3:, 3:] += extra_velocity_variance * np.eye(3)
+        # x⁻ = F x + B u,  P⁻ = F P Fᵀ + Q
+        self._kf.x = post.x.reshape(6, 1)
+        self._kf.P = p
+        self._kf.predict(u=self._gravity_input, B=b, F=f, Q=q)
+        self._kf.x.setflags(write=False)
+        self._kf.P.setflags(write=False)
+        self._prior = _Prior(post, time, extra_velocity_variance, self._kf.x, self._kf.P)
+        return self._prior
 
     def estimate(self, time: float | None = None) -> BallEstimate | None:
         """State at ``time`` [s] (default: the last filtered time), or ``None`` when lost.
@@ -235,26 +293,28 @@ class BallFilter:
         Prediction is exact ballistic flight (3); the covariance grows with F P Fᵀ + Q. A time
         before the last filtered one is propagated backwards with the same F (Q of |dt|).
         """
-        if self._posterior is None:
+        post = self._posterior
+        if post is None:
             return None
-        time = self._posterior.time if time is None else float(time)
-        dt = time - self._posterior.time
-        position, velocity = flight(
-            self._posterior.x[:3], self._posterior.x[3:], dt, self.config.gravity
-        )
-        f, _, _ = transition(dt, self.config.gravity, self.config.acceleration_noise)
-        _, _, q = transition(abs(dt), self.config.gravity, self.config.acceleration_noise)
-        covariance = f @ self._posterior.p @ f.T + q
+        time = post.time if time is None else float(time)
+        dt = time - post.time
+        if dt == 0.0:  # the posterior itself: flight over 0 s and F = I, Q = 0 change nothing
+            return BallEstimate(time, post.x[:3].copy(), post.x[3:].copy(), post.p.copy(),
+                                self.state)
+        position, velocity = flight(post.x[:3], post.x[3:], dt, self.config.gravity)
+        f, _, q = self._transition(dt)
+        if dt < 0.0:
+            _, _, q = self._transition(-dt)
+        covariance = f @ post.p @ f.T + q
         return BallEstimate(time, position, velocity, covariance, self.state)
 
     def mahalanobis(self, time: float, position: ArrayLike, covariance: ArrayLike) -> float:
         """d² of a measured position (3,), covariance (3, 3), against the prediction at ``time``."""
         if self._posterior is None:
             return float("nan")
-        x, p = self._predicted(time)
-        innovation = np.asarray(position, dtype=float) - x[:3]
-        s = p[:3, :3] + np.asarray(covariance, dtype=float)
-        return float(innovation @ np.linalg.solve(s, innovation))
+        prior = self._predicted(time)
+        innovation = np.asarray(position, dtype=float) - prior.x[:3, 0]
+        return mahalanobis_squared(innovation, prior.p[:3, :3] + np.asarray(covariance))
 
     # ------------------------------------------------------------------ update
     def reset(self) -> None:
@@ -290,7 +350,7 @@ class BallFilter:
         if (
             z.shape != (3,)
             or r.shape != (3, 3)
-            or not (np.all(np.isfinite(z)) and np.all(np.isfinite(r)))
+            or not (np.isfinite(z).all() and np.isfinite(r).all())
         ):
             self.counters.nonfinite += 1
             self._check_timeout(time)
@@ -301,19 +361,19 @@ class BallFilter:
         may_bounce = time - self._last_impact > self.config.min_impact_interval
         impact_hinted = may_bounce and paddle is not None and self._crosses(time, paddle)
         inflation = self.config.impact_velocity_sigma**2 if impact_hinted else 0.0
-        x_prior, p_prior = self._predicted(time, inflation)
-        innovation = z - x_prior[:3]
-        d2 = float(innovation @ np.linalg.solve(p_prior[:3, :3] + r, innovation))
+        prior = self._predicted(time, inflation)
+        innovation = z - prior.x[:3, 0]
+        d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)  # S = H P⁻ Hᵀ + R
         impact = impact_hinted
         if (
             d2 > self.gate
             and may_bounce
             and not impact_hinted
-            and self._looks_like_bounce(time, x_prior, innovation)
+            and self._looks_like_bounce(time, prior.x[:, 0], innovation)
         ):
             inflation = self.config.impact_velocity_sigma**2
-            x_prior, p_prior = self._predicted(time, inflation)
-            d2 = float(innovation @ np.linalg.solve(p_prior[:3, :3] + r, innovation))
+            prior = self._predicted(time, inflation)
+            d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)
             impact = True
         self.last_mahalanobis = d2
         if impact and np.linalg.norm(innovation) > self._max_jump(time):
@@ -323,7 +383,7 @@ class BallFilter:
             and self.state == TrackState.TENTATIVE
             and np.linalg.norm(innovation) <= self._max_jump(time)
         ):
-            return self._reinitialise(time, z, r, x_prior)
+            return self._reinitialise(time, z, r, prior.x[:, 0])
         if d2 > self.gate:
             self.counters.rejected += 1
             self._rejections += 1
@@ -333,12 +393,8 @@ class BallFilter:
                 self._check_timeout(time)
             return Outcome.REJECTED
 
-        post = self._posterior
-        f, b, q = transition(time - post.time, self.config.gravity, self.config.acceleration_noise)
-        self._kf.x = post.x.reshape(6, 1).copy()
-        self._kf.P = post.p.copy()
-        self._kf.P[3:, 3:] += inflation * np.eye(3)
-        self._kf.predict(u=np.array([[-self.config.gravity]]), B=b, F=f, Q=q)
+        # filterpy's update from the prior its predict gave for the gate (not predicted again)
+        self._kf.x, self._kf.P = prior.x, prior.p
         self._kf.update(z.reshape(3, 1), R=r)
         self._posterior = _Posterior(time, self._kf.x[:, 0].copy(), self._kf.P.copy())
         self._rejections = 0

@@ -26,6 +26,7 @@ Bad images (wrong type, size, non-finite) are counted and treated as missing; th
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -130,7 +131,7 @@ class StereoBallTracker:
         self.counters = TrackerCounters()
         self.geometry: StereoGeometry | None = None
         self._focal: tuple[float, float] = (0.0, 0.0)
-        self._centres: tuple[NDArray, NDArray] | None = None
+        self._centres: tuple[list[float], list[float]] | None = None
         if geometry is not None:
             self.set_geometry(geometry)
 
@@ -138,7 +139,7 @@ class StereoBallTracker:
         """Use a (new) calibration; cached quantities are recomputed."""
         self.geometry = geometry
         self._focal = (geometry.left.focal_length, geometry.right.focal_length)
-        self._centres = (geometry.left.centre, geometry.right.centre)
+        self._centres = (geometry.left.centre.tolist(), geometry.right.centre.tolist())
 
     @property
     def state(self) -> TrackState:
@@ -207,31 +208,27 @@ class StereoBallTracker:
             self.counters.full_frame_searches += 1
             return detect_blobs(image, config)
         view = self.geometry.views[index]
-        pixel, depth = view.project(predicted.position)
-        if not depth > 0 or not np.all(np.isfinite(pixel)):
+        seen = view.linearise(predicted.position)
+        if not seen.depth > 0 or not (math.isfinite(seen.u) and math.isfinite(seen.v)):
             return []
-        jacobian = view.jacobian(predicted.position)
-        pixel_covariance = jacobian @ predicted.covariance[:3, :3] @ jacobian.T
-        sigma = np.sqrt(
-            np.linalg.eigvalsh(pixel_covariance).max() + self.config.estimator.pixel_sigma**2
+        sigma = math.sqrt(
+            _largest_eigenvalue(_pixel_covariance(seen.jacobian, predicted.covariance[:3, :3]))
+            + self.config.estimator.pixel_sigma**2
         )
         radius = self._image_radius(predicted.position, index)
-        half = np.clip(
-            config.window_sigmas * sigma + 2.0 * radius + 3.0,
-            config.window_min_half_size,
+        half = min(
+            max(config.window_sigmas * sigma + 2.0 * radius + 3.0, config.window_min_half_size),
             config.window_max_half_size,
         )
         half = max(half, 1.5 * radius + 3.0)  # the whole ball and a ring of background
         self.counters.windowed_searches += 1
-        return detect_in_window(
-            image, config, Window.around((pixel[0], pixel[1]), half, image.shape)
-        )
+        return detect_in_window(image, config, Window.around((seen.u, seen.v), half, image.shape))
 
     def _image_radius(self, position: NDArray, index: int) -> float:
         """f R / sqrt(d² - R²) [px]: the ball's image radius at ``position`` in view ``index``."""
-        distance = float(np.linalg.norm(position - self._centres[index]))
+        distance = math.dist(position.tolist(), self._centres[index])
         radius = self.config.ball_radius
-        return self._focal[index] * radius / np.sqrt(max(distance**2 - radius**2, 1e-12))
+        return self._focal[index] * radius / math.sqrt(max(distance**2 - radius**2, 1e-12))
 
     def _best_pair(
         self, time: float, candidates: list[list[Blob]], predicted: BallEstimate | None
@@ -274,6 +271,30 @@ class StereoBallTracker:
             if not 1.0 / tolerance <= ratio <= tolerance:
                 return False
         return True
+
+
+def _pixel_covariance(
+    jacobian: tuple[tuple[float, float, float], tuple[float, float, float]],
+    covariance: NDArray,
+) -> tuple[float, float, float]:
+    """J Σ Jᵀ (2, 2) [px²] of a position covariance Σ (3, 3) [m²] through a projection
+    Jacobian J (two rows of three) [px/m], as its entries (a, b, c) = ((a, b), (b, c))."""
+    sigma = covariance.tolist()
+    # Σ Jᵀ column k: Σ_j Σ_ij J_kj
+    du, dv = jacobian
+    sigma_du = [row[0] * du[0] + row[1] * du[1] + row[2] * du[2] for row in sigma]
+    sigma_dv = [row[0] * dv[0] + row[1] * dv[1] + row[2] * dv[2] for row in sigma]
+    a = du[0] * sigma_du[0] + du[1] * sigma_du[1] + du[2] * sigma_du[2]
+    b = du[0] * sigma_dv[0] + du[1] * sigma_dv[1] + du[2] * sigma_dv[2]
+    c = dv[0] * sigma_dv[0] + dv[1] * sigma_dv[1] + dv[2] * sigma_dv[2]
+    return a, b, c
+
+
+def _largest_eigenvalue(entries: tuple[float, float, float]) -> float:
+    """Largest eigenvalue of the symmetric 2x2 ((a, b), (b, c))."""
+    a, b, c = entries
+    # λ_max = (a + c)/2 + sqrt(((a - c)/2)² + b²)
+    return 0.5 * (a + c) + math.hypot(0.5 * (a - c), b)
 
 
 class FramePairer:

@@ -14,7 +14,10 @@ covariance follows from isotropic pixel noise σ [px] through the projection Jac
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 from juggler_core.camera_model import CameraInfoData, world_projection_matrix
@@ -53,14 +56,54 @@ class ViewGeometry:
 
     def project(self, point: ArrayLike) -> tuple[FloatArray, float]:
         """Pixel (2,) [px] and projective depth w (> 0 in front of the camera) of a point (3,)."""
-        h = self.projection @ np.append(np.asarray(point, dtype=float), 1.0)
+        h = self.projection @ _homogeneous(point)
         return h[:2] / h[2], float(h[2])
 
     def jacobian(self, point: ArrayLike) -> FloatArray:
         """∂(u, v)/∂X (2, 3) [px/m] at a world point: (p_i w - h_i p_3) / w² for rows i = 1, 2."""
         p = self.projection
-        h = p @ np.append(np.asarray(point, dtype=float), 1.0)
+        h = p @ _homogeneous(point)
         return (p[:2, :3] * h[2] - np.outer(h[:2], p[2, :3])) / h[2] ** 2
+
+    def linearise(self, point: ArrayLike) -> PixelLinearisation:
+        """:meth:`project` and :meth:`jacobian` at once, in Python floats (the same values):
+        one matrix product instead of two, no small arrays for a few scalars."""
+        h = (self.projection @ _homogeneous(point)).tolist()
+        return _linearisation(self.projection_rows, h)
+
+    @cached_property
+    def projection_rows(self) -> list[list[float]]:
+        """The rows of P (3 × 4 floats), for scalar arithmetic."""
+        return self.projection.tolist()
+
+
+class PixelLinearisation(NamedTuple):
+    """A point seen by one view: pixel (u, v) [px], projective depth w (> 0 in front of the
+    camera), and the Jacobian ∂(u, v)/∂X as two rows of three floats [px/m]."""
+
+    u: float
+    v: float
+    depth: float
+    jacobian: tuple[tuple[float, float, float], tuple[float, float, float]]
+
+
+def _linearisation(rows: list[list[float]], h: list[float]) -> PixelLinearisation:
+    """Pixel, depth and Jacobian from the rows of P (3 × 4) and h = P (X, 1) (3)."""
+    (p1, p2, p3), (hu, hv, w) = rows, h
+    w2 = w**2  # as numpy squares a scalar (libm pow), not w * w
+    # ∂u/∂X_j = (p_1j w - h_1 p_3j) / w²,  ∂v/∂X_j = (p_2j w - h_2 p_3j) / w²
+    du = ((p1[0] * w - hu * p3[0]) / w2, (p1[1] * w - hu * p3[1]) / w2,
+          (p1[2] * w - hu * p3[2]) / w2)
+    dv = ((p2[0] * w - hv * p3[0]) / w2, (p2[1] * w - hv * p3[1]) / w2,
+          (p2[2] * w - hv * p3[2]) / w2)
+    return PixelLinearisation(hu / w, hv / w, w, (du, dv))
+
+
+def _homogeneous(point: ArrayLike) -> FloatArray:
+    """(X, 1) (4,) of a point (3,) [m]."""
+    homogeneous = np.ones(4)
+    homogeneous[:3] = point
+    return homogeneous
 
 
 @dataclass(frozen=True)
@@ -87,6 +130,17 @@ class StereoGeometry:
     def views(self) -> tuple[ViewGeometry, ViewGeometry]:
         return (self.left, self.right)
 
+    @cached_property
+    def projections(self) -> FloatArray:
+        """Both projection matrices stacked (2, 3, 4): left, right."""
+        return np.array([self.left.projection, self.right.projection])
+
+    def linearise(self, point: ArrayLike) -> tuple[PixelLinearisation, PixelLinearisation]:
+        """:meth:`ViewGeometry.linearise` in the left and the right view (one matrix product)."""
+        left, right = (self.projections @ _homogeneous(point)).tolist()
+        return (_linearisation(self.left.projection_rows, left),
+                _linearisation(self.right.projection_rows, right))
+
 
 @dataclass(frozen=True)
 class Triangulation:
@@ -100,25 +154,29 @@ class Triangulation:
 
     @property
     def finite(self) -> bool:
-        return bool(np.all(np.isfinite(self.position)) and np.all(np.isfinite(self.covariance)))
+        return bool(np.isfinite(self.position).all() and np.isfinite(self.covariance).all())
 
 
 def triangulate_dlt(projections: tuple[FloatArray, ...], pixels: ArrayLike) -> FloatArray:
-    """World point (3,) [m] seen at ``pixels`` (n, 2) [px] through ``projections`` (n × (3, 4)).
+    """World point (3,) [m] seen at ``pixels`` (n, 2) [px] through ``projections`` (n × (3, 4),
+    or stacked (n, 3, 4)).
 
     Non-finite for a degenerate configuration (point at infinity, parallel rays).
     """
     pixels = np.asarray(pixels, dtype=float)
-    rows = []
-    for p, (u, v) in zip(projections, pixels, strict=True):
-        rows.append(u * p[2] - p[0])
-        rows.append(v * p[2] - p[1])
-    a = np.asarray(rows)
-    a /= np.linalg.norm(a, axis=1, keepdims=True)
-    if not np.all(np.isfinite(a)):
+    stacked = np.asarray(projections, dtype=float)
+    if len(stacked) != len(pixels):
+        raise ValueError(f"{len(stacked)} projections for {len(pixels)} pixels")
+    # rows u p3ᵀ - p1ᵀ and v p3ᵀ - p2ᵀ of every view, (n, 2, 4) → (2n, 4)
+    a = (pixels[:, :, None] * stacked[:, 2:3, :] - stacked[:, :2, :]).reshape(-1, 4)
+    # each row scaled to unit norm (np.linalg.norm(a, axis=1) without its dispatch)
+    a /= np.sqrt((a * a).sum(axis=1, keepdims=True))
+    if not np.isfinite(a).all():
         return np.full(3, np.nan)
     _, _, vt = np.linalg.svd(a)
     homogeneous = vt[-1]
+    if homogeneous[3] != 0.0:
+        return homogeneous[:3] / homogeneous[3]
     with np.errstate(divide="ignore", invalid="ignore"):
         return homogeneous[:3] / homogeneous[3]
 
@@ -128,18 +186,19 @@ def triangulate(
 ) -> Triangulation:
     """Triangulate one stereo correspondence and propagate the pixel noise σ [px] to Σ [m²]."""
     pixels = np.array([left_pixel, right_pixel], dtype=float)
-    position = triangulate_dlt((geometry.left.projection, geometry.right.projection), pixels)
-    if not np.all(np.isfinite(position)):
+    position = triangulate_dlt(geometry.projections, pixels)
+    if not np.isfinite(position).all():
         return Triangulation(position, np.full((3, 3), np.nan), float("inf"), pixels)
-    errors = []
-    jacobians = []
-    for view, pixel in zip(geometry.views, pixels, strict=True):
-        projected, depth = view.project(position)
-        if depth <= 0:  # behind a camera: a false correspondence
-            return Triangulation(np.full(3, np.nan), np.full((3, 3), np.nan), float("inf"), pixels)
-        errors.append(float(np.linalg.norm(projected - pixel)))
-        jacobians.append(view.jacobian(position))
-    j = np.vstack(jacobians)
+    left, right = geometry.linearise(position)
+    if left.depth <= 0 or right.depth <= 0:  # behind a camera: a false correspondence
+        return Triangulation(np.full(3, np.nan), np.full((3, 3), np.nan), float("inf"), pixels)
+    (u_left, v_left), (u_right, v_right) = pixels.tolist()
+    # reprojection errors |(u, v) projected - (u, v) measured| [px], rounded as np.linalg.norm
+    offset = np.array((left.u - u_left, left.v - v_left))
+    error = math.sqrt(offset @ offset)
+    offset = np.array((right.u - u_right, right.v - v_right))
+    error = max(error, math.sqrt(offset @ offset))
+    j = np.array((*left.jacobian, *right.jacobian))
     # Σ = σ² (Jᵀ J)⁻¹
     covariance = pixel_sigma**2 * np.linalg.inv(j.T @ j)
-    return Triangulation(position, covariance, max(errors), pixels)
+    return Triangulation(position, covariance, error, pixels)
