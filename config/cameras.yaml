@@ -12,6 +12,7 @@ sim_node:
 camera_node:
   ros__parameters:
     priority: 19                       # SCHED_FIFO priority of the node's threads (0: normal scheduling)
+    render_priority: 21                # the render thread: above the servo loops' 20 (docs/interfaces.md, Timing)
     readout_time: 0.0                  # [s] images leave no earlier than exposure + this (0: ideal sensor)
     seed: 0                            # pixel noise, centroid jitter, drops
     image_width: 640                   # [px]

@@ -186,6 +186,11 @@ class Launcher:
 
     # -- starting and streaming -------------------------------------------------------------
     def start(self) -> None:
+        from juggler_core.ros.shm import remove_stale_files
+
+        removed = remove_stale_files()  # a dead run's DDS ports would stall the servo loops
+        if removed:
+            self.log(f"removed {removed} stale Fast DDS shared-memory files")
         for spec in self._specs:
             process = subprocess.Popen(
                 spec.command(), env=self._env, cwd=self._cwd, stdin=subprocess.DEVNULL,

@@ -11,7 +11,9 @@ publishes, stamped with the exposure (QoS ``SENSOR_IMAGE``), what a real stereo 
 the sim node: there is then no trigger); nothing downstream changes.
 
 It is its own process so that rendering never competes with the world's 1 kHz servo thread
-for a GIL. With ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority.
+for a GIL. With ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority, and
+the render thread at ``render_priority`` (config/cameras.yaml: 19 and 21, the render thread
+above the servo loops: docs/interfaces.md "Timing").
 Parameters: the rig's (:data:`~juggler_sim.cameras.RIG_PARAMS`, runtime-settable: a change
 rebuilds the rig, and the new CameraInfo follows) and the node's own. Diagnostics on
 ``/diagnostics``: frames, dropped images, skipped triggers, render-and-publish time, and the
@@ -32,7 +34,7 @@ from geometry_msgs.msg import PointStamped, PolygonStamped
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
-from juggler_core.ros.paced_loop import AbsoluteSleeper
+from juggler_core.ros.paced_loop import AbsoluteSleeper, set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
 from rclpy.node import Node
@@ -50,6 +52,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "read-only)", minimum=0),
     ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the node's threads (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
+    ParamSpec("render_priority", "int", 0, "SCHED_FIFO priority of the render thread (0: that "
+              "of the other threads; read-only)", minimum=0, maximum=98),
     ParamSpec("readout_time", "float", 0.0, "the images leave no earlier than the exposure "
               "instant plus this (a sensor's readout and transfer)", "s",
               minimum=0.0, maximum=0.1),
@@ -70,7 +74,7 @@ class CameraNode(Node):
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
         self._params = NodeParameters(self, CAMERA_NODE_PARAMS, build,
-                                      read_only=("seed", "priority"))
+                                      read_only=("seed", "priority", "render_priority"))
         values = self._params.values
         self._seed = int(values["seed"])
         self._readout_ns = round(float(values["readout_time"]) * 1e9)
@@ -128,6 +132,9 @@ class CameraNode(Node):
         self._publish_diagnostics()
 
     def _run(self) -> None:
+        priority = int(self._params.values["render_priority"])
+        if priority > 0 and not set_thread_priority(priority):
+            self.get_logger().warning(f"render thread: no real-time priority {priority}")
         try:
             while not self._stop.is_set():
                 paddles_ready, balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)

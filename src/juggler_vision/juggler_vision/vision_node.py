@@ -6,9 +6,11 @@ Subscribes (relative names, remappable; QoS ``SENSOR_IMAGE``, best effort):
 subscriptions and takes the images as their CDR bytes, read in place
 (:func:`~juggler_vision.detection.parse_image_cdr`: no deserialisation, no copy); with
 ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority (config/vision.yaml:
-18, below the servo processes' threads). Images (mono8) are paired by exposure stamp
-(:class:`~juggler_vision.tracker.FramePairer`, within ``pair_tolerance``), and each pair goes
-through :class:`~juggler_vision.tracker.StereoBallTracker` (detection in the attention window,
+18, below the servo processes' threads), and the camera thread itself at
+``processing_priority`` (21, above the servo loops: docs/interfaces.md "Timing"). Images
+(mono8) are paired by exposure stamp (:class:`~juggler_vision.tracker.FramePairer`, within
+``pair_tolerance``), and each pair goes through
+:class:`~juggler_vision.tracker.StereoBallTracker` (detection in the attention window,
 triangulation with the CameraInfo projections, Kalman filter).
 
 Publishes:
@@ -43,6 +45,7 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
+from juggler_core.ros.paced_loop import set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import NeverExecutedGroup
 from nav_msgs.msg import Odometry
@@ -73,6 +76,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_period", "float", 1.0, "period of /diagnostics", "s", 0.05, 60.0),
     ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the node's threads (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
+    ParamSpec("processing_priority", "int", 0, "SCHED_FIFO priority of the camera thread that "
+              "takes, pairs and processes the images (0: that of the other threads; read-only)",
+              minimum=0, maximum=98),
 )
 # fmt: on
 VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + NODE_PARAMS
@@ -184,6 +190,9 @@ class VisionNode(Node):
         newest complete pair. A backlog (the node was not scheduled for a while) is drained
         and paired, and only its newest pair processed: an estimate from a stale pair is
         worth less than a current one (the skipped ones are counted)."""
+        priority = int(self._values["processing_priority"])
+        if priority > 0 and not set_thread_priority(priority):
+            self.get_logger().warning(f"camera thread: no real-time priority {priority}")
         subscriptions = self._images + self._info_subscriptions
         wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, self.context.handle)
         handles = [subscription.handle for subscription in subscriptions]

@@ -429,7 +429,9 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
 
     import rclpy
     from juggler_core.ros.qos import use_large_data_transport
+    from juggler_core.ros.shm import remove_stale_files
 
+    remove_stale_files()  # a dead run's DDS ports would stall this process's readers
     use_large_data_transport()  # before rclpy.init: room for a burst of images and 1 kHz topics
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())

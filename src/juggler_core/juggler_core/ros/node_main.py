@@ -5,6 +5,8 @@
 
 What it does:
 
+- stale Fast DDS shared-memory files of dead processes are removed first
+  (:mod:`juggler_core.ros.shm`: they stall every publisher of a process for ~0.35 s);
 - ``rclpy.init`` **without** rclpy's own signal handlers; SIGINT and SIGTERM set a stop flag
   instead (and a second signal ends the process at once);
 - builds the node (a :class:`~juggler_core.errors.JugglerError` while building, such as a bad
@@ -43,6 +45,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from juggler_core.errors import JugglerError
+from juggler_core.ros.shm import remove_stale_files
 
 SHUTDOWN_DEADLINE_S = 1.5
 """After a stop signal, the process is gone within this time whatever rclpy does."""
@@ -138,6 +141,7 @@ def run_node(
     thread of the sim node: 0.5 ms gives p99 wake-up jitter ≈ 0.6 ms).
     """
     argv = list(sys.argv if args is None else args)
+    stale = remove_stale_files()  # before rclpy.init: see juggler_core.ros.shm
     stop = _StopFlag()
     stop.install()
     sys.setswitchinterval(switch_interval_s)
@@ -158,6 +162,8 @@ def run_node(
         except JugglerError as error:
             rclpy.logging.get_logger("juggler").error(f"{error}")
             return error.exit_code
+        if stale:
+            node.get_logger().info(f"removed {stale} stale Fast DDS shared-memory files")
         _raise_priority(node)
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
