@@ -198,3 +198,37 @@ def test_pixel_covariance_eigenvalue_closed_form_matches_numpy() -> None:
         np.testing.assert_allclose(entries, pixel_covariance[[0, 0, 1], [0, 1, 1]],
                                    rtol=1e-12, atol=1e-12 * expected)
         assert _largest_eigenvalue(entries) == pytest.approx(expected, rel=1e-12)
+
+
+def test_an_image_prepared_ahead_of_its_pair_gives_the_same_results() -> None:
+    """prepare() (the first image of a pair searched while the second is on its way) changes
+    nothing in what process() returns, and a preparation for another time, view or image is
+    not used."""
+    rig, plain = _rig_and_tracker(seed=4)
+    _rig, ahead = _rig_and_tracker(seed=4)
+    p0, v0 = np.array([0.5, 0.0, 0.35]), np.array([0.05, 0.02, 3.0])
+    searches = []
+    for k in range(1, 30):
+        t = rig.exposure_time(k)
+        frame = rig.capture(k, flight(p0, v0, t, GRAVITY)[0])
+        expected = plain.process(t, frame.left, frame.right)
+        if k % 3 == 0:
+            ahead.prepare(t + 1.0, 0, frame.left)  # another time: ignored
+        elif k % 3 == 1:
+            ahead.prepare(t, 1, frame.left)  # the wrong image for that view: ignored
+        else:
+            ahead.prepare(t, 0, frame.left)
+        before = ahead.counters.windowed_searches + ahead.counters.full_frame_searches
+        result = ahead.process(t, frame.left, frame.right)
+        searches.append(ahead.counters.windowed_searches + ahead.counters.full_frame_searches
+                        - before)
+        assert result.outcome == expected.outcome
+        if expected.estimate is None:
+            assert result.estimate is None
+        else:
+            np.testing.assert_array_equal(result.estimate.position, expected.estimate.position)
+            np.testing.assert_array_equal(result.estimate.covariance,
+                                          expected.estimate.covariance)
+    # the used preparations (k % 3 == 2) left one search to process(); the others two
+    assert [s for k, s in zip(range(1, 30), searches, strict=True) if k % 3 == 2 and k > 3] == [
+        1] * len([k for k in range(4, 30) if k % 3 == 2])

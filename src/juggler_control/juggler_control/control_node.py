@@ -37,6 +37,7 @@ import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.cdr import CdrError, odometry_state
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
@@ -319,7 +320,10 @@ class MirrorLawNode(Node):
                                    gravity_of(self._params.built), values, 1.0 / rate)
         self._params.on_change(self._apply)
         self._latency = _Latency()
-        self._estimates = PolledSubscription(self, Odometry, "ball/state", qos.BALL_STATE)
+        # taken raw and read in place (juggler_core.ros.cdr): on the exposure → reference path
+        self._estimates = PolledSubscription(self, Odometry, "ball/state", qos.BALL_STATE,
+                                             raw=True)
+        self.bad_estimates = 0
         # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
                                                 qos.SERVO_LATEST, raw=True)
@@ -368,11 +372,13 @@ class MirrorLawNode(Node):
         core = self._core
         estimate = self._estimates.take_latest()
         if estimate is not None:
-            msg, received = estimate
-            pose, twist = msg.pose.pose.position, msg.twist.twist.linear
-            core.estimate(stamps.from_msg(msg.header.stamp),
-                          np.array((pose.x, pose.y, pose.z)),
-                          np.array((twist.x, twist.y, twist.z)), received)
+            data, received = estimate
+            try:
+                stamp, position, velocity = odometry_state(data)
+            except CdrError:
+                self.bad_estimates += 1
+            else:
+                core.estimate(stamp, position, velocity, received)
         if self._joint_states.take_latest() is not None:
             core.joint_state_received_ns = now
         if core.estimate_stamp_ns < 0:
@@ -419,7 +425,8 @@ class MirrorLawNode(Node):
                 "tracking" if core.tracking else f"safe pose: {core.reason}",
                 {"state": "tracking" if core.tracking else "safe", "estimate_age_ms": age,
                  "safe_entries": core.safe_entries, "clipped_ticks": core.clipped_ticks,
-                 "estimates": self._estimates.taken}, self._system.name),
+                 "estimates": self._estimates.taken, "bad_estimates": self.bad_estimates},
+                self._system.name),
             diagnostics.status(
                 f"{name}: latency", diagnostics.OK, "exposure to first reference",
                 {**self._latency.figures(), "samples": self._latency.count},

@@ -3,18 +3,21 @@
 Every servo tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_rate`` in its
 own thread) the node
 
-1. publishes ``joint_states`` (sensor_msgs/JointState, stamp = the tick),
+1. takes the arm's state at the tick for ``joint_states`` (sensor_msgs/JointState, stamp =
+   the tick),
 2. takes the newest ``joint_references`` sample (matched by joint name), extrapolates it with
    its velocity to the tick time; with none younger than ``reference_timeout`` the arm
    **holds** the position it had when they stopped,
 3. advances the world one servo period (more after a missed period, so the world stays on
    wall-clock time), resolving impacts exactly inside it,
-4. publishes each impact on ``impacts`` (nav_msgs/Odometry: position at the impact, velocity
+4. if an exposure instant falls in the next period, publishes the scene at that instant for
+   the camera node first (``sim/exposure/paddle``, ``sim/exposure/ball``: see
+   :mod:`juggler_sim.exposure`; the images are rendered there, in their own process), then
+   ``joint_states``,
+5. publishes each impact on ``impacts`` (nav_msgs/Odometry: position at the impact, velocity
    just after) and the apex of the flight it starts on ``ball/apex`` (PointStamped), and, at
-   their own rates, ``ball/ground_truth`` (Odometry, evaluation only), ``markers``
-   (MarkerArray: ball, paddle, arm), and in the period holding an exposure instant the scene
-   at that instant for the camera node (``sim/exposure/paddle``, ``sim/exposure/ball``: see
-   :mod:`juggler_sim.exposure`; the images are rendered there, in their own process).
+   their own rates, ``ball/ground_truth`` (Odometry, evaluation only) and ``markers``
+   (MarkerArray: ball, paddle, arm), stamped with the time of the stepped world's state.
 
 A new ball is held at its start (visible to the cameras) until joint references have been
 arriving for ``release_delay``, then released. A lost ball (dropped, below the floor, at rest)
@@ -208,7 +211,7 @@ class SimNode(Node):
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
         state = self._world.joint_state
-        self._publish_joint_state(now, state)
+        self._fill_joint_state(now, state)  # the state at now; sent after the trigger below
         self._take_references()
         reference = self._reference.at(now, state.position)
         for period in range(periods):
@@ -219,7 +222,14 @@ class SimNode(Node):
                     self._publish_impact(impact, start_ns + round((impact.time - start) * 1e9))
         if self._held:
             self._hold_ball(now)
-        self._after_step(now + periods * self._period_ns)
+        world_ns = now + periods * self._period_ns
+        if self._cameras is not None:  # first: the camera node renders while the rest goes out
+            self._cameras.tick(world_ns, self._period_ns,
+                               xyz(self._system.axes, self._world.ball_position),
+                               xyz(self._system.axes, self._world.ball_velocity),
+                               self._system.paddle(self._world))
+        self._joint_pub.publish(self._joint_msg)
+        self._after_step(world_ns)
 
     def _hold_ball(self, now: int) -> None:
         """A new ball stays at its start until references have been fresh for release_delay."""
@@ -235,13 +245,12 @@ class SimNode(Node):
         except ParameterError as error:  # the arm is in the way: try again next tick
             self._last_loss = f"cannot place a new ball: {error.reason}"
 
-    def _publish_joint_state(self, now: int, state: Any) -> None:
+    def _fill_joint_state(self, now: int, state: Any) -> None:
         msg = self._joint_msg
         stamps.to_msg(now, msg.header.stamp)
         msg.position = state.position.tolist()
         msg.velocity = state.velocity.tolist()
         msg.effort = state.effort.tolist()
-        self._joint_pub.publish(msg)
 
     def _take_references(self) -> None:
         taken = self._references.take_latest()
@@ -281,9 +290,6 @@ class SimNode(Node):
         world = self._world
         ball_position = xyz(self._system.axes, world.ball_position)
         ball_velocity = xyz(self._system.axes, world.ball_velocity)
-        if self._cameras is not None:  # first: the camera node renders while the rest goes out
-            self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
-                               self._system.paddle(world))
         counters = self._counters
         counters["ground_truth"] += 1
         if counters["ground_truth"] >= self._decimation["ground_truth"]:

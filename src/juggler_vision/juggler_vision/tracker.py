@@ -132,6 +132,7 @@ class StereoBallTracker:
         self.geometry: StereoGeometry | None = None
         self._focal: tuple[float, float] = (0.0, 0.0)
         self._centres: tuple[list[float], list[float]] | None = None
+        self._prepared: tuple | None = None  # (time, view, frame number, candidates, image)
         if geometry is not None:
             self.set_geometry(geometry)
 
@@ -156,15 +157,20 @@ class StereoBallTracker:
         right: object | None,
         paddle: PaddleHint | None = None,
     ) -> FrameResult:
-        """Process the frame pair exposed at ``time`` [s]; either image may be ``None``."""
+        """Process the frame pair exposed at ``time`` [s]; either image may be ``None``. An
+        image given to :meth:`prepare` for this pair is not searched again."""
+        prepared, self._prepared = self._prepared, None
         self.counters.frames += 1
-        images = [self._checked(image, index) for index, image in enumerate((left, right))]
-        predicted = self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
+        originals = (left, right)
+        images = [self._checked(image, index) for index, image in enumerate(originals)]
+        predicted = self._predicted(time)
         windowed = predicted is not None
         measurement = None
         if self.geometry is not None and all(image is not None for image in images):
             candidates = [
-                self._search(image, view, predicted)
+                prepared[3] if prepared is not None and prepared[:3] == (
+                    time, view, self.counters.frames) and prepared[4] is originals[view]
+                else self._search(image, view, predicted)
                 for image, view in zip(images, range(2), strict=True)
             ]
             measurement = self._best_pair(time, candidates, predicted)
@@ -184,7 +190,26 @@ class StereoBallTracker:
         estimate = self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
         return FrameResult(time, outcome, measurement, estimate, windowed)
 
+    def prepare(self, time: float, index: int, image: object) -> None:
+        """Search view ``index``'s image of the exposure at ``time`` [s] ahead of its pair
+        (while the other image is still on its way); :meth:`process` of that pair then uses
+        the result. The same search as in :meth:`process`: the filter has not moved since."""
+        self._prepared = None
+        if self.geometry is None:
+            return
+        view = self.geometry.views[index]
+        try:
+            checked = check_image(image, view.width, view.height)
+        except BadImageError:
+            return  # process() counts it
+        candidates = self._search(checked, index, self._predicted(time))
+        # valid for the next process() call only, for this time, view and image
+        self._prepared = (time, index, self.counters.frames + 1, candidates, image)
+
     # ----------------------------------------------------------------- internals
+    def _predicted(self, time: float) -> BallEstimate | None:
+        return self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
+
     def _checked(self, image: object | None, index: int) -> NDArray[np.uint8] | None:
         if image is None:
             self.counters.missing_images += 1

@@ -44,6 +44,7 @@ from juggler_core.camera_model import CameraInfoData
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.cdr import odometry_cdr
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
@@ -91,12 +92,12 @@ def build(values: dict[str, ParamValue]) -> TrackerConfig:
     return TrackerConfig.from_params(values)
 
 
-def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> list[float]:
+def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> np.ndarray:
     covariance = np.zeros((6, 6))
     covariance[:3, :3] = position_block
     if linear_rotation:
         covariance[3:, 3:] = UNKNOWN_ROTATION_VARIANCE * np.eye(3)
-    return covariance.ravel().tolist()
+    return covariance
 
 
 class VisionNode(Node):
@@ -257,7 +258,11 @@ class VisionNode(Node):
         except BadImageError as error:
             image = None
             self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
-        return self._pairer.add(side, view.stamp_ns, image)
+        pair = self._pairer.add(side, view.stamp_ns, image)
+        if pair is None and image is not None and self._tracker.geometry is not None:
+            # the first image of a pair is searched while its partner is on its way
+            self._tracker.prepare(view.stamp_ns * 1e-9, side, image)
+        return pair
 
     def _bad(self, reason: str) -> None:
         self.bad_frames += 1
@@ -294,19 +299,12 @@ class VisionNode(Node):
         self._detection_pub.publish(message)
 
     def _publish_state(self, stamp_ns: int, estimate: Any) -> None:
-        message = Odometry()
-        message.header.stamp = stamps.to_msg(stamp_ns)
-        message.header.frame_id = "world"
-        message.child_frame_id = "ball"
-        p, v = estimate.position, estimate.velocity
-        message.pose.pose.position.x, message.pose.pose.position.y = float(p[0]), float(p[1])
-        message.pose.pose.position.z = float(p[2])
-        message.pose.pose.orientation.w = 1.0
-        message.twist.twist.linear.x, message.twist.twist.linear.y = float(v[0]), float(v[1])
-        message.twist.twist.linear.z = float(v[2])
-        message.pose.covariance = _row_major_6x6(estimate.covariance[:3, :3], True)
-        message.twist.covariance = _row_major_6x6(estimate.covariance[3:, 3:], True)
-        self._state_pub.publish(message)
+        """/ball/state as its exact CDR bytes (juggler_core.ros.cdr: the Python message
+        conversion cost more than the rest of the publish, on the controller's critical path)."""
+        self._state_pub.publish(odometry_cdr(
+            stamp_ns, "world", "ball", estimate.position, estimate.velocity,
+            _row_major_6x6(estimate.covariance[:3, :3], True),
+            _row_major_6x6(estimate.covariance[3:, 3:], True)))
 
     def _publish_diagnostics(self) -> None:
         with self._lock:

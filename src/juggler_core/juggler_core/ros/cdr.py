@@ -1,0 +1,85 @@
+"""nav_msgs/Odometry as CDR bytes, written and read by hand, for the ball estimate's hot path.
+
+The estimate crosses two processes 60 times a second on the exposure → reference path; rclpy's
+Python ↔ C conversion of an Odometry (two 36-element covariances) costs more than the rest of
+the publish. These functions build and read the exact CDR (XCDR1, little endian, the 4-byte
+encapsulation header ``00 01 00 00``; alignment counted from after it) of
+
+    std_msgs/Header header        int32 sec, uint32 nanosec, string frame_id
+    string child_frame_id
+    geometry_msgs/PoseWithCovariance pose     position xyz, orientation xyzw, float64[36]
+    geometry_msgs/TwistWithCovariance twist   linear xyz, angular xyz, float64[36]
+
+(a string is uint32 length including the NUL, the bytes, the NUL). ``publisher.publish(bytes)``
+sends them as they are; a raw subscription (``raw=True``) delivers them. Tested against
+rclpy's own serialisation both ways.
+"""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+ENCAPSULATION = b"\x00\x01\x00\x00"  # CDR, little endian
+_DOUBLES = 3 + 4 + 36 + 3 + 3 + 36  # everything after child_frame_id is float64
+
+
+class CdrError(ValueError):
+    """Bytes that are not the CDR of the expected message."""
+
+
+def _string(text: str) -> bytes:
+    """A CDR string (at a 4-aligned offset): length, bytes, NUL."""
+    data = text.encode() + b"\0"
+    return struct.pack("<I", len(data)) + data
+
+
+def _pad(length: int, alignment: int) -> bytes:
+    return b"\0" * (-length % alignment)
+
+
+def odometry_cdr(stamp_ns: int, frame_id: str, child_frame_id: str, position: ArrayLike,
+                 velocity: ArrayLike, pose_covariance: ArrayLike, twist_covariance: ArrayLike,
+                 orientation: ArrayLike = (0.0, 0.0, 0.0, 1.0),
+                 angular: ArrayLike = (0.0, 0.0, 0.0)) -> bytes:
+    """The exact CDR bytes of a nav_msgs/Odometry.
+
+    ``position`` (3,) [m], ``velocity`` (3,) [m/s] (twist.linear), ``orientation`` (x, y, z, w),
+    ``angular`` (3,) [rad/s], covariances (6, 6) or (36,) row-major.
+    """
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    payload = struct.pack("<iI", sec, nanosec)
+    payload += _string(frame_id)
+    payload += _pad(len(payload), 4) + _string(child_frame_id)
+    payload += _pad(len(payload), 8)
+    doubles = np.concatenate([
+        np.asarray(position, dtype="<f8").reshape(3), np.asarray(orientation, "<f8").reshape(4),
+        np.asarray(pose_covariance, "<f8").reshape(36), np.asarray(velocity, "<f8").reshape(3),
+        np.asarray(angular, "<f8").reshape(3), np.asarray(twist_covariance, "<f8").reshape(36)])
+    return ENCAPSULATION + payload + doubles.tobytes()
+
+
+def _skip_string(data: bytes, offset: int) -> int:
+    """Payload offset just after the CDR string at ``offset``."""
+    offset += -offset % 4
+    (length,) = struct.unpack_from("<I", data, 4 + offset)
+    return offset + 4 + length
+
+
+def odometry_state(data: bytes) -> tuple[int, NDArray[np.float64], NDArray[np.float64]]:
+    """(stamp [ns], position (3,) [m], twist.linear (3,) [m/s]) of Odometry CDR bytes.
+
+    Raises CdrError for bytes too short or not little-endian CDR.
+    """
+    if len(data) < 4 + 8 + 8 + 8 * _DOUBLES or data[:2] != ENCAPSULATION[:2]:
+        raise CdrError(f"not a little-endian CDR nav_msgs/Odometry ({len(data)} bytes)")
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    offset = _skip_string(data, 8)  # header.frame_id
+    offset = _skip_string(data, offset)  # child_frame_id
+    offset += -offset % 8
+    if 4 + offset + 8 * _DOUBLES > len(data):
+        raise CdrError(f"nav_msgs/Odometry truncated ({len(data)} bytes)")
+    values = np.frombuffer(data, dtype="<f8", count=_DOUBLES, offset=4 + offset)
+    return sec * 1_000_000_000 + nanosec, values[0:3].copy(), values[43:46].copy()
