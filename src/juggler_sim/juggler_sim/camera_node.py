@@ -90,7 +90,6 @@ class CameraNode(Node):
                                                  callback_group=self._group)
         self._waiter = SubscriptionWaiter(self, [self._paddles, self._balls])
         self._outlines: OrderedDict[int, np.ndarray | None] = OrderedDict()
-        self._backgrounds: tuple | None = None  # the next frame's, drawn between frames
         self._lock = threading.Lock()  # the rig and the statistics: render thread vs executor
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="renderer", daemon=True)
@@ -116,7 +115,6 @@ class CameraNode(Node):
         with self._lock:
             self._rig = StereoRig(config, seed=self._seed)
             self._publisher.set_rig(self._rig)
-            self._backgrounds = None
             self._readout_ns = round(float(values["readout_time"]) * 1e9)
         self.destroy_timer(self._timer)
         self._timer = self.create_timer(1.0 / float(values["diagnostics_rate"]),
@@ -138,8 +136,6 @@ class CameraNode(Node):
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"render thread: no real-time priority {priority}")
         try:
-            with self._lock:
-                self._prepare_backgrounds()
             while not self._stop.is_set():
                 paddles_ready, balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)
                 if paddles_ready:
@@ -180,8 +176,7 @@ class CameraNode(Node):
         taken_ns = clock.now().nanoseconds
         with self._lock:
             started = time.perf_counter_ns()
-            left, right = self._rig.render_pair(ball, paddle, self._backgrounds)
-            self._backgrounds = None
+            left, right = self._rig.render_pair(ball, paddle)
             rendered = time.perf_counter_ns()
             if not self._stamps.sim_time:
                 self._sleeper.sleep_until(self._stamps.monotonic_ns(stamp_ns + self._readout_ns))
@@ -193,12 +188,6 @@ class CameraNode(Node):
             self.frames += 1
             self.dropped_images += (left is None) + (right is None)
             self._latencies.append(self.get_clock().now().nanoseconds - stamp_ns)
-            self._prepare_backgrounds()
-
-    def _prepare_backgrounds(self) -> None:
-        """Draw the next frame's noise and static scene now, between frames, so that a
-        trigger costs only drawing the ball."""
-        self._backgrounds = tuple(self._rig.background(camera) for camera in self._rig.cameras)
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:

@@ -338,47 +338,34 @@ class StereoRig:
         return StereoFrame(index, stamp, round(stamp * 1e9), left, right)
 
     def render_pair(
-        self, ball_position: ArrayLike | None, paddle_polygon: ArrayLike | None = None,
-        backgrounds: tuple[Image, Image] | None = None,
+        self, ball_position: ArrayLike | None, paddle_polygon: ArrayLike | None = None
     ) -> tuple[Image | None, Image | None]:
-        """(left, right) images of one exposure, drawn on ``backgrounds`` (left, right) from
-        :meth:`background` if given; an image is ``None`` when it is dropped (probability
-        ``drop_probability`` each)."""
-        grounds = (None, None) if backgrounds is None else backgrounds
+        """(left, right) images of one exposure; an image is ``None`` when it is dropped
+        (probability ``drop_probability`` each)."""
         left, right = (
             None
             if self._rng.random() < self.config.drop_probability
-            else self.render(camera, ball_position, paddle_polygon, ground)
-            for camera, ground in zip(self.cameras, grounds, strict=True)
+            else self.render(camera, ball_position, paddle_polygon)
+            for camera in self.cameras
         )
         return left, right
-
-    def background(self, camera: PinholeCamera) -> Image:
-        """What ``camera`` sees without the ball: a fresh noise frame and the static scene (the
-        clutter blob), mono8 (height, width). :meth:`render` draws the ball on it; a caller
-        that knows a frame is coming can prepare it ahead."""
-        config = self.config
-        bank = self._noise_bank[self._rng.integers(NOISE_BANK_FRAMES)]
-        row0, col0 = self._rng.integers(NOISE_BANK_MARGIN + 1, size=2)
-        image = bank[row0 : row0 + config.image_height, col0 : col0 + config.image_width].copy()
-        if config.clutter_enabled:
-            self._draw_ball(
-                image, camera, np.asarray(config.clutter_position), config.clutter_radius, None
-            )
-        return image
 
     def render(
         self,
         camera: PinholeCamera,
         ball_position: ArrayLike | None,
         paddle_polygon: ArrayLike | None = None,
-        background: Image | None = None,
     ) -> Image:
-        """A mono8 image (height, width) of the scene seen by ``camera``, drawn on
-        ``background`` (from :meth:`background`, modified in place) or on a new one."""
+        """A mono8 image (height, width) of the scene seen by ``camera``."""
         config = self.config
-        image = self.background(camera) if background is None else background
+        bank = self._noise_bank[self._rng.integers(NOISE_BANK_FRAMES)]
+        row0, col0 = self._rng.integers(NOISE_BANK_MARGIN + 1, size=2)
+        image = bank[row0 : row0 + config.image_height, col0 : col0 + config.image_width].copy()
         polygon = None if paddle_polygon is None else np.asarray(paddle_polygon, dtype=float)
+        if config.clutter_enabled:
+            self._draw_ball(
+                image, camera, np.asarray(config.clutter_position), config.clutter_radius, None
+            )
         if ball_position is not None:
             jitter = self._rng.normal(0.0, config.centroid_jitter, 2)
             self._draw_ball(
