@@ -35,6 +35,6 @@ ros2_control_bridge:
 recorder:                         # juggler launch --record (recorder_node)
   ros__parameters:
     priority: 17                  # SCHED_FIFO of its taking thread, its other threads 16 (0: normal):
-                                  # below every thread of the control path (servo 20/19, vision 18),
+                                  # below every thread of the control path (servo 20/19, vision 19, image threads 21),
                                   # above the rest of the machine, so DDS histories never overflow
 # vision_node: see config/vision.yaml

@@ -10,7 +10,7 @@ vision_node:
     pair_tolerance: 0.002         # [s] left and right stamps closer than this are one stereo pair
     prediction_horizon: 0.0       # [s] /ball/state is for exposure + this (0: the exposure)
     diagnostics_period: 1.0       # [s]
-    priority: 18                  # SCHED_FIFO priority of the node's threads (0: normal scheduling), below the servo loops' 20/19
+    priority: 19                  # SCHED_FIFO priority of the node's threads (0: normal scheduling), below the servo loops' 20
     processing_priority: 21       # the camera thread (take, pair, detect, filter, publish): above the servo loops
     # --- detection (grey levels, pixels)
     threshold: 40.0               # brightness above the local background that makes a blob

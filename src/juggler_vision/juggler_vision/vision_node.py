@@ -6,7 +6,7 @@ Subscribes (relative names, remappable; QoS ``SENSOR_IMAGE``, best effort):
 subscriptions and takes the images as their CDR bytes, read in place
 (:func:`~juggler_vision.detection.parse_image_cdr`: no deserialisation, no copy); with
 ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority (config/vision.yaml:
-18, below the servo processes' threads), and the camera thread itself at
+19, below the servo loops), and the camera thread itself at
 ``processing_priority`` (21, above the servo loops: docs/interfaces.md "Timing"). Images
 (mono8) are paired by exposure stamp (:class:`~juggler_vision.tracker.FramePairer`, within
 ``pair_tolerance``), and each pair goes through
