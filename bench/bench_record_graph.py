@@ -1,6 +1,6 @@
 """The recorder with the full graph: its CPU share and what it lost, per topic.
 
-``juggler launch spatial --record`` (sim with cameras, vision, mirror law, recorder ``--all``,
+``juggler launch spatial --record`` (sim, camera node, vision, mirror law, recorder ``--all``,
 the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.launcher.Launcher`.
 
 - **CPU share** of the recorder process: utime + stime from ``/proc/<pid>/stat`` over the wall
@@ -8,9 +8,10 @@ the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.laun
   other nodes' shares alongside for context.
 - **Loss per topic**, over the same window: what the nodes say they published (their own
   counters in /diagnostics, recorded in the bag: the sim's servo ``ticks`` = /joint_states, its
-  camera ``frames`` = each image and CameraInfo topic, its ``impacts`` = /impacts and
-  /ball/apex; the mirror law's ``ticks`` = /joint_references; /ball/state is counted by the
-  mirror-law node as ``estimates`` received, reliable) between the first diagnostics of the
+  ``exposures`` = each sim/exposure topic, its ``impacts`` = /impacts and /ball/apex; the
+  camera node's ``frames`` = each image and CameraInfo topic; the mirror law's ``ticks`` =
+  /joint_references; /ball/state is counted by the mirror-law node as ``estimates``
+  received, reliable) between the first diagnostics of the
   window and the final one each node sends at exit, against the messages recorded with a
   log_time in between (so ±2 at the edges is timing, not loss). Topics with no counter
   (ground truth, markers, detections) are compared with their nominal rate x window.
@@ -41,10 +42,12 @@ CLOCK_TICK = os.sysconf("SC_CLK_TCK")
 COUNTED = {  # topic: (status name, counter key)
     "/joint_states": ("sim_node: servo loop", "ticks"),
     "/joint_references": ("mirror_law_node: servo loop", "ticks"),
-    "/camera/left/image_raw": ("sim_node: cameras", "frames"),
-    "/camera/right/image_raw": ("sim_node: cameras", "frames"),
-    "/camera/left/camera_info": ("sim_node: cameras", "frames"),
-    "/camera/right/camera_info": ("sim_node: cameras", "frames"),
+    "/camera/left/image_raw": ("camera_node: cameras", "frames"),
+    "/camera/right/image_raw": ("camera_node: cameras", "frames"),
+    "/camera/left/camera_info": ("camera_node: cameras", "frames"),
+    "/camera/right/camera_info": ("camera_node: cameras", "frames"),
+    "/sim/exposure/ball": ("sim_node: exposures", "exposures"),
+    "/sim/exposure/paddle": ("sim_node: exposures", "exposures"),
     "/impacts": ("sim_node: world", "impacts"),
     "/ball/apex": ("sim_node: world", "impacts"),
     "/ball/state": ("mirror_law_node: watchdog", "estimates"),
