@@ -333,10 +333,9 @@ class MirrorLawNode(Node):
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         self._message = JointState()
         self._message.name = list(self._core.controller.joint_names)
-        waiter = None
-        if values["early_update"]:  # wake on a new estimate (docs/interfaces.md, "Timing")
-            estimates = SubscriptionWaiter(self, [self._estimates.subscription])
-            waiter = lambda timeout_ns: estimates.wait(timeout_ns)[0]  # noqa: E731
+        self._estimate_waiter = SubscriptionWaiter(self, [self._estimates.subscription])
+        # wake on a new estimate (docs/interfaces.md, "Timing")
+        waiter = self._estimate_arrived if values["early_update"] else None
         self._loop = PacedLoop(rate, self._tick, name="reference-loop",
                                on_failure=self._loop_failed,
                                priority=int(values["servo_priority"]), waiter=waiter)
@@ -398,6 +397,10 @@ class MirrorLawNode(Node):
             published = time.time_ns()
             self._latency.add(core.estimate_received_ns - core.estimate_stamp_ns,
                               published - core.estimate_received_ns)
+
+    def _estimate_arrived(self, timeout_ns: int) -> bool:
+        """The paced loop's waiter: block at most ``timeout_ns`` for a new ball/state."""
+        return self._estimate_waiter.wait(timeout_ns)[0]
 
     def _loop_failed(self, error: BaseException) -> None:
         self.failure = f"reference loop: {error!r}"
