@@ -3,8 +3,9 @@
 The test's probe plays the sim node: it publishes the scene (paddle, then ball) for exposures
 a little in the future, and checks that the node publishes both images and CameraInfos of
 each exposure, stamped with it, not before its instant, with the ball where the rig projects
-it; that a bad parameter is refused with a reason and a good one changes the images; and that
-the node exits within 2 s of SIGINT.
+it; that a corrected scene for the same instant replaces the first one; that a bad
+parameter is refused with a reason and a good one changes the images; and that the node exits
+within 2 s of SIGINT.
 """
 
 from __future__ import annotations
@@ -96,6 +97,19 @@ def test_camera_node_renders_each_trigger_at_its_instant(tmp_path) -> None:
                 received, pixels = images[stamp]
                 assert received >= stamp, "an image left before its exposure instant"
                 assert np.linalg.norm(_centroid(pixels) - expected) < 0.1
+
+        # a correction (same stamp, new scene) before the instant replaces the first scene
+        moved = BALL + np.array([0.05, 0.0, 0.0])
+        stamp = time.time_ns() + LEAD_NS
+        balls.publish(exposure.ball_message(stamp, BALL))
+        time.sleep(0.005)
+        balls.publish(exposure.ball_message(stamp, moved))
+        assert probe.wait_for(lambda: stamp in {s for _r, s, _p in probe.messages(
+            "camera/left/image_raw")}, 10.0), processes.log("camera")
+        sent_for = [p for _r, s, p in probe.messages("camera/left/image_raw") if s == stamp]
+        assert len(sent_for) == 1, "a corrected exposure was sent twice"
+        expected, _depth = rig.left.project(moved)
+        assert np.linalg.norm(_centroid(sent_for[0]) - expected) < 0.1
 
         # a bad value is refused with a reason; a good one takes effect
         refused = probe.set_parameters("camera_node", {"ball_intensity": 10.0})[0]

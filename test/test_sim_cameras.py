@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from juggler_core.ballistics import flight
 from juggler_sim.cameras import CameraRigConfig, StereoRig
 
 from juggler_sim import cameras, exposure
@@ -88,3 +89,52 @@ def test_render_pair_drops_images_with_the_configured_probability() -> None:
     first = again.render_pair(np.array([0.45, 0.0, 0.7]))
     for image, expected in zip(first, pairs[0], strict=True):  # seeded: reproducible
         assert (image is None and expected is None) or np.array_equal(image, expected)
+
+
+class _Publisher:
+    def __init__(self, sent: list, topic: str) -> None:
+        self.sent, self.topic = sent, topic
+
+    def publish(self, message) -> None:
+        self.sent.append((self.topic, message))
+
+
+class _Node:
+    """What ExposureTrigger needs of a node: publishers, here into a list."""
+
+    def __init__(self) -> None:
+        self.sent: list = []
+
+    def create_publisher(self, _type, topic: str, _qos):
+        return _Publisher(self.sent, topic)
+
+
+def test_triggers_sent_ahead_are_resent_only_when_the_world_disagrees() -> None:
+    from juggler_sim.sim_parts import ExposureTrigger
+
+    node = _Node()
+    trigger = ExposureTrigger(node, {"frame_rate": 100.0, "exposure_offset": 0.0}, 9.81)
+    paddle = np.array([[0.3, -0.1, 0.0], [0.6, -0.1, 0.0], [0.6, 0.1, 0.0], [0.3, 0.1, 0.0]])
+    position, velocity = np.array([0.45, 0.0, 0.6]), np.array([0.0, 0.0, 2.0])
+    for tick in range(60):  # free flight: the world follows the flight map exactly
+        world_ns = tick * PERIOD_NS
+        p, v = flight(position, velocity, world_ns * 1e-9, 9.81)
+        trigger.tick(world_ns, PERIOD_NS, tuple(p), tuple(v), paddle)
+    balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
+    stamps = [exposure.stamp_ns_of(m) for m in balls]
+    assert stamps == sorted(set(stamps)) and trigger.corrections == 0
+    assert stamps[:6] == [0, 10_000_000, 20_000_000, 30_000_000, 40_000_000, 50_000_000]
+    for message in balls:  # each is the flight at its instant
+        expected, _ = flight(position, velocity, exposure.stamp_ns_of(message) * 1e-9, 9.81)
+        np.testing.assert_allclose(exposure.ball_of(message), expected, atol=1e-12)
+    # an "impact" in the period after a trigger was sent ahead: it is resent, same stamp
+    node.sent.clear()
+    world_ns = 69 * PERIOD_NS  # the exposure at 70 ms is more than a period ahead: a prediction
+    trigger.tick(world_ns, PERIOD_NS, (0.45, 0.0, 0.31), (0.0, 0.0, -3.0), paddle)
+    trigger.tick(world_ns + PERIOD_NS, PERIOD_NS, (0.45, 0.0, 0.30), (0.0, 0.0, 3.0), paddle)
+    balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
+    assert [exposure.stamp_ns_of(m) for m in balls] == [70_000_000, 70_000_000]
+    assert trigger.corrections == 1
+    np.testing.assert_allclose(exposure.ball_of(balls[0]),
+                               flight((0.45, 0.0, 0.31), (0.0, 0.0, -3.0), 1e-3, 9.81)[0])
+    np.testing.assert_allclose(exposure.ball_of(balls[1]), (0.45, 0.0, 0.30))  # at its instant

@@ -46,6 +46,7 @@ from juggler_sim.cameras import RIG_PARAMS, CameraRigConfig, StereoRig
 NODE_NAME = "camera_node"
 WAIT_TIMEOUT_NS = 50_000_000  # the render thread checks its stop flag at least this often
 PADDLES_KEPT = 8  # paddle outlines waiting for their ball trigger
+WAIT_GUARD_NS = 100_000  # the trigger wait ends this long before the instant; a sleep does the rest
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", "int", 0, "seed of the rig's random generator (noise, jitter, drops; "
@@ -96,6 +97,10 @@ class CameraNode(Node):
         self.frames = 0
         self.dropped_images = 0
         self.skipped_triggers = 0
+        self.corrections = 0
+        self.late_corrections = 0
+        self._published_ns = -1  # the instant of the last frame sent
+        self._later: list[PointStamped] = []  # triggers of later instants, taken while waiting
         self._arrivals: deque[int] = deque(maxlen=1000)  # trigger taken - exposure [ns]
         self._renders: deque[int] = deque(maxlen=1000)  # rendering both images [ns]
         self._durations: deque[int] = deque(maxlen=1000)  # publishing both images [ns]
@@ -137,6 +142,9 @@ class CameraNode(Node):
             self.get_logger().warning(f"render thread: no real-time priority {priority}")
         try:
             while not self._stop.is_set():
+                if self._later:  # triggers that came while the last frame waited for its instant
+                    self._take_balls()
+                    continue
                 paddles_ready, balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)
                 if paddles_ready:
                     self._take_paddles()
@@ -153,16 +161,23 @@ class CameraNode(Node):
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 
+    def _take_all_balls(self) -> list[PointStamped]:
+        triggers = []
+        while (taken := _take(self._balls, PointStamped)) is not None:
+            triggers.append(taken)
+        return triggers
+
     def _take_balls(self) -> None:
         """Render the newest trigger; older ones waiting behind it are skipped (counted): a
         stale frame is worth less to the tracker than a current one."""
-        newest = None
-        while (taken := _take(self._balls, PointStamped)) is not None:
-            if newest is not None:
-                self.skipped_triggers += 1
-            newest = taken
-        if newest is None:
+        triggers, self._later = self._later + self._take_all_balls(), []
+        fresh = [t for t in triggers if exposure.stamp_ns_of(t) > self._published_ns]
+        self.late_corrections += len(triggers) - len(fresh)  # for frames already sent
+        triggers = fresh
+        if not triggers:
             return
+        newest = max(triggers, key=exposure.stamp_ns_of)
+        self.skipped_triggers += len({exposure.stamp_ns_of(t) for t in triggers}) - 1
         stamp_ns = exposure.stamp_ns_of(newest)
         if stamp_ns not in self._outlines:
             self._take_paddles()  # its paddle was sent first: it may have arrived meanwhile
@@ -179,15 +194,39 @@ class CameraNode(Node):
             left, right = self._rig.render_pair(ball, paddle)
             rendered = time.perf_counter_ns()
             if not self._stamps.sim_time:
-                self._sleeper.sleep_until(self._stamps.monotonic_ns(stamp_ns + self._readout_ns))
+                left, right = self._until_exposure(stamp_ns, (left, right))
             released = time.perf_counter_ns()
             self._publisher.publish_frame(stamp_ns, left, right)
             self._durations.append(time.perf_counter_ns() - released)
             self._renders.append(rendered - started)
             self._arrivals.append(taken_ns - stamp_ns)
             self.frames += 1
+            self._published_ns = stamp_ns
             self.dropped_images += (left is None) + (right is None)
             self._latencies.append(self.get_clock().now().nanoseconds - stamp_ns)
+
+    def _until_exposure(self, stamp_ns: int, frame: tuple) -> tuple:
+        """Wait for the exposure instant (+ readout). A trigger for the same instant arriving
+        meanwhile is the sim's correction of one it sent ahead (juggler_sim.sim_parts
+        ExposureTrigger): that scene is rendered instead. Triggers of later instants wait."""
+        release = self._stamps.monotonic_ns(stamp_ns + self._readout_ns)
+        while (timeout := release - WAIT_GUARD_NS - time.monotonic_ns()) > 0:
+            paddles_ready, balls_ready = self._waiter.wait(timeout)
+            if paddles_ready:
+                self._take_paddles()
+            if not balls_ready:
+                continue
+            for trigger in self._take_all_balls():
+                if exposure.stamp_ns_of(trigger) != stamp_ns:
+                    self._later.append(trigger)
+                    continue
+                if stamp_ns not in self._outlines:
+                    self._take_paddles()
+                frame = self._rig.render_pair(exposure.ball_of(trigger),
+                                              self._outlines.get(stamp_ns))
+                self.corrections += 1
+        self._sleeper.sleep_until(release)
+        return frame
 
     # ------------------------------------------------------------------ diagnostics
     def _publish_diagnostics(self) -> None:
@@ -198,7 +237,8 @@ class CameraNode(Node):
             latencies = np.asarray(self._latencies) * 1e-6
             values = {
                 "frames": self.frames, "dropped_images": self.dropped_images,
-                "skipped_triggers": self.skipped_triggers,
+                "skipped_triggers": self.skipped_triggers, "corrections": self.corrections,
+                "late_corrections": self.late_corrections,
                 "trigger_after_exposure_p50_ms": _percentile(arrivals, 50),
                 "trigger_after_exposure_p99_ms": _percentile(arrivals, 99),
                 "render_p50_ms": _percentile(renders, 50),

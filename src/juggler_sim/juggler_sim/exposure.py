@@ -1,16 +1,18 @@
 """Exposure triggers: the simulated world tells the camera node what the rig sees, and when.
 
 The world (sim node) owns the exposure clock, as a hardware trigger line would: exposures at
-``t_k = t_start + exposure_offset + k / frame_rate`` on the servo's clock (ns). In the servo
-period that contains ``t_k`` the sim node propagates the ball ballistically to ``t_k`` and
-publishes the scene at that instant, stamped ``t_k``:
+``t_k = t_start + exposure_offset + k / frame_rate`` on the servo's clock (ns). One or two
+servo periods before ``t_k`` the sim node propagates the ball ballistically to ``t_k`` and
+publishes the scene at that instant, stamped ``t_k`` (again, from the newer state, when a
+step in between disagrees with that prediction: juggler_sim.sim_parts.ExposureTrigger):
 
 - ``sim/exposure/paddle`` (geometry_msgs/PolygonStamped, frame ``world``): the paddle's convex
   outline, vertices in order [m] (float32: 0.1 µm at a few metres); sent first, and only
   when the system has a paddle;
 - ``sim/exposure/ball`` (geometry_msgs/PointStamped, frame ``world``): the ball's centre [m];
   the trigger itself: the camera node renders when it arrives, with the paddle of the same
-  stamp if it has one.
+  stamp if it has one, and renders again if another one of the same stamp arrives before
+  the instant.
 
 Rendering in the camera node's own process keeps the image work off the servo process's GIL
 (docs/interfaces.md, "Timing"). A real rig replaces the camera node and needs no trigger topic.

@@ -20,6 +20,8 @@ from juggler_core.ros import diagnostics
 from juggler_core import ballistics
 
 SYSTEM_NAMES = ("line", "planar", "spatial")
+PREDICTION_TOLERANCE = 1e-7
+"""[m] A trigger sent ahead is resent when the stepped world's ball differs from it by more."""
 PADDLE_HALF_SIZE = 0.08  # m, drawn paddle of the line juggler
 
 
@@ -159,11 +161,16 @@ class ExposureTrigger:
 
     After every tick's step the world's state is for the next deadline ``world_ns``;
     :meth:`tick` asks the :class:`~juggler_sim.exposure.ExposureClock` whether an exposure
-    instant ``t_k`` falls in the period ``[world_ns, world_ns + period)``; if so, the ball is
-    propagated ballistically from ``world_ns`` to ``t_k`` (< 1 period), and the paddle's
-    outline (at ``world_ns``), then the ball's centre, are published stamped ``t_k``
-    (sim/exposure/paddle, sim/exposure/ball) for the camera node to render. They leave up to
-    two periods before ``t_k``: the camera node renders meanwhile and publishes at ``t_k``.
+    instant ``t_k`` falls in the next two periods ``[world_ns, world_ns + 2 period)``; if so,
+    the ball is propagated ballistically from ``world_ns`` to ``t_k``, and the paddle's outline
+    (at ``world_ns``), then the ball's centre, are published stamped ``t_k`` (sim/exposure/paddle,
+    sim/exposure/ball) for the camera node to render; they leave one to three periods before
+    ``t_k``, and the camera node renders meanwhile and publishes at ``t_k``. A trigger sent more
+    than a period ahead is a prediction: at the next tick, if ``t_k`` is still ahead and the
+    stepped world no longer agrees with it (an impact in the period just integrated), the
+    trigger is sent again, with the same stamp, from the new state, and the camera node renders
+    that instead (``corrections`` on /diagnostics). So the scene is always the world's state
+    at most one period before ``t_k``, propagated ballistically.
     """
 
     def __init__(self, node: Any, values: Mapping[str, Any], gravity: float) -> None:
@@ -182,23 +189,43 @@ class ExposureTrigger:
         self._ball_pub = node.create_publisher(PointStamped, exposure.TOPICS["ball"],
                                                qos.EXPOSURE)
         self.sent = 0
+        self.corrections = 0
+        self._pending: tuple[int, np.ndarray] | None = None  # a trigger sent ahead: (t_k, ball)
 
     def tick(self, world_ns: int, period_ns: int, position: tuple, velocity: tuple,
              paddle: np.ndarray | None) -> None:
-        exposure_ns = self._clock.due(world_ns, period_ns)
+        pending, self._pending = self._pending, None
+        if pending is not None and pending[0] >= world_ns:  # a prediction, instant still ahead
+            exposure_ns, predicted = pending
+            ball = self._ball_at(exposure_ns, world_ns, position, velocity)
+            if float(np.max(np.abs(ball - predicted))) > PREDICTION_TOLERANCE:
+                self._send(exposure_ns, ball, paddle)
+                self.corrections += 1
+        exposure_ns = self._clock.due(world_ns, 2 * period_ns)
         if exposure_ns is None:
             return
+        ball = self._ball_at(exposure_ns, world_ns, position, velocity)
+        self._send(exposure_ns, ball, paddle)
+        self.sent += 1
+        if exposure_ns >= world_ns + period_ns:
+            self._pending = (exposure_ns, ball)
+
+    def _ball_at(self, exposure_ns: int, world_ns: int, position: tuple, velocity: tuple
+                 ) -> np.ndarray:
         ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity),
                                     (exposure_ns - world_ns) * 1e-9, self._gravity)
+        return ball
+
+    def _send(self, exposure_ns: int, ball: np.ndarray, paddle: np.ndarray | None) -> None:
         if paddle is not None:
             self._paddle_pub.publish(self._exposure.paddle_message(exposure_ns, paddle))
         self._ball_pub.publish(self._exposure.ball_message(exposure_ns, ball))
-        self.sent += 1
 
     def status(self, node_name: str) -> Any:
         return diagnostics.status(
             f"{node_name}: exposures", diagnostics.OK, "triggering the camera node",
             {"frame_rate_hz": self.frame_rate, "exposures": self.sent,
+             "corrections": self.corrections,
              "skipped_exposures": self._clock.skipped}, "stereo")
 
 
