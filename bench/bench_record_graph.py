@@ -8,10 +8,10 @@ the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.laun
   other nodes' shares alongside for context.
 - **Loss per topic**, over the same window: what the nodes say they published (their own
   counters in /diagnostics, recorded in the bag: the sim's servo ``ticks`` = /joint_states, its
-  ``exposures`` = each sim/exposure topic, its ``impacts`` = /impacts and /ball/apex; the
-  camera node's ``frames`` = each image and CameraInfo topic; the mirror law's ``ticks`` =
-  /joint_references; /ball/state is counted by the mirror-law node as ``estimates``
-  received, reliable) between the first diagnostics of the
+  ``exposures`` + ``corrections`` = each sim/exposure topic, its ``impacts`` = /impacts and
+  /ball/apex; the camera node's ``frames`` = each image and CameraInfo topic; the mirror
+  law's ``ticks`` = /joint_references; /ball/state is counted by the mirror-law node as
+  ``estimates`` received, reliable) between the first diagnostics of the
   window and the final one each node sends at exit, against the messages recorded with a
   log_time in between (so ±2 at the edges is timing, not loss). Topics with no counter
   (ground truth, markers, detections) are compared with their nominal rate x window.
@@ -46,8 +46,8 @@ COUNTED = {  # topic: (status name, counter key)
     "/camera/right/image_raw": ("camera_node: cameras", "frames"),
     "/camera/left/camera_info": ("camera_node: cameras", "frames"),
     "/camera/right/camera_info": ("camera_node: cameras", "frames"),
-    "/sim/exposure/ball": ("sim_node: exposures", "exposures"),
-    "/sim/exposure/paddle": ("sim_node: exposures", "exposures"),
+    "/sim/exposure/ball": ("sim_node: exposures", "exposures+corrections"),
+    "/sim/exposure/paddle": ("sim_node: exposures", "exposures+corrections"),
     "/impacts": ("sim_node: world", "impacts"),
     "/ball/apex": ("sim_node: world", "impacts"),
     "/ball/state": ("mirror_law_node: watchdog", "estimates"),
@@ -79,8 +79,9 @@ def loss_per_topic(path: Path, window_start_ns: int) -> dict:
         for message in bag.messages(sorted(bag.topics)):
             log_times[message.topic].append(message.log_time)
     for topic, (status, key) in COUNTED.items():
-        seen = [(t, float(s[status][key])) for t, s in snapshots
-                if status in s and key in s[status]]
+        keys = key.split("+")  # a sum of counters (triggers and their corrections)
+        seen = [(t, sum(float(s[status][k]) for k in keys)) for t, s in snapshots
+                if status in s and all(k in s[status] for k in keys)]
         after = [(t, v) for t, v in seen if t >= window_start_ns]
         if len(after) < 2:
             figures[f"{topic}_published"] = "no counter"
