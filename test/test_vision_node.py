@@ -89,11 +89,11 @@ def test_vision_node_estimates_the_ball_from_published_images() -> None:
                 bad = image_message(np.zeros((480, 640 * 3), np.uint8), stamp_ns, "x")
                 bad.encoding, bad.width, bad.step = "rgb8", 640, 640 * 3
                 raw_left.publish(bad)
-                publisher.publish(stamp_ns, None, right)
+                publisher.publish_frame(stamp_ns, None, right)
             elif k in (101, 103, 105):
-                publisher.publish(stamp_ns, np.zeros((240, 320), np.uint8), right)
+                publisher.publish_frame(stamp_ns, np.zeros((240, 320), np.uint8), right)
             else:
-                publisher.publish(stamp_ns, left, right)
+                publisher.publish_frame(stamp_ns, left, right)
             until = time.monotonic() + frame_period
             while time.monotonic() < until:
                 executor.spin_once(timeout_sec=0.002)

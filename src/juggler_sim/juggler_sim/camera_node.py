@@ -27,7 +27,6 @@ from __future__ import annotations
 import threading
 import time
 from collections import OrderedDict, deque
-from typing import Any
 
 import numpy as np
 from geometry_msgs.msg import PointStamped, PolygonStamped
@@ -36,7 +35,7 @@ from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import AbsoluteSleeper, set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
-from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
+from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
 from rclpy.node import Node
 
 from juggler_sim import exposure
@@ -83,13 +82,12 @@ class CameraNode(Node):
         self._sleeper = AbsoluteSleeper()
         self._rig = StereoRig(self._params.built, seed=self._seed)
         self._publisher = StereoPublisher(self, self._rig, qos.SENSOR_IMAGE)
-        self._group = NeverExecutedGroup()
-        self._balls = self.create_subscription(PointStamped, exposure.TOPICS["ball"], _unused,
-                                               qos.EXPOSURE, callback_group=self._group)
-        self._paddles = self.create_subscription(PolygonStamped, exposure.TOPICS["paddle"],
-                                                 _unused, qos.EXPOSURE,
-                                                 callback_group=self._group)
-        self._waiter = SubscriptionWaiter(self, [self._paddles, self._balls])
+        self._balls = PolledSubscription(self, PointStamped, exposure.TOPICS["ball"],
+                                         qos.EXPOSURE)
+        self._paddles = PolledSubscription(self, PolygonStamped, exposure.TOPICS["paddle"],
+                                           qos.EXPOSURE)
+        self._waiter = SubscriptionWaiter(
+            self, [self._paddles.subscription, self._balls.subscription])
         self._outlines: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._lock = threading.Lock()  # the rig and the statistics: render thread vs executor
         self._stop = threading.Event()
@@ -156,15 +154,16 @@ class CameraNode(Node):
             request_stop()
 
     def _take_paddles(self) -> None:
-        while (taken := _take(self._paddles, PolygonStamped)) is not None:
-            self._outlines[exposure.stamp_ns_of(taken)] = exposure.polygon_of(taken)
+        while (taken := self._paddles.take()) is not None:
+            outline = taken[0]
+            self._outlines[exposure.stamp_ns_of(outline)] = exposure.polygon_of(outline)
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 
     def _take_all_balls(self) -> list[PointStamped]:
         triggers = []
-        while (taken := _take(self._balls, PointStamped)) is not None:
-            triggers.append(taken)
+        while (taken := self._balls.take()) is not None:
+            triggers.append(taken[0])
         return triggers
 
     def _take_balls(self) -> None:
@@ -256,18 +255,8 @@ class CameraNode(Node):
         self._diagnostics.publish(diagnostics.diagnostic_array(stamps.to_msg(now_ns), [status]))
 
 
-def _take(subscription: Any, msg_type: type) -> Any:
-    with subscription.handle:
-        taken = subscription.handle.take_message(msg_type, False)
-    return None if taken is None else taken[0]
-
-
 def _percentile(values: np.ndarray, q: float) -> float:
     return float(np.percentile(values, q)) if values.size else 0.0
-
-
-def _unused(_message: Any) -> None:  # the executor never runs the trigger subscriptions
-    return None
 
 
 def main(args: list[str] | None = None) -> int:

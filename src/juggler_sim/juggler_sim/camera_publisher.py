@@ -8,7 +8,7 @@ Pure conversions (no node is created here):
   ``sensor_msgs/CameraInfo`` (``plumb_bob`` with zero distortion, K, R, P, no binning/ROI);
 - :func:`camera_info_data`: the reverse, what the vision node reads.
 
-:class:`StereoPublisher` adds the four publishers to a node the caller owns (the sim node):
+:class:`StereoPublisher` adds the four publishers to a node the caller owns (the camera node):
 ``camera/left/image_raw``, ``camera/left/camera_info``, ``camera/right/image_raw``,
 ``camera/right/camera_info`` (relative names: namespaces and remapping apply), QoS
 ``SENSOR_IMAGE`` (best effort, keep last 5), every message of a frame stamped with the
@@ -92,7 +92,7 @@ def camera_info_data(message: CameraInfo) -> CameraInfoData:
 
 
 class StereoPublisher:
-    """The four camera publishers on ``node``; :meth:`publish` sends one stereo frame.
+    """The four camera publishers on ``node``; :meth:`publish_frame` sends one stereo frame.
 
     ``rig`` is a :class:`juggler_sim.cameras.StereoRig` (its CameraInfo fields are computed
     once). ``qos`` defaults to ``juggler_core.ros.qos.SENSOR_IMAGE``.
@@ -103,8 +103,6 @@ class StereoPublisher:
             from juggler_core.ros.qos import SENSOR_IMAGE
 
             qos = SENSOR_IMAGE
-        self._infos = rig.camera_infos()
-        self._frames = (rig.left.frame_id, rig.right.frame_id)
         self._images = (
             node.create_publisher(Image, TOPICS["left_image"], qos),
             node.create_publisher(Image, TOPICS["right_image"], qos),
@@ -113,33 +111,19 @@ class StereoPublisher:
             node.create_publisher(CameraInfo, TOPICS["left_info"], qos),
             node.create_publisher(CameraInfo, TOPICS["right_info"], qos),
         )
-        self._info_messages = tuple(camera_info_message(info, 0) for info in self._infos)
-        self.published = 0
-
-    def publish(
-        self, stamp_ns: int, left: NDArray[np.uint8] | None, right: NDArray[np.uint8] | None
-    ) -> None:
-        """Publish the frame exposed at ``stamp_ns`` [ns]: each camera's CameraInfo and Image;
-        a ``None`` image (a dropped frame) sends nothing for that camera. Images go out as
-        their exact CDR bytes (:func:`image_cdr`), CameraInfos as one message per camera whose
-        stamp is updated."""
-        for side, image in enumerate((left, right)):
-            if image is None:
-                continue
-            self.publish_image(side, stamp_ns, image)
-        self.published += 1
+        self.set_rig(rig)
 
     def set_rig(self, rig: Any) -> None:
         """Publish the CameraInfos of ``rig`` from now on (a reconfigured rig)."""
-        self._infos = rig.camera_infos()
         self._frames = (rig.left.frame_id, rig.right.frame_id)
-        self._info_messages = tuple(camera_info_message(info, 0) for info in self._infos)
+        self._info_messages = tuple(camera_info_message(info, 0) for info in rig.camera_infos())
 
     def publish_frame(self, stamp_ns: int, left: NDArray[np.uint8] | None,
                       right: NDArray[np.uint8] | None) -> None:
-        """Both images first (serialized before either is sent), then both CameraInfos: the
-        pair reaches its readers as early as possible. A ``None`` image (dropped) is not sent;
-        its CameraInfo is."""
+        """The frame exposed at ``stamp_ns`` [ns]: both images first (serialized before either
+        is sent, as their exact CDR bytes, :func:`image_cdr`), then both CameraInfos (one
+        message per camera whose stamp is updated): the pair reaches its readers as early as
+        possible. A ``None`` image (dropped) is not sent; its CameraInfo is."""
         frames = tuple(None if image is None else image_cdr(image, stamp_ns, frame)
                        for image, frame in zip((left, right), self._frames, strict=True))
         for publisher, data in zip(self._images, frames, strict=True):
@@ -149,11 +133,3 @@ class StereoPublisher:
         for publisher, info in zip(self._info_publishers, self._info_messages, strict=True):
             info.header.stamp = stamp
             publisher.publish(info)
-        self.published += 1
-
-    def publish_image(self, side: int, stamp_ns: int, image: NDArray[np.uint8]) -> None:
-        """One camera's CameraInfo and Image (side 0: left, 1: right), stamped ``stamp_ns``."""
-        info = self._info_messages[side]
-        info.header.stamp = stamp_of(stamp_ns)
-        self._info_publishers[side].publish(info)
-        self._images[side].publish(image_cdr(image, stamp_ns, self._frames[side]))

@@ -223,13 +223,13 @@ class SimNode(Node):
         if self._held:
             self._hold_ball(now)
         world_ns = now + periods * self._period_ns
+        ball_position = xyz(self._system.axes, self._world.ball_position)
+        ball_velocity = xyz(self._system.axes, self._world.ball_velocity)
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
-            self._cameras.tick(world_ns, self._period_ns,
-                               xyz(self._system.axes, self._world.ball_position),
-                               xyz(self._system.axes, self._world.ball_velocity),
+            self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
                                self._system.paddle(self._world))
         self._joint_pub.publish(self._joint_msg)
-        self._after_step(world_ns)
+        self._after_step(world_ns, ball_position, ball_velocity)
 
     def _hold_ball(self, now: int) -> None:
         """A new ball stays at its start until references have been fresh for release_delay."""
@@ -284,12 +284,10 @@ class SimNode(Node):
         self._impacts += 1
         self._apexes.append(float(impact.apex[-1]))
 
-    def _after_step(self, world_ns: int) -> None:
-        """Publish what the stepped world shows; its state is for ``world_ns`` [ns], the end of
-        the period just integrated (the next tick's deadline)."""
+    def _after_step(self, world_ns: int, ball_position: tuple, ball_velocity: tuple) -> None:
+        """Publish what the stepped world shows; its state (the ball's in world xyz) is for
+        ``world_ns`` [ns], the end of the period just integrated (the next tick's deadline)."""
         world = self._world
-        ball_position = xyz(self._system.axes, world.ball_position)
-        ball_velocity = xyz(self._system.axes, world.ball_velocity)
         counters = self._counters
         counters["ground_truth"] += 1
         if counters["ground_truth"] >= self._decimation["ground_truth"]:

@@ -48,9 +48,8 @@ from juggler_core.ros.cdr import odometry_cdr
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
-from juggler_core.ros.polled import NeverExecutedGroup
+from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
 from nav_msgs.msg import Odometry
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
@@ -194,36 +193,29 @@ class VisionNode(Node):
         priority = int(self._values["processing_priority"])
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"camera thread: no real-time priority {priority}")
-        subscriptions = self._images + self._info_subscriptions
-        wait_set = _rclpy.WaitSet(len(subscriptions), 0, 0, 0, 0, 0, self.context.handle)
-        handles = [subscription.handle for subscription in subscriptions]
+        waiter = SubscriptionWaiter(self, self._images + self._info_subscriptions)
         try:
-            self._loop(wait_set, handles)
+            self._loop(waiter)
         except Exception as error:  # reported like an executor failure: the process exits 1
             self.failure = f"camera thread: {error!r}"
             self.get_logger().error(self.failure)
             request_stop()
 
-    def _loop(self, wait_set: Any, handles: list) -> None:
+    def _loop(self, waiter: SubscriptionWaiter) -> None:
         while not self._stop.is_set():
-            wait_set.clear_entities()
-            for handle in handles:
-                wait_set.add_subscription(handle)
-            with self.context.handle:
-                wait_set.wait(WAIT_TIMEOUT_NS)
-            ready = set(wait_set.get_ready_entities("subscription"))
+            ready = waiter.wait(WAIT_TIMEOUT_NS)  # left, right images; left, right infos
             with self._lock:
                 # images first: a completed pair is processed before the CameraInfos that
                 # follow it are decoded (they only matter when the calibration changes)
                 newest = None
                 for side in (0, 1):
-                    if handles[side].pointer in ready:
+                    if ready[side]:
                         newest = self._take_images(side, newest)
                 if newest is not None and self._tracker.geometry is not None:
                     self._process(*newest)
                     newest = None
                 for side in (0, 1):
-                    if handles[2 + side].pointer in ready:
+                    if ready[2 + side]:
                         self._take_infos(side)
                 if newest is not None:  # the first pair: its calibration came with it
                     self._process(*newest)
