@@ -15,7 +15,9 @@ from juggler_core import ballistics
 
 
 def make_config(**overrides) -> line_law.LineConfig:
-    return line_law.LineConfig.from_params(resolve(line_system.PARAMS, overrides))
+    """The law's configuration through the registry's one validation (the start checked)."""
+    values = resolve(line_system.PARAMS, overrides)
+    return line_system.SYSTEM.make_controller(values, "original").config
 
 
 def test_default_kappa0_makes_the_target_a_fixed_point():
@@ -115,7 +117,7 @@ def test_reference_is_the_law_and_its_derivatives_along_the_flight():
     assert reference.acceleration[0] == pytest.approx(
         (later[1].velocity[0] - later[0].velocity[0]) / (2 * dt), rel=1e-6)
     assert reference.acceleration[0] == pytest.approx(gain * config.gravity)
-    lower, upper = law.limits
+    lower, upper = law.joint_limits
     assert lower[0] < law.safe_pose().position[0] < upper[0]
 
 

@@ -7,6 +7,7 @@ import pytest
 from juggler_bringup.systems import line as line_system
 from juggler_core.params import resolve
 
+from juggler_bringup import servo_loop
 from juggler_control import line_law
 from juggler_core import ballistics
 from juggler_sim import line as line_world
@@ -184,13 +185,20 @@ def test_servo_and_ideal_agree_with_a_stiff_servo():
 
 @pytest.mark.parametrize("servo", [{}, {"servo_bandwidth": 20.0, "force_limit": 15.0}])
 def test_coasting_is_the_same_as_stepping_every_period(servo):
-    law_cfg, world_cfg = line_system.configs(values(kappa1=0.04, **servo))
-    controller = line_law.LineMirrorLaw(law_cfg)
-    stepped = line_world.run_servo(world_cfg, controller, 12, None, coast=False)
-    coasted = line_world.run_servo(world_cfg, controller, 12, None, coast=True)
-    np.testing.assert_allclose(apexes(coasted), apexes(stepped), rtol=1e-12)
+    resolved = values(kappa1=0.04, **servo)
+    loop = servo_loop.Loop.build(line_system.SYSTEM, resolved, "original", 0)
+    stepped = []
+    while len(stepped) < 12 and not loop.world.dropped:
+        stepped.extend(loop.step(1))  # one servo period at a time: no batch, no coasting
+    coasted, _ = servo_loop.run(line_system.SYSTEM, resolved, "original", 12, None, 0)
+    assert len(coasted.impacts) == len(stepped) == 12
+    # The feed-forward is a median of velocity differences (as sim_node makes it), whose
+    # round-off (~1e-12 relative) coasting smooths out: it follows the parabola through the
+    # first reference of each stretch.
+    np.testing.assert_allclose([i.apex[0] for i in coasted.impacts],
+                               [i.apex[0] for i in stepped], rtol=1e-9)
     np.testing.assert_allclose([i.time for i in coasted.impacts],
-                               [i.time for i in stepped.impacts], atol=1e-9)
+                               [i.time for i in stepped], atol=1e-9)
 
 
 def test_coast_refuses_when_the_servo_would_saturate():

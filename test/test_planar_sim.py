@@ -80,7 +80,7 @@ def test_servo_world_step_reports_exact_impacts():
         impacts += planar.step(law.reference(planar.ball_position, planar.ball_velocity))
         if impacts:
             break
-    assert impacts and not planar.lost
+    assert impacts and not planar.dropped
     hit = impacts[0]
     angle = np.arctan2(hit.ball_position[1], hit.ball_position[0])
     # Between period boundaries the bar angle is quadratic: the impact sits on the bar line.

@@ -92,9 +92,10 @@ def test_modified_apex_terms_are_constant_along_a_flight():
 
 
 def test_a_start_with_k_outside_minus_one_one_is_refused():
-    controller = spatial.make_controller({**VALUES, "kappa1": 5.0}, "original")
+    spatial.make_controller({**VALUES, "kappa1": 5.0}, "original")  # k(w0) = κ0 at the target
     with pytest.raises(ParameterError, match="kappa1"):
-        spatial_law.check_start(controller, [0.5, 0.0, 2.0], [0.0, 0.0, 0.0])
+        spatial.make_controller({**VALUES, "kappa1": 5.0, "initial_position": (0.5, 0.0, 2.0)},
+                                "original")
 
 
 def test_targets_off_the_paddle_are_refused():

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from juggler_bringup.systems import spatial
 from juggler_core.params import resolve
+from juggler_sim.observer import BallObserver, ObserverConfig
 
 from juggler_bringup import cli
 from juggler_core import ballistics
@@ -38,11 +39,17 @@ def test_converges_to_the_target_apex_from_ten_centimetres_off(law, tracking):
 def test_observer_frames_are_held_and_propagated():
     p, v = np.array([0.5, 0.0, 0.8]), np.array([0.1, 0.0, 1.0])
     truth_p, truth_v = ballistics.flight(p, v, 1e-3 * np.arange(40), 9.81)
-    exact = spatial.BallObserver(60.0, 0.0, 0.0, 9.81, np.random.default_rng(0))
-    seen_p, seen_v = exact.plan(0.0, p, v, 40, 1e-3)
+    exact = BallObserver(ObserverConfig(60.0, 0.0, 0.0, 0.0), 3, 9.81, 1e-3,
+                         np.random.default_rng(0))
+    frames = exact.plan(0.0, p, v, 40, 0)
+    seen_p, seen_v = ballistics.flight(frames.position, frames.velocity,
+                                       1e-3 * np.arange(40) - frames.stamp, 9.81)
     np.testing.assert_allclose(seen_p, truth_p, atol=1e-12)  # free flight: exact propagation
-    noisy = spatial.BallObserver(60.0, 0.01, 0.1, 9.81, np.random.default_rng(0))
-    seen_p, seen_v = noisy.plan(0.0, p, v, 40, 1e-3)
+    noisy = BallObserver(ObserverConfig(60.0, 0.01, 0.1, 0.0), 3, 9.81, 1e-3,
+                         np.random.default_rng(0))
+    frames = noisy.plan(0.0, p, v, 40, 0)
+    seen_p, seen_v = ballistics.flight(frames.position, frames.velocity,
+                                       1e-3 * np.arange(40) - frames.stamp, 9.81)
     error = seen_v - truth_v
     # ticks 0..16 see the frame of t = 0, tick 17 the frame of t = 1/60 s
     assert np.ptp(error[:17], axis=0).max() < 1e-12

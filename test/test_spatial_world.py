@@ -85,7 +85,8 @@ def test_step_many_is_step_in_a_loop(tight):
         if tight else {}
     values = {**VALUES, **overrides, "initial_position": (0.6, 0.08, 0.8)}
     controller = spatial.make_controller(values, "original")
-    fast, slow = (spatial.make_world(values, "servo", controller) for _ in range(2))
+    fast, slow = (spatial.SYSTEM.make_world(values, "servo", controller.safe_pose().position)
+                  for _ in range(2))
     saturated = False
     while fast.impact_count < 2 and not fast.dropped:
         p, v = ballistics.flight(fast.ball_position, fast.ball_velocity,

@@ -33,10 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from juggler_core.errors import ConfigFileError, ParameterError
+from juggler_core.errors import ConfigFileError
 
-SYSTEMS = ("line", "planar", "spatial")
-LAWS = ("original", "modified")
+from juggler_core import registry
+
+SYSTEMS = registry.names()
+LAWS = tuple(dict.fromkeys(law for name in SYSTEMS for law in registry.get(name).laws))
 REPO_CONFIG = Path(__file__).resolve().parents[3] / "config"
 
 
@@ -93,10 +95,7 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                record: str | Path | None = None, sim: bool = True,
                overrides: Mapping[str, str] | None = None) -> GraphPlan:
     """The nodes of one run of the graph."""
-    if system not in SYSTEMS:
-        raise ParameterError("system", f"'{system}' is not one of {', '.join(SYSTEMS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+    registry.get(system).check_law(law)
     files = params_files(system, params)
     settings = {"system": system, "law": law, **(overrides or {})}
 

@@ -28,31 +28,21 @@ from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
 from numpy.typing import ArrayLike, NDArray
 
-from juggler_core import ballistics
+from juggler_core import ballistics, physics
 
 FloatArray = NDArray[np.float64]
 
-LINE_LAW_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration γ (magnitude)", "m/s^2",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("restitution", "float", 0.7, "coefficient of restitution α of ball-robot impacts",
-              "", minimum=0.0, maximum=1.0),
+#: The law's own parameters; gravity, restitution, the robot's limits and the start are the
+#: system's (juggler_core.registry.LINE).
+LAW_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("apex_height", "float", 1.0, "target apex height b̄* above the mirror plane",
-              "m", minimum=0.0, exclusive_minimum=True),
+              "m", minimum=0.0, maximum=20.0, exclusive_minimum=True),
     ParamSpec("kappa1", "float", 0.02, "energy feedback gain κ1 (positive stabilises; stable "
-              "for 0 < κ1 < 1/((1+α) γ apex_height) with the default kappa0)", "s^2/m^2"),
+              "for 0 < κ1 < 1/((1+α) γ apex_height) with the default kappa0)", "s^2/m^2",
+              minimum=-10.0, maximum=10.0),
     ParamSpec("kappa0", "float", None, "constant mirror gain κ0; default (1-α)/(1+α), which "
-              "makes the target apex a fixed point", ""),
-    ParamSpec("initial_height", "float", 0.5, "height at which the ball starts at rest", "m",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("robot_lower_limit", "float", -1.5, "lowest position of the robot's shaft", "m"),
-    ParamSpec("robot_upper_limit", "float", 1.5, "highest position of the robot's shaft", "m"),
+              "makes the target apex a fixed point", "", minimum=-1.0, maximum=1.0),
 )
-
-
-def default_kappa0(restitution: float) -> float:
-    """κ0 = (1 - α)/(1 + α): with it α + (1 + α) κ0 = 1 and the target apex is fixed by (9)."""
-    return (1.0 - restitution) / (1.0 + restitution)
 
 
 @dataclass(frozen=True)
@@ -83,8 +73,8 @@ class LineConfig:
         """Build from resolved values and check the constraints between parameters.
 
         Raises:
-            ParameterError: the start breaks the physical assumption -1 < k(w0) < 1, or the
-                robot's limits are inconsistent.
+            ParameterError: the robot's limits are inconsistent, or the start pose is outside
+                them.
         """
         restitution = float(values["restitution"])
         kappa0 = values.get("kappa0")
@@ -93,23 +83,19 @@ class LineConfig:
             restitution=restitution,
             apex_height=float(values["apex_height"]),
             kappa1=float(values["kappa1"]),
-            kappa0=default_kappa0(restitution) if kappa0 is None else float(kappa0),
+            kappa0=physics.default_kappa0(restitution) if kappa0 is None else float(kappa0),
             initial_height=float(values["initial_height"]),
             robot_lower_limit=float(values["robot_lower_limit"]),
             robot_upper_limit=float(values["robot_upper_limit"]),
         )
         if config.robot_lower_limit >= config.robot_upper_limit:
             raise ParameterError("robot_upper_limit", "must be above robot_lower_limit")
-        start_gain = config.gain(config.initial_height, 0.0)
-        if not -1.0 < start_gain < 1.0:
-            # Blame kappa0 only when it alone already breaks the assumption.
-            name = "kappa0" if kappa0 is not None and not -1.0 < config.kappa0 < 1.0 else "kappa1"
-            raise ParameterError(
-                name, f"the mirror gain at the start k(w0) = kappa0 + kappa1 (η* - η0) = "
-                f"{start_gain:.4g} is outside (-1, 1) (the robot must stay below the ball "
-                f"and move slower than it)")
+        # The start's k(w0) is the registry's check (juggler_core.registry.System.check_start);
+        # with it in range, the start pose -k(w0) b0 must be inside the shaft's travel.
+        start_gain = float(config.gain(config.initial_height, 0.0))
         start = -start_gain * config.initial_height
-        if not config.robot_lower_limit <= start <= config.robot_upper_limit:
+        if -1.0 < start_gain < 1.0 and not (
+                config.robot_lower_limit <= start <= config.robot_upper_limit):
             raise ParameterError("robot_lower_limit", f"the start pose {start:.4g} m is outside "
                                  "the robot's limits")
         return config
@@ -147,36 +133,59 @@ class LineMirrorLaw:
     η is constant in flight, so k is too and r = -k b, ṙ = -k ḃ, r̈ = -k b̈ = k γ.
     """
 
+    name = "original"
     joint_names: tuple[str, ...] = ("robot",)
 
     def __init__(self, config: LineConfig) -> None:
         self.config = config
 
     @property
-    def limits(self) -> tuple[FloatArray, FloatArray]:
+    def joint_limits(self) -> tuple[FloatArray, FloatArray]:
         """(lower, upper) position limits of each joint, shapes ``(1,)`` [m]."""
         return (np.array([self.config.robot_lower_limit]),
                 np.array([self.config.robot_upper_limit]))
 
+    @property
+    def gravity(self) -> float:
+        """γ [m/s²]."""
+        return self.config.gravity
+
+    def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
+        """(5): k(w) of ball states ``(..., 1)`` [-], shape ``(...)``."""
+        position = np.asarray(ball_position, dtype=float)
+        velocity = np.asarray(ball_velocity, dtype=float)
+        return self.config.gain(position[..., -1], velocity[..., -1])
+
     def reference(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> JointReference:
-        """Mirror-law reference for the ball state (shapes ``(1,)``, height and its rate)."""
-        height = float(np.asarray(ball_position, dtype=float).reshape(-1)[-1])
-        velocity = float(np.asarray(ball_velocity, dtype=float).reshape(-1)[-1])
+        """Mirror-law reference for ball states ``(..., 1)`` (height, its rate): arrays
+        ``(..., 1)`` [m, m/s, m/s²]."""
+        height = np.asarray(ball_position, dtype=float)
+        velocity = np.asarray(ball_velocity, dtype=float)
         config = self.config
         energy = 0.5 * velocity * velocity + config.gravity * height
         # (5), in the project's sign: r = -k(w) b
         gain = config.kappa0 + config.kappa1 * (config.target_energy - energy)
         return JointReference(
-            position=np.array([-gain * height]),
+            position=-gain * height,
             # (6): ṙ = -k ḃ, k being constant in flight
-            velocity=np.array([-gain * velocity]),
-            acceleration=np.array([gain * config.gravity]),
+            velocity=-gain * velocity,
+            acceleration=gain * config.gravity,
         )
 
     def safe_pose(self) -> JointReference:
         """Hold still at the mirror plane (clipped into the limits): where to wait for a ball."""
         position = min(max(0.0, self.config.robot_lower_limit), self.config.robot_upper_limit)
         return JointReference(np.array([position]), np.zeros(1), np.zeros(1))
+
+
+def make_controller(config: LineConfig) -> LineMirrorLaw:
+    """The controller of a configuration (the line juggler has one law)."""
+    return LineMirrorLaw(config)
+
+
+def controller_from_params(values: Mapping[str, Any], law: str) -> LineMirrorLaw:
+    """The registry's factory (juggler_core.registry): the controller for resolved values."""
+    return make_controller(LineConfig.from_params(values))
 
 
 # --- Analysis: the return maps (8), (9) and their fixed point, in the project's sign -------

@@ -34,7 +34,9 @@ from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
 from juggler_core.planar_kinematics import MIN_DISTANCE, Crossing, incline_gravity
 
-LAWS = ("original", "modified")
+from juggler_core import physics, registry
+
+LAWS = registry.PLANAR.laws
 
 LAW_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("apex_height", "float", 0.5, "target apex height h* above the pivot, up the incline",
@@ -86,8 +88,7 @@ class PlanarLawConfig:
         restitution = float(values["restitution"])
         kappa0 = values.get("kappa0")
         if kappa0 is None:
-            # κ0 = (1 - α)/(1 + α): α + (1 + α) κ0 = 1 at the target energy (fixed point at h*).
-            kappa0 = (1.0 - restitution) / (1.0 + restitution)
+            kappa0 = physics.default_kappa0(restitution)
         config = cls(
             gravity=incline_gravity(float(values["gravity"]), float(values["incline"])),
             restitution=restitution,
@@ -117,8 +118,8 @@ class PlanarLawConfig:
 class PlanarMirrorLaw:
     """Common part of the two planar laws: the gain k(w), limits, and the reference's derivatives.
 
-    A controller for one revolute joint: ``joint_names``, ``reference(position, velocity)``,
-    ``safe_pose()``, ``position_limits``, ``velocity_limits`` (arrays of shape ``(1,)``).
+    A controller (juggler_control.controller.Controller) for one revolute joint;
+    ``velocity_limits`` (shape ``(1,)``) [rad/s] besides the protocol's names.
     """
 
     name = ""
@@ -126,17 +127,27 @@ class PlanarMirrorLaw:
 
     def __init__(self, config: PlanarLawConfig) -> None:
         self.config = config
-        self.position_limits = (np.array([-config.joint_limit]), np.array([config.joint_limit]))
         self.velocity_limits = np.array([config.velocity_limit])
 
-    def safe_pose(self) -> np.ndarray:
-        """The bar horizontal, θ_r = 0 [rad], shape ``(1,)``."""
-        return np.zeros(1)
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bar angle, shapes ``(1,)`` [rad]."""
+        return np.array([-self.config.joint_limit]), np.array([self.config.joint_limit])
 
-    def gain(self, position: Any, velocity: Any) -> float:
-        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ b_z [-]."""
+    @property
+    def gravity(self) -> float:
+        """γ = g·sin(incline) [m/s²], along -z of the incline's plane."""
+        return self.config.gravity
+
+    def safe_pose(self) -> JointReference:
+        """The bar horizontal, θ_r = 0 [rad], at rest."""
+        return JointReference(np.zeros(1), np.zeros(1), np.zeros(1))
+
+    def gain(self, position: Any, velocity: Any) -> Any:
+        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ b_z [-], states ``(..., 2)``."""
         c = self.config
-        energy = 0.5 * float(velocity[1]) ** 2 + c.gravity * float(position[1])
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        energy = 0.5 * velocity[..., 1] ** 2 + c.gravity * position[..., 1]
         return c.kappa0 + c.kappa1 * (c.target_energy - energy)
 
     def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
@@ -157,19 +168,24 @@ class PlanarMirrorLaw:
         return self._reference(position, velocity)[0]
 
     def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference:
-        """θ_r and its first two time derivatives along the free flight, clipped to the limits."""
+        """θ_r and its first two time derivatives along the free flight, clipped to the limits;
+        ball states ``(..., 2)``, arrays ``(..., 1)`` [rad, rad/s, rad/s²]."""
         angle, rate, acceleration = self._reference(ball_position, ball_velocity)
         limit = self.config.joint_limit
-        if abs(angle) > limit:
-            angle, rate, acceleration = math.copysign(limit, angle), 0.0, 0.0
-        return JointReference(np.array([angle]), np.array([rate]), np.array([acceleration]))
+        beyond = np.abs(angle) > limit
+        angle = np.where(beyond, np.copysign(limit, angle), angle)
+        rate = np.where(beyond, 0.0, rate)
+        acceleration = np.where(beyond, 0.0, acceleration)
+        return JointReference(angle[..., np.newaxis], rate[..., np.newaxis],
+                              acceleration[..., np.newaxis])
 
-    def _reference(self, position: Any, velocity: Any) -> tuple[float, float, float]:
+    def _reference(self, position: Any, velocity: Any) -> tuple[Any, Any, Any]:
         c = self.config
-        bx, bz = float(position[0]), float(position[1])
-        vx, vz = float(velocity[0]), float(velocity[1])
-        rho2 = max(bx * bx + bz * bz, MIN_DISTANCE**2)
-        theta = math.atan2(bz, bx)
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        bx, bz = position[..., 0], position[..., 1]
+        vx, vz = velocity[..., 0], velocity[..., 1]
+        rho2 = np.maximum(bx * bx + bz * bz, MIN_DISTANCE**2)
+        theta = np.arctan2(bz, bx)
         theta_rate = (bx * vz - bz * vx) / rho2
         theta_accel = (-c.gravity * bx - 2.0 * theta_rate * (bx * vx + bz * vz)) / rho2
         k = self.gain(position, velocity)
@@ -183,14 +199,16 @@ class OriginalMirrorLaw(PlanarMirrorLaw):
 
     name = "original"
 
-    def horizontal_term(self, position: Any, velocity: Any) -> float:
+    def horizontal_term(self, position: Any, velocity: Any) -> Any:
         """(12): l(w) = κ10 (b_x - x*) + κ11 ḃ_x [rad]."""
         c = self.config
-        return c.kappa10 * (float(position[0]) - c.apex_x) + c.kappa11 * float(velocity[0])
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
+        return c.kappa10 * (position[..., 0] - c.apex_x) + c.kappa11 * velocity[..., 0]
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
+    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
         # l̇ = κ10 ḃ_x (b̈_x = 0 in flight).
-        return self.horizontal_term(position, velocity), self.config.kappa10 * float(velocity[0])
+        velocity = np.asarray(velocity, dtype=float)
+        return self.horizontal_term(position, velocity), self.config.kappa10 * velocity[..., 0]
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
         k = self.gain(position, velocity)
@@ -206,17 +224,18 @@ class ModifiedMirrorLaw(PlanarMirrorLaw):
 
     name = "modified"
 
-    def impact_slope(self, position: Any, velocity: Any) -> float:
+    def impact_slope(self, position: Any, velocity: Any) -> Any:
         """λ(w̄) = tan φ: the PD term at the apex w̄ = F^{t_a}(w) (17) of the current flight [-]."""
         c = self.config
+        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
         # (17): b̄_x = b_x + ḃ_x t_a, t_a = ḃ_z / γ; ḃ̄_x = ḃ_x.
-        apex_x = float(position[0]) + float(velocity[0]) * float(velocity[1]) / c.gravity
-        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * float(velocity[0])
+        apex_x = position[..., 0] + velocity[..., 0] * velocity[..., 1] / c.gravity
+        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * velocity[..., 0]
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
+    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
         k = self.gain(position, velocity)
         # (15): (1 + k) [g⁻¹]_1(l(w̄)), l(w̄) = (b̄_x, λ b̄_x), constant in flight.
-        return (1.0 + k) * math.atan(self.impact_slope(position, velocity)), 0.0
+        return (1.0 + k) * np.arctan(self.impact_slope(position, velocity)), np.zeros_like(k)
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
         k = self.gain(position, velocity)
@@ -254,6 +273,11 @@ class ModifiedMirrorLaw(PlanarMirrorLaw):
             return None
         distance = math.hypot(bx, slope * bx)
         return Crossing(time, distance, distance <= c.bar_length)
+
+
+def controller_from_params(values: Mapping[str, Any], law: str) -> PlanarMirrorLaw:
+    """The registry's factory (juggler_core.registry): the ``law`` for resolved values."""
+    return make_law(law, PlanarLawConfig.from_params(values))
 
 
 def make_law(name: str, config: PlanarLawConfig) -> PlanarMirrorLaw:

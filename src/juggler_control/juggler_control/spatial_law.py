@@ -46,9 +46,11 @@ from juggler_core.params import ParamSpec
 from juggler_core.spatial_arm import JOINT_NAMES, ArmGeometry, wrap_angle
 from numpy.typing import ArrayLike, NDArray
 
+from juggler_core import physics, registry
+
 FloatArray = NDArray[np.float64]
 
-LAWS = ("original", "modified")
+LAWS = registry.SPATIAL.laws
 
 LAW_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("apex_height", "float", 0.8, "target apex height above the base (world z)", "m",
@@ -115,8 +117,7 @@ class SpatialLawConfig:
             raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
         restitution = float(values["restitution"])
         kappa0 = values.get("kappa0")
-        # κ0 = (1 - α)/(1 + α): α + (1 + α) κ0 = 1, the target apex is a fixed point (9).
-        kappa0 = (1.0 - restitution) / (1.0 + restitution) if kappa0 is None else float(kappa0)
+        kappa0 = physics.default_kappa0(restitution) if kappa0 is None else float(kappa0)
         config = cls(
             law=law, arm=ArmGeometry.from_params(values), gravity=float(values["gravity"]),
             restitution=restitution, apex_height=float(values["apex_height"]),
@@ -196,9 +197,15 @@ class SpatialMirrorLaw:
         """(lower, upper) joint position limits, each shape ``(3,)`` [rad]."""
         return self.config.arm.lower, self.config.arm.upper
 
-    def safe_pose(self) -> FloatArray:
-        """Yaw at the target's azimuth, the paddle level, no roll: shape ``(3,)`` [rad]."""
-        return np.array([self.config.apex_azimuth, 0.0, 0.0])
+    @property
+    def gravity(self) -> float:
+        """γ [m/s²]."""
+        return self.config.gravity
+
+    def safe_pose(self) -> JointReference:
+        """Yaw at the target's azimuth, the paddle level, no roll [rad], at rest."""
+        return JointReference(np.array([self.config.apex_azimuth, 0.0, 0.0]), np.zeros(3),
+                              np.zeros(3))
 
     def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
         """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ (b_z - shoulder_height) [-], ``(...)``."""
@@ -321,19 +328,6 @@ def make_controller(config: SpatialLawConfig) -> SpatialMirrorLaw:
     return (OriginalSpatialLaw if config.law == "original" else ModifiedSpatialLaw)(config)
 
 
-def check_start(controller: SpatialMirrorLaw, ball_position: ArrayLike,
-                ball_velocity: ArrayLike) -> None:
-    """Refuse a start that breaks the physical assumption -1 < k(w0) < 1 (names ``kappa1``).
-
-    Raises:
-        ParameterError: k(w0) outside (-1, 1), or the ball starts on the base axis.
-    """
-    position = np.asarray(ball_position, dtype=float)
-    gain = float(controller.gain(position, ball_velocity))
-    if not -1.0 < gain < 1.0:
-        raise ParameterError("kappa1", f"the mirror gain at the start k(w0) = kappa0 + kappa1 "
-                             f"(η* - η0) = {gain:.4g} is outside (-1, 1) (the paddle must stay "
-                             "below the ball and move slower than it)")
-    if math.hypot(position[0], position[1]) < 1e-3:
-        raise ParameterError("initial_position", "the ball starts on the base's axis, where "
-                             "its azimuth is undefined")
+def controller_from_params(values: Mapping[str, Any], law: str) -> SpatialMirrorLaw:
+    """The registry's factory (juggler_core.registry): the ``law`` for resolved values."""
+    return make_controller(SpatialLawConfig.from_params(values, law))

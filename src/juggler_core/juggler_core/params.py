@@ -27,8 +27,9 @@ class ParamSpec:
     """One parameter: its name, type, default, unit, range and meaning.
 
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``vector``. A vector has
-    ``length`` components. A ``float`` default of ``None`` means "optional, derived when
-    absent" (``kappa0`` is computed from the target apex when not given).
+    ``length`` components, each within the range. A ``float`` default of ``None`` means
+    "optional, derived when absent" (``kappa0`` is computed from the target apex when not
+    given).
     """
 
     name: str
@@ -75,6 +76,8 @@ class ParamSpec:
                 raise ParameterError(
                     self.name, f"needs {self.length} comma-separated numbers, got {len(numbers)}"
                 )
+            for number in numbers:
+                self._check_range(number)
             return numbers
         number = self._number(value)
         self._check_range(number)

@@ -38,6 +38,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from juggler_core import physics
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 
@@ -45,13 +46,8 @@ FloatArray = NDArray[np.float64]
 
 JOINT_NAMES: tuple[str, str, str] = ("yaw", "shoulder", "roll")
 
-#: Physical constants both the world and the mirror laws need (one declaration).
-SPATIAL_PHYSICS_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration γ (magnitude)", "m/s^2",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("restitution", "float", 0.8, "normal coefficient of restitution α of ball-paddle "
-              "impacts (the tangential velocity is kept)", "", minimum=0.0, maximum=1.0),
-)
+#: Physical constants both the world and the mirror laws need (juggler_core.physics).
+SPATIAL_PHYSICS_PARAMS: tuple[ParamSpec, ...] = (physics.GRAVITY, physics.restitution(0.8))
 
 ARM_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("shoulder_height", "float", 0.3, "height of the shoulder S (where the yaw, "

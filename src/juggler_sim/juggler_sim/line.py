@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from juggler_core.errors import ParameterError
@@ -32,31 +32,33 @@ from juggler_core.records import Impact
 from juggler_core import ballistics
 from juggler_sim.servo import JointServo, ServoConfig
 
-LINE_WORLD_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration γ (magnitude)", "m/s^2",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("restitution", "float", 0.7, "coefficient of restitution α of ball-robot impacts",
-              "", minimum=0.0, maximum=1.0),
-    ParamSpec("initial_height", "float", 0.5, "height at which the ball starts at rest", "m",
-              minimum=0.0, exclusive_minimum=True),
+if TYPE_CHECKING:
+    from juggler_control.controller import Controller
+
+#: The world's own parameters; gravity, restitution, the shaft's travel and the start are the
+#: system's (juggler_core.registry.LINE).
+WORLD_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("servo_rate", "float", 1000.0, "rate of the robot's joint servo", "Hz",
               minimum=10.0, maximum=100000.0),
     ParamSpec("robot_mass", "float", 1.0, "moving mass of the robot's shaft", "kg",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=0.0, maximum=1000.0, exclusive_minimum=True),
     ParamSpec("force_limit", "float", 100.0, "largest force the robot's actuator applies", "N",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=0.0, maximum=1e6, exclusive_minimum=True),
     ParamSpec("servo_bandwidth", "float", 100.0, "closed-loop natural frequency ω of the servo",
-              "rad/s", minimum=0.0, exclusive_minimum=True),
+              "rad/s", minimum=0.0, maximum=1e4, exclusive_minimum=True),
     ParamSpec("servo_damping", "float", 1.0, "damping ratio ζ of the servo", "",
               minimum=0.0, exclusive_minimum=True, maximum=10.0),
     ParamSpec("min_apex_height", "float", 0.05, "the juggle is lost when an apex is lower", "m",
-              minimum=0.0, exclusive_minimum=True),
+              minimum=0.0, maximum=100.0, exclusive_minimum=True),
     ParamSpec("workspace_height", "float", 5.0, "the ball leaves the workspace above this", "m",
-              minimum=0.0, exclusive_minimum=True),
-    ParamSpec("robot_lower_limit", "float", -1.5, "lowest position of the robot's shaft", "m"),
-    ParamSpec("robot_upper_limit", "float", 1.5, "highest position of the robot's shaft", "m"),
+              minimum=0.0, maximum=1000.0, exclusive_minimum=True),
 )
 
+#: Half the side of the square paddle drawn on the robot's shaft [m] (the ball is a point).
+PADDLE_HALF_SIZE = 0.08
+# Coasting stops this far [m] before the ball reaches the reference: the last few
+# periods before an impact are stepped one by one.
+COAST_MARGIN = 0.01
 # A bounce slower than this relative to the robot is the ball coming to rest on it [m/s].
 REST_SPEED = 1e-6
 # More impacts than this within one servo period: the ball is resting on the robot.
@@ -79,6 +81,8 @@ class LineWorldConfig:
     gravity: float
     restitution: float
     initial_height: float
+    robot_lower_limit: float
+    robot_upper_limit: float
     servo_rate: float
     robot_mass: float
     force_limit: float
@@ -86,13 +90,11 @@ class LineWorldConfig:
     servo_damping: float
     min_apex_height: float
     workspace_height: float
-    robot_lower_limit: float
-    robot_upper_limit: float
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> LineWorldConfig:
         """Build from resolved values; raises ParameterError on inconsistent limits."""
-        config = cls(**{spec.name: float(values[spec.name]) for spec in LINE_WORLD_PARAMS})
+        config = cls(**{name: float(values[name]) for name in cls.__dataclass_fields__})
         if config.initial_height >= config.workspace_height:
             raise ParameterError("initial_height", "must be below workspace_height")
         if config.min_apex_height >= config.workspace_height:
@@ -116,8 +118,17 @@ class LineWorldConfig:
                            effort_limit=(self.force_limit,), velocity_limit=(math.inf,))
 
 
-class Controller(Protocol):
-    def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference: ...
+def world_config(values: Mapping[str, Any], tracking: str) -> LineWorldConfig:
+    """The registry's world configuration (juggler_core.registry); ``tracking`` is taken by
+    the runners (the world steps its servo; ideal runs go event by event, :func:`run_ideal`)."""
+    return LineWorldConfig.from_params(values)
+
+
+def make_world(config: LineWorldConfig, ball_position: Any, ball_velocity: Any,
+               joint_position: Any, joint_velocity: Any) -> LineWorld:
+    """The registry's world factory: the ball and the shaft where they are given (``(1,)``)."""
+    return LineWorld(config, float(joint_position[0]), float(joint_velocity[0]),
+                     float(ball_position[-1]), float(ball_velocity[-1]))
 
 
 class LineRun(NamedTuple):
@@ -228,12 +239,13 @@ class LineWorld:
     """
 
     def __init__(self, config: LineWorldConfig, robot_position: float = 0.0,
-                 robot_velocity: float = 0.0) -> None:
+                 robot_velocity: float = 0.0, ball_height: float | None = None,
+                 ball_rate: float = 0.0) -> None:
         self.config = config
         self.servo = JointServo(config.servo_config(), [robot_position], [robot_velocity])
         self.time = 0.0
-        self._height = config.initial_height
-        self._rate = 0.0
+        self._height = config.initial_height if ball_height is None else float(ball_height)
+        self._rate = float(ball_rate)
         self.impacts: list[Impact] = []
         self.dropped = False
         self.reason = ""
@@ -251,8 +263,91 @@ class LineWorld:
     def joint_state(self) -> JointState:
         return self.servo.joint_state()
 
+    @property
+    def period(self) -> float:
+        """Servo period [s]."""
+        return self.config.period
+
     def _drop(self, reason: str) -> None:
         self.dropped, self.reason = True, reason
+
+    def place_ball(self, ball_position: Any, ball_velocity: Any) -> None:
+        """A new ball at rest or moving there (``(1,)``), the robot as it is."""
+        height = float(np.asarray(ball_position, dtype=float).reshape(-1)[-1])
+        if height <= float(self.servo.position[0]):
+            raise ParameterError("initial_height", "the ball starts on or below the robot")
+        self._height = height
+        self._rate = float(np.asarray(ball_velocity, dtype=float).reshape(-1)[-1])
+        self.dropped, self.reason = False, ""
+
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) travel of the shaft, shapes ``(1,)`` [m]."""
+        return (np.array([self.config.robot_lower_limit]),
+                np.array([self.config.robot_upper_limit]))
+
+    def outline(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """What markers and cameras draw, world frame (x, y, z) [m]: the paddle's corners
+        ``(4, 3)`` (a square of PADDLE_HALF_SIZE at the robot's top) and the shaft ``(2, 3)``."""
+        z, h = float(self.servo.position[0]), PADDLE_HALF_SIZE
+        paddle = np.array([(-h, -h, z), (h, -h, z), (h, h, z), (-h, h, z)])
+        return paddle, np.array([(0.0, 0.0, self.config.robot_lower_limit), (0.0, 0.0, z)])
+
+    def horizon(self, most: int) -> int:
+        """Periods (1 to ``most``) worth planning at once: until the ball, falling, is within
+        COAST_MARGIN of the mirror plane (the impacts happen there; at least 16)."""
+        gravity = self.config.gravity
+        above = self._height - COAST_MARGIN
+        rate = self._rate
+        descent = (rate + math.sqrt(rate * rate + 2.0 * gravity * above)) / gravity \
+            if above > 0.0 else 0.0
+        return max(1, min(most, max(16, int(descent / self.config.period))))
+
+    def advance(self, position: Any, velocity: Any, acceleration: Any
+                ) -> tuple[int, list[Impact]]:
+        """Up to m periods, one reference per period (arrays ``(m, 1)``), as m calls of
+        :meth:`step` would, stopping after the first period with an impact or a loss.
+
+        Stretches where the references lie on one parabola (a mirror law in flight, k
+        constant) and :meth:`coast` is exact are advanced in one go. Returns (periods
+        advanced, their impacts).
+        """
+        position = np.asarray(position, dtype=float).reshape(-1)
+        velocity = np.asarray(velocity, dtype=float).reshape(-1)
+        acceleration = np.asarray(acceleration, dtype=float).reshape(-1)
+        count, index, next_try = len(position), 0, 0
+        period = self.config.period
+        while index < count and not self.dropped:
+            reference = JointReference(position[index:index + 1], velocity[index:index + 1],
+                                       acceleration[index:index + 1])
+            if index >= next_try and count - index >= 2:
+                periods = min(_on_parabola(position[index:], velocity[index:],
+                                           acceleration[index:], period),
+                              self._clear_periods(reference))
+                if periods >= 2 and self.coast(reference, periods):
+                    index += periods
+                    continue
+                next_try = index + 8  # a transient: try again a little later
+            new = self.step(reference)
+            index += 1
+            if new:
+                return index, new
+        return index, []
+
+    def _clear_periods(self, reference: JointReference) -> int:
+        """Whole periods before the ball comes within COAST_MARGIN of the reference's parabola,
+        less two (the last periods before an impact are stepped one by one)."""
+        gravity = self.config.gravity
+        ref_p, ref_v = float(reference.position[0]), float(reference.velocity[0])
+        ref_a = float(reference.acceleration[0])
+        gap = self._height - ref_p - COAST_MARGIN
+        if gap <= 0.0:
+            return 0
+        roots = ballistics.ball_surface_crossing_times(gap, self._rate - ref_v, -gravity - ref_a)
+        ahead = [root for root in roots if root > 0.0]
+        if not ahead:
+            return 2 * int(self.config.servo_rate)
+        return int(ahead[0] / self.config.period) - 2
 
     def step(self, reference: JointReference) -> list[Impact]:
         """Advance one servo period tracking ``reference``; returns the impacts inside it."""
@@ -379,75 +474,16 @@ class LineWorld:
             self._drop(verdict)
 
 
-def _coast_periods(world: LineWorld, controller: Controller, reference: JointReference,
-                   most: int) -> int:
-    """How many periods the world may coast on ``reference``: until shortly before the ball
-    nears the reference, and only if the controller's reference there is on the parabola."""
-    config = world.config
-    period, gravity = config.period, config.gravity
-    ref_p = float(reference.position[0])
-    ref_v = float(reference.velocity[0])
-    ref_a = float(reference.acceleration[0])
-    gap = float(world.ball_position[0]) - ref_p - COAST_MARGIN
-    if gap <= 0.0:
-        return 0
-    roots = ballistics.ball_surface_crossing_times(
-        gap, float(world.ball_velocity[0]) - ref_v, -gravity - ref_a)
-    ahead = [root for root in roots if root > 0.0]
-    horizon = ahead[0] if ahead else math.inf
-    periods = min(most, int(2 * config.servo_rate), int(horizon / period) - 2)
-    if periods < 2:
-        return 0
-    span = periods * period
-    position, velocity = ballistics.flight(world.ball_position, world.ball_velocity, span,
-                                           gravity)
-    later = controller.reference(position, velocity)
-    predicted = (ref_p + (ref_v + 0.5 * ref_a * span) * span, ref_v + ref_a * span, ref_a)
-    actual = (later.position[0], later.velocity[0], later.acceleration[0])
-    if any(abs(a - b) > 1e-9 * (1.0 + abs(b)) for a, b in zip(actual, predicted, strict=True)):
-        return 0
-    return periods
-
-
-# Coasting stops this far [m] before the ball reaches the reference: the last few
-# periods before an impact are stepped one by one.
-COAST_MARGIN = 0.01
-
-
-def run_servo(config: LineWorldConfig, controller: Controller, impacts: int | None,
-              duration: float | None, trace: bool = False, coast: bool = True) -> LineRun:
-    """Servo tracking: the reference from the true ball state at every servo tick.
-
-    The robot starts on the reference. Without ``duration`` the run is bounded by the
-    longest flight the workspace allows per impact, so it always ends. With ``coast``, the
-    stretches of flight where stepping is a linear recursion are advanced in one go
-    (:meth:`LineWorld.coast`); ``trace`` (one sample per period) turns coasting off.
-    """
-    start = controller.reference((config.initial_height,), (0.0,))
-    world = LineWorld(config, float(start.position[0]), float(start.velocity[0]))
-    longest_flight = 2.0 * math.sqrt(2.0 * config.workspace_height / config.gravity)
-    stop_time = duration if duration is not None else (impacts or 1) * longest_flight + 1.0
-    steps = math.ceil(stop_time * config.servo_rate - 1e-9)
-    limit = math.inf if impacts is None else impacts
-    coast = coast and not trace
-    samples: list[tuple[float, float, float]] = []
-    tick, next_try = 0, 0
-    while tick < steps:
-        if trace:
-            samples.append((world.time, world._height, float(world.servo.position[0])))
-        reference = controller.reference(world.ball_position, world.ball_velocity)
-        if coast and tick >= next_try:
-            periods = _coast_periods(world, controller, reference, steps - tick)
-            if periods and world.coast(reference, periods):
-                tick += periods
-                continue
-            next_try = tick + 8  # a transient: try again a little later
-        world.step(reference)
-        tick += 1
-        if world.dropped or len(world.impacts) >= limit:
-            break
-    if trace:
-        samples.append((world.time, world._height, float(world.servo.position[0])))
-    recorded = world.impacts[: len(world.impacts) if impacts is None else impacts]
-    return LineRun(recorded, world.dropped, world.reason, world.time,
-                   np.array(samples) if trace else None)
+def _on_parabola(position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray,
+                 period: float) -> int:
+    """How many leading references (rows 0..p-1) lie on row 0's parabola p + v t + ½ a t²,
+    to 1e-9 relative: the stretch :meth:`LineWorld.coast` may take in one go."""
+    times = period * np.arange(len(position))
+    p0, v0, a0 = position[0], velocity[0], acceleration[0]
+    predicted_p = p0 + (v0 + 0.5 * a0 * times) * times
+    predicted_v = v0 + a0 * times
+    off = ((np.abs(position - predicted_p) > 1e-9 * (1.0 + np.abs(predicted_p)))
+           | (np.abs(velocity - predicted_v) > 1e-9 * (1.0 + np.abs(predicted_v)))
+           | (np.abs(acceleration - a0) > 1e-9 * (1.0 + abs(a0))))
+    misses = np.flatnonzero(off)
+    return int(misses[0]) if len(misses) else len(position)

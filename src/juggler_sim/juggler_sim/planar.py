@@ -21,19 +21,15 @@ Positions [m] are ``(x, z)``, velocities [m/s], times [s], angles [rad].
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference, JointState
 from juggler_core.params import ParamSpec
 from juggler_core.planar_kinematics import (
-    BAR_LENGTH,
-    INCLINE,
-    JOINT_LIMIT,
-    SERVO_VELOCITY_LIMIT,
     Crossing,
     bar_normal,
     bar_point_velocity,
@@ -46,38 +42,24 @@ from juggler_core.records import Impact
 from juggler_core import ballistics
 from juggler_sim.servo import JointServo, ServoConfig
 
+if TYPE_CHECKING:
+    from juggler_control.planar_law import PlanarMirrorLaw
+
+#: The world's own parameters; gravity, the incline, the bar, restitution and the start are the
+#: system's (juggler_core.registry.PLANAR).
 WORLD_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration g", unit="m/s²",
-              minimum=0.0, maximum=100.0, exclusive_minimum=True),
-    INCLINE,
-    BAR_LENGTH,
-    ParamSpec("restitution", "float", 0.7, "α: normal coefficient of restitution ball-bar",
-              unit="-", minimum=0.0, maximum=1.0),
     ParamSpec("min_apex_height", "float", 0.05, "the juggle is lost below this apex height",
               unit="m", minimum=0.0, maximum=20.0),
-    ParamSpec("initial_position", "vector", (0.45, 0.6), "ball's start (x, z)", unit="m",
-              length=2),
-    ParamSpec("initial_velocity", "vector", (0.0, 0.0), "ball's start velocity (x, z)",
-              unit="m/s", length=2),
-    JOINT_LIMIT,
     ParamSpec("servo_rate", "float", 1000.0, "servo (and controller) rate", unit="Hz",
               minimum=10.0, maximum=100000.0),
     ParamSpec("servo_inertia", "float", 0.05, "bar's moment of inertia about the pivot",
               unit="kg·m²", minimum=0.0, maximum=100.0, exclusive_minimum=True),
     ParamSpec("servo_torque_limit", "float", 30.0, "joint torque limit", unit="N·m",
               minimum=0.0, maximum=1e5, exclusive_minimum=True),
-    SERVO_VELOCITY_LIMIT,
     ParamSpec("servo_bandwidth", "float", 150.0, "servo closed-loop natural frequency ω",
               unit="rad/s", minimum=0.0, maximum=1e4, exclusive_minimum=True),
     ParamSpec("servo_damping", "float", 1.0, "servo damping ratio ζ", unit="-",
               minimum=0.0, maximum=10.0, exclusive_minimum=True),
-    ParamSpec("position_noise", "float", 0.0, "std of the ball position the controller sees "
-              "(servo tracking, per servo tick)", unit="m", minimum=0.0, maximum=1.0),
-    ParamSpec("velocity_noise", "float", 0.0, "std of the ball velocity the controller sees "
-              "(servo tracking, per servo tick)", unit="m/s", minimum=0.0, maximum=10.0),
-    ParamSpec("noise_correlation_time", "float", 0.05, "correlation time of that noise (a "
-              "first-order Gauss-Markov error, like an estimator's); 0 for white noise",
-              unit="s", minimum=0.0, maximum=10.0),
 )
 
 #: Flights shorter than this [s], several in a row, mean the ball came to rest on the bar.
@@ -94,7 +76,6 @@ class PlanarWorldConfig:
         bar_length: [m]. restitution: α [-]. min_apex_height: [m].
         joint_limit: |θ_r| limit [rad].
         servo: the bar joint's servo (rate [Hz], inertia [kg·m²], torque limit [N·m], ...).
-        position_noise, velocity_noise: std of the controller's view of the ball [m, m/s].
     """
 
     gravity: float
@@ -103,9 +84,6 @@ class PlanarWorldConfig:
     min_apex_height: float
     joint_limit: float
     servo: ServoConfig
-    position_noise: float = 0.0
-    velocity_noise: float = 0.0
-    noise_correlation_time: float = 0.0
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> PlanarWorldConfig:
@@ -126,18 +104,20 @@ class PlanarWorldConfig:
                 damping=float(values["servo_damping"]),
                 effort_limit=(float(values["servo_torque_limit"]),),
                 velocity_limit=(float(values["servo_velocity_limit"]),)),
-            position_noise=float(values["position_noise"]),
-            velocity_noise=float(values["velocity_noise"]),
-            noise_correlation_time=float(values["noise_correlation_time"]),
         )
 
 
-class PlanarController(Protocol):
-    """What the world needs from a planar mirror law (juggler_control.planar_law)."""
+def world_config(values: Mapping[str, Any], tracking: str) -> PlanarWorldConfig:
+    """The registry's world configuration (juggler_core.registry); ``tracking`` is taken by
+    the runners (the world steps its servo; ideal runs go flight by flight, :func:`run_ideal`)."""
+    return PlanarWorldConfig.from_params(values)
 
-    def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference: ...
 
-    def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None: ...
+def make_world(config: PlanarWorldConfig, ball_position: Any, ball_velocity: Any,
+               joint_position: Any, joint_velocity: Any) -> PlanarWorld:
+    """The registry's world factory: the ball and the bar where they are given."""
+    return PlanarWorld(config, ball_position, ball_velocity, float(joint_position[0]),
+                       float(joint_velocity[0]))
 
 
 def collide_with_bar(position: Any, velocity: Any, bar_angle: float, bar_rate: float,
@@ -180,7 +160,7 @@ def _apex_check(impact: Impact, config: PlanarWorldConfig, short_flights: int) -
     return ""
 
 
-def run_ideal(config: PlanarWorldConfig, law: PlanarController, position: Any, velocity: Any,
+def run_ideal(config: PlanarWorldConfig, law: PlanarMirrorLaw, position: Any, velocity: Any,
               impacts: int | None, duration: float | None,
               kicks: Mapping[int, tuple[float, float]] | None = None) -> RunOutcome:
     """Ideal tracking: flight to flight, the bar exactly on the law's reference.
@@ -228,7 +208,9 @@ class PlanarWorld:
     """Ball + servoed bar; :meth:`step` advances one servo period, resolving impacts exactly.
 
     State: ``ball_position``, ``ball_velocity`` (shape ``(2,)``), ``joint_state``, ``time``;
-    ``impacts`` (every impact so far), ``lost`` and ``reason`` once the ball is lost.
+    ``impacts`` (every impact so far), ``dropped`` and ``reason`` once the ball is lost
+    (besides the bounds: an apex below ``min_apex_height``, or SHORT_FLIGHTS_TO_REST flights
+    in a row shorter than MIN_FLIGHT_TIME, the ball at rest on the bar).
     """
 
     def __init__(self, config: PlanarWorldConfig, ball_position: Any, ball_velocity: Any,
@@ -239,8 +221,9 @@ class PlanarWorld:
         self.servo = JointServo(config.servo, [bar_angle], [bar_rate])
         self.time = 0.0
         self.impacts: list[Impact] = []
-        self.lost = False
+        self.dropped = False
         self.reason = ""
+        self._short_flights = 0
 
     @property
     def period(self) -> float:
@@ -268,7 +251,7 @@ class PlanarWorld:
             reference.position, reference.velocity, reference.acceleration)[0])
         q0, rate0 = float(self.servo.position[0]), float(self.servo.velocity[0])
         elapsed, new, start = 0.0, [], 0.0
-        while not self.lost and len(new) < 2 * SHORT_FLIGHTS_TO_REST:
+        while not self.dropped and len(new) < 2 * SHORT_FLIGHTS_TO_REST:
             angle = q0 + rate0 * elapsed + 0.5 * acceleration * elapsed**2
             rate = rate0 + acceleration * elapsed
             span = self.period - elapsed
@@ -294,26 +277,76 @@ class PlanarWorld:
         self._fly(self.period - elapsed)
         self.servo.advance(self.period)
         self.time += self.period
-        self.impacts.extend(new)
+        for impact in new:
+            last = self.impacts[-1].time if self.impacts else 0.0
+            self._short_flights = (self._short_flights + 1
+                                   if impact.time - last < MIN_FLIGHT_TIME else 0)
+            self.impacts.append(impact)
+            reason = _apex_check(impact, c, self._short_flights)
+            if reason:
+                self._lose(reason)
         self._check_bounds()
         return new
 
+    def advance(self, position: Any, velocity: Any, acceleration: Any
+                ) -> tuple[int, list[Impact]]:
+        """Up to m periods, one reference per period (arrays ``(m, 1)``), stopping after the
+        first period with an impact or a loss; returns (periods advanced, their impacts)."""
+        for index in range(len(position)):
+            new = self.step(JointReference(position[index], velocity[index],
+                                           acceleration[index]))
+            if new or self.dropped:
+                return index + 1, new
+        return len(position), []
+
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bar angle, shapes ``(1,)`` [rad]."""
+        return np.array([-self.config.joint_limit]), np.array([self.config.joint_limit])
+
+    def outline(self) -> tuple[np.ndarray | None, np.ndarray]:
+        """What markers draw, world frame (x, y, z) [m] (the incline's plane is x-z): no paddle,
+        and the bar from tip to tip through the pivot ``(2, 3)``."""
+        angle, length = float(self.servo.position[0]), self.config.bar_length
+        tip = (length * math.cos(angle), 0.0, length * math.sin(angle))
+        return None, np.array([(-tip[0], 0.0, -tip[2]), tip])
+
+    def horizon(self, most: int) -> int:
+        """Periods (1 to ``most``) worth planning at once: until the ball has fallen to
+        10 cm above the pivot's level (at least 8)."""
+        gravity = self.config.gravity
+        above = float(self.ball_position[1]) - 0.1
+        rate = float(self.ball_velocity[1])
+        descent = (rate + math.sqrt(rate * rate + 2.0 * gravity * above)) / gravity \
+            if above > 0.0 else 0.0
+        return max(1, min(most, max(8, int(descent / self.period))))
+
+    def place_ball(self, ball_position: Any, ball_velocity: Any) -> None:
+        """A new ball there (x, z), the bar as it is."""
+        self.ball_position = np.array(ball_position, dtype=float)
+        self.ball_velocity = np.array(ball_velocity, dtype=float)
+        self.dropped, self.reason, self._short_flights = False, "", 0
+
     def kick(self, velocity: Any) -> None:
-        """Add ``velocity`` [m/s] to the ball (a perturbation)."""
+        """Add ``velocity`` [m/s] to the ball (a perturbation) right after its last impact; that
+        impact's record (velocity out, apex) and its apex check follow."""
         self.ball_velocity = self.ball_velocity + np.asarray(velocity, dtype=float)
         if self.impacts:
             last = self.impacts[-1]
             self.impacts[-1] = _impact_record(last.time, np.array(last.ball_position),
                                               np.array(last.velocity_out) + velocity,
                                               self.config.gravity)
+            reason = _apex_check(self.impacts[-1], self.config, self._short_flights)
+            if reason:
+                self._lose(reason)
 
     def _fly(self, span: float) -> None:
         self.ball_position, self.ball_velocity = ballistics.flight(
             self.ball_position, self.ball_velocity, span, self.config.gravity)
 
     def _lose(self, reason: str) -> None:
-        if not self.lost:
-            self.lost, self.reason = True, reason
+        if not self.dropped:
+            self.dropped, self.reason = True, reason
 
     def _check_bounds(self) -> None:
         c = self.config
@@ -325,50 +358,7 @@ class PlanarWorld:
             self._lose("ball left the workspace")
 
 
-def run_servo(world: PlanarWorld, law: PlanarController, impacts: int | None,
-              duration: float | None, rng: np.random.Generator,
-              kicks: Mapping[int, tuple[float, float]] | None = None,
-              on_tick: Callable[[PlanarWorld], None] | None = None) -> RunOutcome:
-    """Servo tracking: every period the law's reference from the (noisy) ball state, one step.
-
-    Without ``duration`` a run stops after ``impacts`` impacts or 10 + 5·impacts s simulated.
-    """
-    c = world.config
-    kicks = kicks or {}
-    limit = duration if duration is not None else 10.0 + 5.0 * float(impacts or 50)
-    short_flights, reason, last_impact = 0, "", 0.0
-    noisy = c.position_noise > 0.0 or c.velocity_noise > 0.0
-    # Gauss-Markov measurement error: e_{k+1} = a e_k + √(1 - a²) σ w_k, stationary std σ.
-    memory = math.exp(-world.period / c.noise_correlation_time) \
-        if c.noise_correlation_time > 0.0 else 0.0
-    sigma = np.array([c.position_noise] * 2 + [c.velocity_noise] * 2)
-    error = rng.normal(0.0, 1.0, 4) * sigma if noisy else np.zeros(4)
-    while world.time < limit - 0.5 * world.period:
-        seen_p, seen_v = world.ball_position, world.ball_velocity
-        if noisy:
-            seen_p, seen_v = seen_p + error[:2], seen_v + error[2:]
-            error = memory * error + math.sqrt(1.0 - memory**2) * sigma * rng.normal(0, 1, 4)
-        new = world.step(law.reference(seen_p, seen_v))
-        for offset, impact in enumerate(new):
-            index = len(world.impacts) - len(new) + offset
-            short_flights = short_flights + 1 if impact.time - last_impact < MIN_FLIGHT_TIME \
-                else 0
-            last_impact = impact.time
-            if index in kicks:
-                world.kick(kicks[index])
-            reason = reason or _apex_check(world.impacts[index], c, short_flights)
-        if on_tick is not None:
-            on_tick(world)
-        if world.lost or reason:
-            return RunOutcome(world.impacts, True, world.reason or reason, world.time)
-        if impacts is not None and len(world.impacts) >= impacts:
-            return RunOutcome(world.impacts[:impacts], False, "", world.time)
-    if duration is None:
-        return RunOutcome(world.impacts, True, "no impact for too long", world.time)
-    return RunOutcome(world.impacts, False, "", world.time)
-
-
-def apex_return_map(config: PlanarWorldConfig, law: PlanarController,
+def apex_return_map(config: PlanarWorldConfig, law: PlanarMirrorLaw,
                     apex_state: Any) -> tuple[np.ndarray, float, float] | None:
     """The return map measured from the ideal simulation, in apex coordinates.
 

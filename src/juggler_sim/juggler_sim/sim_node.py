@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 from geometry_msgs.msg import PointStamped
 from juggler_core.errors import ParameterError
-from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.messages import MarkerSet, fill_odometry, name_order, odometry, xyz
@@ -49,18 +48,18 @@ from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from visualization_msgs.msg import MarkerArray
 
+from juggler_core import registry
 from juggler_sim import sim_parts
-from juggler_sim.sim_parts import WorldSystem, world_system
+from juggler_sim.reference_input import REFERENCE_INPUT_PARAMS, ReferenceInput
 
 NODE_NAME = "sim_node"
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("system", "str", "line", "which juggler world to simulate (fixed at start)",
-              choices=sim_parts.SYSTEM_NAMES),
+              choices=registry.names()),
     ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
-    ParamSpec("reference_timeout", "float", 0.05, "older joint references: the arm holds its "
-              "position", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    *REFERENCE_INPUT_PARAMS,
     ParamSpec("ground_truth_rate", "float", 200.0, "rate of /ball/ground_truth", "Hz",
               minimum=0.0, maximum=10000.0, exclusive_minimum=True),
     ParamSpec("marker_rate", "float", 30.0, "rate of the RViz/Foxglove markers", "Hz",
@@ -74,57 +73,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("diagnostics_rate", "float", 1.0, "rate of /diagnostics", "Hz",
               minimum=0.0, maximum=100.0, exclusive_minimum=True),
     ParamSpec("seed", "int", 0, "seed of the world's random generator",
-              minimum=0),
+              minimum=0, maximum=2**31 - 1),
 )
-
-
-class ReferenceInput:
-    """The newest joint reference, as the servo applies it at a tick (no ROS).
-
-    Position and velocity come from the message; acceleration is the median of the last
-    three finite differences of the velocity (a mirror-law reference's velocity jumps at an
-    impact: the median keeps that one-period spike out of the feed-forward).
-    """
-
-    def __init__(self, joint_count: int, timeout_ns: int) -> None:
-        self.timeout_ns = timeout_ns
-        self.stamp_ns = -1
-        self.position = np.zeros(joint_count)
-        self.velocity = np.zeros(joint_count)
-        self._differences = np.zeros((3, joint_count))
-        self._filled = 0
-        self.acceleration = np.zeros(joint_count)
-        self.holding = True
-        self.hold_position: np.ndarray | None = None
-
-    def update(self, stamp_ns: int, position: np.ndarray, velocity: np.ndarray) -> None:
-        if self.stamp_ns >= 0 and 0 < stamp_ns - self.stamp_ns <= 5 * 10**7:
-            self._differences[self._filled % 3] = (velocity - self.velocity) / (
-                (stamp_ns - self.stamp_ns) * 1e-9)
-            self._filled += 1
-            rows = self._differences[: min(self._filled, 3)]
-            self.acceleration = np.median(rows, axis=0)
-        elif stamp_ns != self.stamp_ns:
-            self._filled = 0
-            self.acceleration = np.zeros_like(velocity)
-        self.stamp_ns, self.position, self.velocity = stamp_ns, position, velocity
-
-    def at(self, now_ns: int, measured_position: np.ndarray) -> JointReference:
-        """The reference for the period starting at ``now_ns``, or a hold."""
-        age = now_ns - self.stamp_ns
-        if self.stamp_ns < 0 or age > self.timeout_ns:
-            if not self.holding or self.hold_position is None:
-                self.hold_position = measured_position.copy()
-            self.holding = True
-            zero = np.zeros_like(measured_position)
-            return JointReference(self.hold_position, zero, zero)
-        self.holding = False
-        # an early reference (docs/interfaces.md, "Timing") is for a deadline still ahead:
-        # the same polynomial, evaluated back to now
-        elapsed = age * 1e-9
-        position = self.position + self.velocity * elapsed + 0.5 * self.acceleration * elapsed**2
-        velocity = self.velocity + self.acceleration * elapsed
-        return JointReference(position, velocity, self.acceleration)
+READ_ONLY = ("system", "servo_rate", "servo_priority", "cameras_enabled", "seed")
 
 
 class SimNode(Node):
@@ -135,23 +86,22 @@ class SimNode(Node):
         self.declare_parameter("system", "line")
         requested = str(self.get_parameter("system").value)
         self.undeclare_parameter("system")
-        self._system: WorldSystem = world_system(requested)
-        own = {spec.name for spec in NODE_PARAMS}
-        extra = self._system.params + sim_parts.exposure_params()
-        specs = NODE_PARAMS + tuple(
-            spec for name, spec in {s.name: s for s in reversed(extra)}.items() if name not in own)
-        self._params = NodeParameters(self, specs, self._system.validate,
-                                      read_only=("servo_rate", "seed", "servo_priority"))
+        self._system = registry.get(requested)
+        specs = registry.merge_tables(NODE_PARAMS, self._system.world_params(),
+                                      sim_parts.exposure_params())
+        self._params = NodeParameters(
+            self, specs, lambda values: self._system.world_config(values, "servo"),
+            read_only=READ_ONLY)
         values = self._params.values
         self._params.on_change(self._apply)
         self._values = values
         self._stamps = stamps.StampClock(self.get_clock())
         self._rate = float(values["servo_rate"])
         self._period_ns = round(1e9 / self._rate)
-        self._world = self._system.make(values, None)
+        self._world = self._system.make_world(values, "servo")
         self._joint_names = list(self._system.joint_names)
-        count = len(self._joint_names)
-        self._reference = ReferenceInput(count, int(values["reference_timeout"] * 1e9))
+        lower, upper = self._world.joint_limits
+        self._reference = ReferenceInput(lower, upper, int(values["reference_timeout"] * 1e9))
         self._name_maps: dict[tuple[str, ...], np.ndarray | None] = {}
         self._ignored = 0
         self._impacts = 0
@@ -177,7 +127,8 @@ class SimNode(Node):
         self._joint_msg.name = self._joint_names
         self._truth_msg = odometry("world", "ball")
         self._markers = MarkerSet("world")
-        self._cameras = (sim_parts.ExposureTrigger(self, values, self._system.gravity(values))
+        self._cameras = (sim_parts.ExposureTrigger(self, values,
+                                                   self._system.vertical_gravity(values))
                          if values["cameras_enabled"] else None)
         self._loop = PacedLoop(self._rate, self._tick, name="world-loop",
                                on_failure=self._loop_failed,
@@ -199,7 +150,6 @@ class SimNode(Node):
         self._values = values
         self._set_decimation(values)
         self._reference.timeout_ns = int(values["reference_timeout"] * 1e9)
-        self._system.reconfigure(self._world, values)
         self.destroy_timer(self._diagnostics_timer)
         self._diagnostics_timer = self.create_timer(1.0 / values["diagnostics_rate"],
                                                     self._publish_diagnostics)
@@ -227,7 +177,7 @@ class SimNode(Node):
         ball_velocity = xyz(self._system.axes, self._world.ball_velocity)
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
             self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
-                               self._system.paddle(self._world))
+                               self._world.outline()[0])
         self._joint_pub.publish(self._joint_msg)
         self._after_step(world_ns, ball_position, ball_velocity)
 
@@ -240,10 +190,16 @@ class SimNode(Node):
                 self._held = False
                 self.get_logger().info("ball released")
                 return
-        try:
-            self._world = self._system.make(self._values, self._world)
+        try:  # world parameters changed at run time take effect with this new ball
+            self._place_ball()
         except ParameterError as error:  # the arm is in the way: try again next tick
             self._last_loss = f"cannot place a new ball: {error.reason}"
+
+    def _place_ball(self) -> None:
+        """A new ball at the start, in a world built from the current values, the arm kept."""
+        state = self._world.joint_state
+        world = self._system.make_world(self._values, "servo", state.position, state.velocity)
+        self._world = world
 
     def _fill_joint_state(self, now: int, state: Any) -> None:
         msg = self._joint_msg
@@ -298,17 +254,16 @@ class SimNode(Node):
         counters["markers"] += 1
         if counters["markers"] >= self._decimation["markers"]:
             counters["markers"] = 0
-            self._marker_pub.publish(self._markers.update(
-                world_ns, ball_position, self._system.paddle(world),
-                self._system.arm_points(world)))
-        if not self._held and self._system.lost(world):
+            paddle, arm = world.outline()
+            self._marker_pub.publish(self._markers.update(world_ns, ball_position, paddle, arm))
+        if not self._held and world.dropped:
             self._ball_lost(world_ns)
 
     def _ball_lost(self, now: int) -> None:
         if self._lost_at_ns < 0:
             self._lost_at_ns = now
             self._balls_lost += 1
-            self._last_loss = self._system.loss_reason(self._world)
+            self._last_loss = self._world.reason
             self.get_logger().warning(f"ball lost: {self._last_loss}")
         elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
             self._lost_at_ns = -1
@@ -353,7 +308,8 @@ class SimNode(Node):
                 diagnostics.WARN if reference.holding else diagnostics.OK,
                 "holding position: no references" if reference.holding else "tracking",
                 {"state": "holding" if reference.holding else "tracking",
-                 "reference_age_ms": age, "ignored_messages": self._ignored},
+                 "reference_age_ms": age, "ignored_messages": self._ignored,
+                 "refused_references": reference.refused},
                 self._system.name),
         ]
         if self._cameras is not None:

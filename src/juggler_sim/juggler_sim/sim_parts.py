@@ -1,159 +1,23 @@
-"""What the sim node needs per system, and its exposure trigger (used only by :mod:`sim_node`).
+"""The sim node's exposure trigger (used only by :mod:`sim_node`).
 
-A :class:`WorldSystem` says how to build a system's world from parameter values, its joint
-names, how its vectors map to world axes, and the geometry drawn on /markers. The exposure
-trigger sends the camera node (:mod:`juggler_sim.camera_node`) the scene at each exposure
-instant; rendering happens there, in its own process.
+It sends the camera node (:mod:`juggler_sim.camera_node`) the scene at each exposure instant;
+rendering happens there, in its own process. What the sim node needs per system (its world,
+joints, axes) is the registry's (:mod:`juggler_core.registry`).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
-from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics
 
 from juggler_core import ballistics
 
-SYSTEM_NAMES = ("line", "planar", "spatial")
 PREDICTION_TOLERANCE = 1e-7
 """[m] A trigger sent ahead is resent when the stepped world's ball differs from it by more."""
-PADDLE_HALF_SIZE = 0.08  # m, drawn paddle of the line juggler
-
-
-@dataclass(frozen=True)
-class WorldSystem:
-    """How the sim node runs one system's world."""
-
-    name: str
-    params: tuple[ParamSpec, ...]
-    joint_names: tuple[str, ...]
-    axes: tuple[int, ...]
-    validate: Callable[[Mapping[str, Any]], Any]
-    make: Callable[[Mapping[str, Any], Any], Any]  # (values, previous world or None)
-    paddle: Callable[[Any], np.ndarray | None]
-    arm_points: Callable[[Any], np.ndarray | None]
-    lost: Callable[[Any], bool]
-    loss_reason: Callable[[Any], str]
-    gravity: Callable[[Mapping[str, Any]], float]
-
-    def reconfigure(self, world: Any, values: Mapping[str, Any]) -> None:
-        """World parameters changed at run time take effect with the next ball."""
-
-
-def _line() -> WorldSystem:
-    from juggler_sim import line
-
-    def make(values: Mapping[str, Any], previous: Any) -> Any:
-        config = line.LineWorldConfig.from_params(values)
-        if previous is None:
-            return line.LineWorld(config)
-        state = previous.joint_state
-        return line.LineWorld(config, float(state.position[0]), float(state.velocity[0]))
-
-    def paddle(world: Any) -> np.ndarray:
-        z, h = float(world.servo.position[0]), PADDLE_HALF_SIZE
-        return np.array([(-h, -h, z), (h, -h, z), (h, h, z), (-h, h, z)])
-
-    def arm_points(world: Any) -> np.ndarray:
-        low = world.config.robot_lower_limit
-        return np.array([(0.0, 0.0, low), (0.0, 0.0, float(world.servo.position[0]))])
-
-    return WorldSystem(
-        name="line", params=line.LINE_WORLD_PARAMS,
-        joint_names=("robot",),  # juggler_control.line_law.LineMirrorLaw.joint_names
-        axes=(2,), validate=line.LineWorldConfig.from_params, make=make, paddle=paddle,
-        arm_points=arm_points, lost=lambda world: bool(world.dropped),
-        loss_reason=lambda world: str(world.reason),
-        gravity=lambda values: float(values["gravity"]))
-
-
-SPATIAL_START_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("initial_position", "vector", (0.5, 0.0, 0.8), "where each new ball starts "
-              "(x, y, z), world frame (default: the default target apex)", "m", length=3),
-    ParamSpec("initial_velocity", "vector", (0.0, 0.0, 0.0), "each new ball's start velocity "
-              "(x, y, z)", "m/s", length=3),
-)
-
-
-def _spatial() -> WorldSystem:
-    from juggler_core import spatial_arm
-    from juggler_sim import spatial
-
-    def validate(values: Mapping[str, Any]) -> Any:
-        return spatial.SpatialWorldConfig.from_params(values, "servo")
-
-    def make(values: Mapping[str, Any], previous: Any) -> Any:
-        position = np.array(values["initial_position"], dtype=float)
-        velocity = np.array(values["initial_velocity"], dtype=float)
-        if previous is None:
-            return spatial.SpatialWorld(validate(values), position, velocity, np.zeros(3))
-        previous.reset(position, velocity)
-        return previous
-
-    def arm_points(world: Any) -> np.ndarray:
-        arm = world.config.arm
-        reach = spatial_arm.axis_point(world.servo.position, arm.paddle_outer_radius, arm)
-        return np.array([(0.0, 0.0, 0.0), tuple(arm.shoulder), tuple(reach)])
-
-    return WorldSystem(
-        name="spatial",
-        params=(spatial_arm.SPATIAL_PHYSICS_PARAMS + spatial_arm.ARM_PARAMS
-                + spatial.WORLD_PARAMS + SPATIAL_START_PARAMS),
-        joint_names=tuple(spatial_arm.JOINT_NAMES), axes=(0, 1, 2), validate=validate,
-        make=make,
-        paddle=lambda world: spatial_arm.paddle_corners(world.servo.position, world.config.arm),
-        arm_points=arm_points, lost=lambda world: bool(world.dropped),
-        loss_reason=lambda world: str(world.reason),
-        gravity=lambda values: float(values["gravity"]))
-
-
-def _planar() -> WorldSystem:
-    from juggler_core.planar_kinematics import incline_gravity
-
-    from juggler_sim import planar
-
-    def make(values: Mapping[str, Any], previous: Any) -> Any:
-        config = planar.PlanarWorldConfig.from_params(values)
-        state = None if previous is None else previous.joint_state
-        return planar.PlanarWorld(
-            config, values["initial_position"], values["initial_velocity"],
-            0.0 if state is None else float(state.position[0]),
-            0.0 if state is None else float(state.velocity[0]))
-
-    def bar(world: Any) -> np.ndarray:
-        angle, length = float(world.servo.position[0]), world.config.bar_length
-        tip = (length * np.cos(angle), 0.0, length * np.sin(angle))
-        return np.array([(-tip[0], 0.0, -tip[2]), tip])
-
-    return WorldSystem(
-        name="planar", params=planar.WORLD_PARAMS,
-        joint_names=("bar_joint",),  # juggler_control.planar_law.PlanarMirrorLaw.joint_names
-        axes=(0, 2), validate=planar.PlanarWorldConfig.from_params, make=make,
-        paddle=lambda world: None, arm_points=bar, lost=lambda world: bool(world.lost),
-        loss_reason=lambda world: str(world.reason),
-        gravity=lambda values: incline_gravity(float(values["gravity"]),
-                                               float(values["incline"])))
-
-
-_SYSTEMS: dict[str, Callable[[], WorldSystem]] = {
-    "line": _line, "planar": _planar, "spatial": _spatial}
-
-
-def world_system(name: str) -> WorldSystem:
-    """The named system's world recipe; a ParameterError when it is unknown or missing."""
-    if name not in SYSTEM_NAMES:
-        raise ParameterError("system", f"'{name}' is not one of {', '.join(SYSTEM_NAMES)}")
-    if name not in _SYSTEMS:
-        raise ParameterError("system", f"'{name}' has no simulated world node yet")
-    try:
-        return _SYSTEMS[name]()
-    except (ImportError, AttributeError) as error:
-        raise ParameterError("system", f"'{name}' is not installed ({error})") from None
 
 
 class ExposureTrigger:

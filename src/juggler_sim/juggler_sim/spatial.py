@@ -35,7 +35,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
@@ -46,8 +46,10 @@ from juggler_core.spatial_arm import (
     JOINT_NAMES,
     ArmGeometry,
     PaddlePose,
+    axis_point,
     on_paddle,
     paddle_coordinates,
+    paddle_corners,
     paddle_frame,
     paddle_gap,
     paddle_gap_scalar,
@@ -60,6 +62,9 @@ from scipy.optimize import brentq
 from juggler_core import ballistics
 from juggler_sim.servo import JointServo, ServoConfig
 from juggler_sim.spatial_servo import servo_periods
+
+if TYPE_CHECKING:
+    from juggler_control.controller import Controller
 
 FloatArray = NDArray[np.float64]
 TRACKINGS = ("ideal", "servo")
@@ -148,10 +153,15 @@ class SpatialWorldConfig:
                    workspace_height=float(values["workspace_height"]))
 
 
-class Controller(Protocol):
-    """What :meth:`SpatialWorld.advance_exact` needs of a mirror law."""
+def world_config(values: Mapping[str, Any], tracking: str) -> SpatialWorldConfig:
+    """The registry's world configuration (juggler_core.registry)."""
+    return SpatialWorldConfig.from_params(values, tracking)
 
-    def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference: ...
+
+def make_world(config: SpatialWorldConfig, ball_position: ArrayLike, ball_velocity: ArrayLike,
+               joint_position: ArrayLike, joint_velocity: ArrayLike) -> SpatialWorld:
+    """The registry's world factory: ball and arm where they are given."""
+    return SpatialWorld(config, ball_position, ball_velocity, joint_position, joint_velocity)
 
 
 class SpatialWorld:
@@ -301,6 +311,41 @@ class SpatialWorld:
         # The period with the event, through the exact single-period path.
         self.step(JointReference(position[last], velocity[last], acceleration[last]))
         return last + 1
+
+    def advance(self, position: ArrayLike, velocity: ArrayLike,
+                acceleration: ArrayLike) -> tuple[int, list[Impact]]:
+        """:meth:`step_many`, returning (periods advanced, the impacts of the last one)."""
+        advanced = self.step_many(position, velocity, acceleration)
+        return advanced, list(self.impacts)
+
+    def horizon(self, most: int) -> int:
+        """Periods (1 to ``most``) worth planning at once: up to the ball's descent to 5 cm
+        above the shoulder, where an impact may come (at least 16)."""
+        c = self.config
+        dt = self.period
+        above = self.ball_position[2] - c.arm.shoulder_height - 0.05
+        vz = self.ball_velocity[2]
+        descent = (vz + math.sqrt(vz * vz + 2.0 * c.gravity * above)) / c.gravity \
+            if above > 0 else 0.0
+        return max(1, min(most, max(16, int(descent / dt))))
+
+    @property
+    def joint_limits(self) -> tuple[FloatArray, FloatArray]:
+        """(lower, upper) joint positions, shapes ``(3,)`` [rad]."""
+        return self.config.arm.lower, self.config.arm.upper
+
+    def outline(self) -> tuple[FloatArray, FloatArray]:
+        """What markers and cameras draw, world frame [m]: the paddle's corners ``(4, 3)`` and
+        the arm (base, shoulder, the paddle's far end on the roll axis) ``(3, 3)``."""
+        arm = self.config.arm
+        joints = self.servo.position
+        reach = axis_point(joints, arm.paddle_outer_radius, arm)
+        return paddle_corners(joints, arm), np.array([(0.0, 0.0, 0.0), tuple(arm.shoulder),
+                                                      tuple(reach)])
+
+    def place_ball(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> None:
+        """A new ball there, the arm as it is (ParameterError when it is on the paddle)."""
+        self.reset(ball_position, ball_velocity)
 
     # --- exact ideal tracking -------------------------------------------------------------
 

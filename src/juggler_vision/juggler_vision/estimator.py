@@ -56,8 +56,6 @@ FloatArray = NDArray[np.float64]
 
 # fmt: off
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration", "m/s^2", 0.0, 100.0,
-              exclusive_minimum=True),
     ParamSpec("acceleration_noise", "float", 1e-8,
               "spectral density q of the white-noise acceleration", "m^2/s^3", 0.0, 1e4,
               exclusive_minimum=True),
@@ -125,7 +123,10 @@ class EstimatorConfig:
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> EstimatorConfig:
-        config = cls(**known_values(ESTIMATOR_PARAMS, values))
+        """From resolved values; ``gravity`` is the ball's acceleration along -z [m/s²], the
+        system's (juggler_core.registry.System.vertical_gravity), 9.81 when not given."""
+        config = cls(gravity=float(values.get("gravity", cls.gravity)),
+                     **known_values(ESTIMATOR_PARAMS, values))
         if config.gate_probability >= 1.0:
             raise ParameterError("gate_probability", "must be below 1")
         return config

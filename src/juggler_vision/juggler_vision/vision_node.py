@@ -53,6 +53,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from juggler_core import registry
 from juggler_vision.detection import BadImageError, parse_image_cdr
 from juggler_vision.estimator import TrackState
 from juggler_vision.tracker import TRACKER_PARAMS, FramePairer, StereoBallTracker, TrackerConfig
@@ -64,6 +65,9 @@ WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least 
 
 # fmt: off
 NODE_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("system", "str", "line", "which juggler: its physics give the ball's fall "
+              "(the planar incline's g·sin(incline)) (fixed at start)",
+              choices=registry.names()),
     ParamSpec("rig_position", "vector", (0.15, -2.4, 0.9),
               "position of the rig's reference (left optical) frame in the world", "m", length=3),
     ParamSpec("rig_orientation", "vector", (-0.7564082538787267, 0.0, 0.0, 0.6540998039016185),
@@ -82,13 +86,23 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
 )
 # fmt: on
 VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + NODE_PARAMS
+READ_ONLY = ("system", "priority", "processing_priority")
+
+
+def vision_params(system: registry.System) -> tuple[ParamSpec, ...]:
+    """The node's table for ``system``: its own, the tracker's, the system's physics."""
+    return registry.merge_tables(VISION_PARAMS, system.physics)
 
 
 def build(values: dict[str, ParamValue]) -> TrackerConfig:
-    """Validate a full parameter set: the tracker's configuration (raises ParameterError)."""
+    """Validate a full parameter set: the tracker's configuration (raises ParameterError).
+
+    The filter's gravity is the system's fall along -z (``vertical_gravity``), computed here
+    from the physics parameters, never copied into a params file."""
     if np.linalg.norm(values["rig_orientation"]) < 1e-9:
         raise ParameterError("rig_orientation", "the quaternion must not be zero")
-    return TrackerConfig.from_params(values)
+    system = registry.get(str(values["system"]))
+    return TrackerConfig.from_params({**values, "gravity": system.vertical_gravity(values)})
 
 
 def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> np.ndarray:
@@ -104,7 +118,10 @@ class VisionNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self._params = NodeParameters(self, VISION_PARAMS, build)
+        self.declare_parameter("system", "line")  # read first: it selects the physics table
+        system = registry.get(str(self.get_parameter("system").value))
+        self.undeclare_parameter("system")
+        self._params = NodeParameters(self, vision_params(system), build, read_only=READ_ONLY)
         values = self._params.values
         self._values = values
         self._tracker = StereoBallTracker(self._params.built)

@@ -19,6 +19,7 @@ import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
 
+from juggler_bringup import launcher
 from juggler_bringup.commands.bifurcation import plot as plot_bifurcation
 from juggler_bringup.systems import line as line_system
 from juggler_control import line_law
@@ -30,9 +31,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("mode", nargs="?", default="graph", choices=("graph", "line"),
                         help="graph: the ROS 2 node graph (default); line: the line juggler "
                         "in-process, ideal and servo tracking")
-    parser.add_argument("--system", default="spatial", choices=("line", "planar", "spatial"),
+    parser.add_argument("--system", default="spatial", choices=launcher.SYSTEMS,
                         help="which juggler the graph runs (default spatial)")
-    parser.add_argument("--law", default="original", choices=("original", "modified"))
+    parser.add_argument("--law", default="original", choices=launcher.LAWS)
     parser.add_argument("--duration", type=float, default=30.0, metavar="S",
                         help="how long the graph juggles (default 30 s)")
     parser.add_argument("--out", default="demo_output", metavar="DIR",

@@ -40,6 +40,7 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from numpy.typing import NDArray
 
+from juggler_bringup import servo_loop
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
 from juggler_sim import planar as planar_world
@@ -113,18 +114,20 @@ def _simulate_one(values: Mapping[str, Any], law: str, tracking: str, position: 
         if tracking == "ideal":
             outcome, _ = system.run(trial, "ideal", law, count, None, seed)
         else:
-            law_config, world_config = system.configs(trial)
-            controller = planar_law.make_law(law, law_config)
-            system.check_start(controller, trial)
-            world = planar_world.PlanarWorld(world_config, position, velocity,
-                                             float(controller.safe_pose()[0]))
-            rng = np.random.default_rng(seed)
-            while True:  # the same world, continued in chunks until decided
-                goal = min(count, len(world.impacts) + SERVO_CHECK_EVERY)
-                outcome = planar_world.run_servo(world, controller, goal, None, rng)
-                if outcome.dropped or len(world.impacts) >= count or _settled(
-                        [i.apex for i in world.impacts[-SETTLED:]], target, tolerance)[0]:
+            loop = servo_loop.Loop.build(system.SYSTEM, trial, law, seed)
+            impacts: list = []
+            while True:  # the same run, continued in chunks until decided
+                goal = min(count, len(impacts) + SERVO_CHECK_EVERY)
+                while len(impacts) < goal and not loop.world.dropped and \
+                        loop.world.time < 10.0 + 5.0 * count:
+                    impacts.extend(loop.step(servo_loop.MAX_BATCH))
+                dropped = loop.world.dropped or len(impacts) < goal
+                if dropped or len(impacts) >= count or _settled(
+                        [i.apex for i in impacts[-SETTLED:]], target, tolerance)[0]:
                     break
+            outcome = planar_world.RunOutcome(
+                impacts, dropped, loop.world.reason or ("no impact for too long" if dropped
+                                                        else ""), loop.world.time)
     except ParameterError as refused:  # k(w0) outside (-1, 1)
         return LOST, -1.0, 0, f"refused: {refused.reason}"
     if outcome.dropped or not outcome.impacts:

@@ -25,63 +25,42 @@ As a system module: ``juggler sim closed_loop --law original --duration 60``.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
+from juggler_control.tick import TICK_PARAMS, ControllerTick, TickSettings
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
-from juggler_core.spatial_arm import (
-    ARM_PARAMS,
-    SPATIAL_PHYSICS_PARAMS,
-    paddle_corners,
-    paddle_frame,
-)
+from juggler_core.spatial_arm import paddle_corners, paddle_frame
 from juggler_sim.cameras import CAMERA_PARAMS, CameraRigConfig, StereoRig
-from juggler_vision.estimator import PaddleHint, TrackState
+from juggler_sim.reference_input import REFERENCE_INPUT_PARAMS, ReferenceInput
+from juggler_vision.estimator import PaddleHint
 from juggler_vision.tracker import TRACKER_PARAMS, StereoBallTracker, TrackerConfig
 from juggler_vision.triangulation import StereoGeometry
 
-from juggler_control import spatial_law
-from juggler_core import ballistics
-from juggler_sim import spatial
+from juggler_core import ballistics, registry
 
 NAME = "closed_loop"
-LAWS = spatial_law.LAWS
-TRACKINGS = spatial.TRACKINGS
+SYSTEM = registry.SPATIAL
+LAWS = SYSTEM.laws
+TRACKINGS = registry.TRACKINGS
 
-LOOP_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec(
-        "initial_position", "vector", (0.5, 0.02, 0.8), "ball's start (world frame)", "m", length=3
-    ),
-    ParamSpec(
-        "initial_velocity", "vector", (0.0, 0.0, 0.0), "ball's start velocity", "m/s", length=3
-    ),
+CLOSED_LOOP_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("vision_latency", "float", 0.004, "exposure to estimate available", "s", 0.0, 1.0),
     ParamSpec("use_paddle_hint", "bool", True, "tell the filter where the paddle's plane is"),
 )
 
+#: The start a little off the target, so that the lateral regulation has work to do.
+START = {"initial_position": (0.5, 0.02, 0.8)}
 
-def _merge(*tables: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
-    """Concatenate spec tables; a name already present (gravity, ball_radius) is kept once."""
-    merged: dict[str, ParamSpec] = {}
-    for table in tables:
-        for spec in table:
-            merged.setdefault(spec.name, spec)
-    return tuple(merged.values())
-
-
-PARAMS: tuple[ParamSpec, ...] = _merge(
-    SPATIAL_PHYSICS_PARAMS,
-    ARM_PARAMS,
-    spatial.WORLD_PARAMS,
-    spatial_law.LAW_PARAMS,
-    LOOP_PARAMS,
-    CAMERA_PARAMS,
-    TRACKER_PARAMS,
-)
+PARAMS: tuple[ParamSpec, ...] = tuple(
+    replace(spec, default=START[spec.name]) if spec.name in START else spec
+    for spec in SYSTEM.params(TICK_PARAMS, REFERENCE_INPUT_PARAMS, CLOSED_LOOP_PARAMS,
+                              CAMERA_PARAMS, tuple(t for t in TRACKER_PARAMS
+                                                   if t.name != "gravity")))
 
 
 @dataclass
@@ -124,7 +103,7 @@ class ClosedLoopResult:
 
 def _check(values: Mapping[str, Any], tracking: str, law: str) -> None:
     check_choice("tracking", tracking, TRACKINGS)
-    check_choice("law", law, LAWS)
+    SYSTEM.check_law(law)
     if values["vision_latency"] >= 1.0 / values["frame_rate"]:
         raise ParameterError("vision_latency", "must be shorter than one frame period")
 
@@ -134,44 +113,57 @@ class _Loop:
 
     def __init__(self, values: Mapping[str, Any], tracking: str, law: str, seed: int) -> None:
         self.values = values
-        self.controller = spatial_law.make_controller(
-            spatial_law.SpatialLawConfig.from_params(values, law)
-        )
-        start_p, start_v = values["initial_position"], values["initial_velocity"]
-        spatial_law.check_start(self.controller, start_p, start_v)
-        self.world = spatial.SpatialWorld(
-            spatial.SpatialWorldConfig.from_params(values, tracking),
-            start_p,
-            start_v,
-            self.controller.safe_pose(),
-        )
+        self.controller = SYSTEM.make_controller(values, law)
+        safe = self.controller.safe_pose().position
+        self.world = SYSTEM.make_world(values, tracking, safe)
         self.arm = self.world.config.arm
         self.rig = StereoRig(CameraRigConfig.from_params(values), seed)
         infos = self.rig.camera_infos()
         geometry = StereoGeometry.from_camera_infos(
             *infos, self.rig.left.position, self.rig.left.pose_quaternion()
         )
-        self.tracker = StereoBallTracker(TrackerConfig.from_params(values), geometry)
+        self.tracker = StereoBallTracker(
+            TrackerConfig.from_params({**values, "gravity": SYSTEM.vertical_gravity(values)}),
+            geometry)
         self.log = VisionLog()
         self.ticks = 0
         self.tracked_ticks = 0
         self.impacts = []
-        safe = self.controller.safe_pose()
-        self._hold = JointReference(safe, np.zeros(3), np.zeros(3))
-
-    def _references(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """References (count, 3) for the next ticks from the estimate (or the safe pose)."""
-        times = self.world.time + self.world.period * np.arange(count)
-        estimate = self.tracker.estimate(self.world.time)
-        if estimate is None:
-            hold = np.broadcast_to(self._hold.position, (count, 3))
-            return hold, np.zeros((count, 3)), np.zeros((count, 3))
-        position, velocity = ballistics.flight(
-            estimate.position, estimate.velocity, times - estimate.time, self.world.config.gravity
-        )
-        reference = self.controller.reference(position, velocity)
+        period = self.world.period
+        self.period_ns = round(period * 1e9)
+        # the world's joint states are at hand in one process: no joint-state watchdog
+        self.tick = ControllerTick(self.controller, replace(
+            TickSettings.from_params(values, period), joint_state_timeout_ns=0))
         lower, upper = self.controller.joint_limits
-        return np.clip(reference.position, lower, upper), reference.velocity, reference.acceleration
+        self.inputs = ReferenceInput(lower, upper,
+                                     round(float(values["reference_timeout"]) * 1e9))
+
+    def _references(self, count: int) -> tuple[Any, Any, Any, Any]:
+        """References (count, 3) for the next ticks, as the nodes make them: the controller
+        tick from the newest estimate, then the arm's reference input (a hold before the
+        first estimate, as sim_node holds while no reference flows)."""
+        now = (self.ticks + np.arange(count, dtype=np.int64)) * self.period_ns
+        tick = self.tick
+        if not tick.engaged:
+            hold = self.inputs.at(int(now[0]), self.world.joint_state.position)
+            zero = np.zeros((count, 3))
+            return np.broadcast_to(hold.position, (count, 3)), zero, zero, None
+        stamps = np.full(count, tick.estimate_stamp_ns, dtype=np.int64)
+        positions = np.broadcast_to(tick.ball_position, (count, 3))
+        velocities = np.broadcast_to(tick.ball_velocity, (count, 3))
+        tick_plan = tick.plan(now, stamps, positions, velocities)
+        input_plan = self.inputs.plan(now, tick_plan.position, tick_plan.velocity,
+                                      self.world.joint_state.position)
+        reference = input_plan.reference
+        return reference.position, reference.velocity, reference.acceleration, (
+            now, tick_plan, input_plan, stamps, positions, velocities)
+
+    def _commit(self, plans: Any, advanced: int) -> None:
+        if plans is None:
+            return
+        now, tick_plan, input_plan, stamps, positions, velocities = plans
+        self.tick.commit(tick_plan, advanced, stamps, positions, velocities)
+        self.inputs.commit(input_plan, advanced, now)
 
     def run_until(self, time: float) -> None:
         """Step the world (many periods at once) until the next period would end after ``time``."""
@@ -179,8 +171,10 @@ class _Loop:
             count = int(np.floor((time - self.world.time) / self.world.period + 1e-9))
             if count <= 0:
                 return
-            tracked = self.tracker.state != TrackState.LOST
-            advanced = self.world.step_many(*self._references(count))
+            tracked = self.tick.state.tracking
+            position, velocity, acceleration, plans = self._references(count)
+            advanced = self.world.step_many(position, velocity, acceleration)
+            self._commit(plans, advanced)
             self._count(advanced, tracked)
             self.impacts.extend(self.world.impacts)
 
@@ -194,9 +188,11 @@ class _Loop:
         self.run_until(exposure)
         before = (self.world.time, self.world.ball_position.copy(), self.world.ball_velocity.copy())
         joints = self.world.joint_state.position
-        self._count(1, self.tracker.state != TrackState.LOST)
-        position, velocity, acceleration = self._references(1)
+        tracked = self.tick.state.tracking
+        position, velocity, acceleration, plans = self._references(1)
         self.world.step(JointReference(position[0], velocity[0], acceleration[0]))
+        self._commit(plans, 1)
+        self._count(1, tracked)
         self.impacts.extend(self.world.impacts)
         gravity = self.world.config.gravity
         if any(impact.time <= exposure for impact in self.world.impacts):
@@ -223,6 +219,10 @@ class _Loop:
         hint: PaddleHint | None,
     ) -> None:
         result = self.tracker.process(exposure, frame.left, frame.right, hint)
+        if result.estimate is not None:  # what the vision node publishes on ball/state
+            stamp_ns = round(exposure * 1e9)
+            self.tick.estimate(stamp_ns, result.estimate.position, result.estimate.velocity,
+                               stamp_ns)
         log = self.log
         log.time.append(exposure)
         log.truth_position.append(truth_p)

@@ -14,32 +14,23 @@ import numpy as np
 from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 
+from juggler_bringup import servo_loop
 from juggler_bringup.systems import sweep_grid
 from juggler_control import line_law
+from juggler_core import registry
 from juggler_sim import line as line_world
 
-NAME = "line"
-LAWS = ("original",)
-TRACKINGS = ("ideal", "servo")
-
-
-def _merge(*tables: tuple[ParamSpec, ...]) -> tuple[ParamSpec, ...]:
-    """One table from several; a name shared by two tables must mean the same thing."""
-    merged: dict[str, ParamSpec] = {}
-    for table in tables:
-        for spec in table:
-            if spec.name in merged and merged[spec.name] != spec:
-                raise ValueError(f"parameter '{spec.name}' is declared differently twice")
-            merged.setdefault(spec.name, spec)
-    return tuple(merged.values())
-
-
-PARAMS: tuple[ParamSpec, ...] = _merge(line_law.LINE_LAW_PARAMS, line_world.LINE_WORLD_PARAMS)
+SYSTEM = registry.LINE
+NAME = SYSTEM.name
+LAWS = SYSTEM.laws
+TRACKINGS = registry.TRACKINGS
+PARAMS: tuple[ParamSpec, ...] = SYSTEM.params(servo_loop.LOOP_PARAMS)
 
 
 def configs(values: Mapping[str, Any]) -> tuple[line_law.LineConfig, line_world.LineWorldConfig]:
-    """The law's and the world's frozen configurations, cross-validated."""
-    return line_law.LineConfig.from_params(values), line_world.LineWorldConfig.from_params(values)
+    """The law's and the world's frozen configurations, cross-validated (the start checked)."""
+    controller = SYSTEM.make_controller(values, LAWS[0])
+    return controller.config, line_world.LineWorldConfig.from_params(values)
 
 
 def resolved_params(values: Mapping[str, Any], law: line_law.LineConfig) -> dict[str, Any]:
@@ -47,29 +38,47 @@ def resolved_params(values: Mapping[str, Any], law: line_law.LineConfig) -> dict
     return {**values, "kappa0": law.kappa0}
 
 
-def _check(tracking: str, law: str) -> None:
-    check_choice("tracking", tracking, TRACKINGS)
-    check_choice("law", law, LAWS)
-
-
 def run(values: Mapping[str, Any], tracking: str, impacts: int | None,
-        duration: float | None, trace: bool = False) -> tuple[line_world.LineRun,
-                                                              line_law.LineConfig]:
-    """One run of the line juggler; returns the world's run and the law's configuration."""
+        duration: float | None, trace: bool = False, seed: int = 0,
+        ) -> tuple[line_world.LineRun, line_law.LineConfig]:
+    """One run of the line juggler; returns the run and the law's configuration.
+
+    ``ideal``: event by event, the robot on the law (:func:`juggler_sim.line.run_ideal`);
+    ``servo``: the graph's servo loop (:mod:`juggler_bringup.servo_loop`). ``trace`` (servo)
+    samples (t, ball height, robot height) at every servo tick.
+    """
+    check_choice("tracking", tracking, registry.TRACKINGS)
     law_config, world_config = configs(values)
-    controller = line_law.LineMirrorLaw(law_config)
     if tracking == "ideal":
-        outcome = line_world.run_ideal(world_config, controller, impacts, duration)
-    else:
-        outcome = line_world.run_servo(world_config, controller, impacts, duration, trace)
-    return outcome, law_config
+        return line_world.run_ideal(world_config, line_law.LineMirrorLaw(law_config), impacts,
+                                    duration), law_config
+    if trace:
+        return _traced(values, duration if duration is not None else 10.0, seed), law_config
+    outcome, _ = servo_loop.run(SYSTEM, values, LAWS[0], impacts, duration, seed)
+    return line_world.LineRun(outcome.impacts, outcome.dropped, outcome.reason,
+                              outcome.duration), law_config
+
+
+def _traced(values: Mapping[str, Any], duration: float, seed: int) -> line_world.LineRun:
+    """The servo loop one tick at a time, sampling the ball and the robot at every tick."""
+    loop = servo_loop.Loop.build(SYSTEM, values, LAWS[0], seed)
+    world = loop.world
+    samples, impacts = [], []
+    while world.time < duration - 0.5 * world.period and not world.dropped:
+        samples.append((world.time, float(world.ball_position[0]),
+                        float(world.joint_state.position[0])))
+        impacts.extend(loop.step(1))
+    samples.append((world.time, float(world.ball_position[0]),
+                    float(world.joint_state.position[0])))
+    return line_world.LineRun(impacts, world.dropped, world.reason, world.time,
+                              np.array(samples))
 
 
 def simulate(values: Mapping[str, Any], tracking: str, law: str, impacts: int | None,
              duration: float | None, seed: int) -> RunResult:
-    """Run the line juggler (``seed`` unused: the line world has no randomness)."""
-    _check(tracking, law)
-    outcome, law_config = run(values, tracking, impacts, duration)
+    """Run the line juggler (``seed`` drives the observer's noise, if any)."""
+    SYSTEM.check_law(law)
+    outcome, law_config = run(values, tracking, impacts, duration, seed=seed)
     return RunResult(system=NAME, params=resolved_params(values, law_config),
                      impacts=outcome.impacts, dropped=outcome.dropped, reason=outcome.reason,
                      duration=outcome.duration)
@@ -97,7 +106,8 @@ def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float
     Ideal tracking over ``kappa1`` runs all values at once (:func:`line_law.ideal_batch`);
     anything else runs one simulation per value. Returns a JSON-able mapping.
     """
-    _check(tracking, law)
+    check_choice("tracking", tracking, registry.TRACKINGS)
+    SYSTEM.check_law(law)
     grid, spec = sweep_grid(PARAMS, NAME, param, start, stop, steps,
                             lambda name, value: configs({**values, name: value}))
     ideal = tracking == "ideal"

@@ -10,25 +10,32 @@ tables (``juggler sim planar --set NAME=VALUE``); defaults in ``config/planar.ya
 from __future__ import annotations
 
 from collections.abc import Mapping
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec
+from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 
+from juggler_bringup import servo_loop
 from juggler_bringup.systems import _planar_basin, sweep_grid
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
 from juggler_control import planar_stability as ps
+from juggler_core import registry
 from juggler_sim import planar as planar_world
 
-NAME = "planar"
-LAWS = planar_law.LAWS
-TRACKINGS = ("ideal", "servo")
+SYSTEM = registry.PLANAR
+NAME = SYSTEM.name
+LAWS = SYSTEM.laws
+TRACKINGS = registry.TRACKINGS
 
-PARAMS: tuple[ParamSpec, ...] = (planar_world.WORLD_PARAMS + planar_law.LAW_PARAMS
-                                + _planar_basin.BASIN_PARAMS)
+#: The planar runs' observer: an estimator-like correlated error (section 4.3's experiment).
+LOOP_PARAMS: tuple[ParamSpec, ...] = tuple(
+    replace(spec, default=0.05) if spec.name == "noise_correlation_time" else spec
+    for spec in servo_loop.LOOP_PARAMS)
+PARAMS: tuple[ParamSpec, ...] = SYSTEM.params(LOOP_PARAMS, _planar_basin.BASIN_PARAMS)
 
 
 def configs(values: Mapping[str, Any]) -> tuple[planar_law.PlanarLawConfig,
@@ -39,45 +46,32 @@ def configs(values: Mapping[str, Any]) -> tuple[planar_law.PlanarLawConfig,
     return law_config, world_config
 
 
-def check_start(law: planar_law.PlanarMirrorLaw, values: Mapping[str, Any]) -> None:
-    """Refuse a start whose mirror gain k(w₀) is outside (-1, 1), naming the gain."""
-    k = law.gain(values["initial_position"], values["initial_velocity"])
-    if not -1.0 < k < 1.0:
-        raise ParameterError("kappa1", f"k(w0) = {k:.3g} at the initial state is outside "
-                             "(-1, 1): the mirror law's assumption fails")
-
-
 def resolved_params(values: Mapping[str, Any], law: planar_law.PlanarLawConfig) -> dict[str, Any]:
     """Every value as used, ``kappa0`` resolved to its number."""
     return {**values, "kappa0": law.kappa0}
-
-
-def _check(tracking: str, law: str) -> None:
-    if tracking not in TRACKINGS:
-        raise ParameterError("tracking", f"'{tracking}' is not one of {', '.join(TRACKINGS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
 
 
 def run(values: Mapping[str, Any], tracking: str, law: str, impacts: int | None,
         duration: float | None, seed: int,
         kicks: Mapping[int, tuple[float, float]] | None = None,
         ) -> tuple[planar_world.RunOutcome, planar_law.PlanarLawConfig]:
-    """One run; returns the world's outcome and the law's configuration."""
-    _check(tracking, law)
-    law_config, world_config = configs(values)
-    controller = planar_law.make_law(law, law_config)
-    check_start(controller, values)
-    start_p, start_v = values["initial_position"], values["initial_velocity"]
+    """One run; returns the world's outcome and the law's configuration.
+
+    ``ideal``: flight by flight, the bar on the law (:func:`juggler_sim.planar.run_ideal`);
+    ``servo``: the graph's servo loop (:mod:`juggler_bringup.servo_loop`), ``seed`` driving
+    the observer's error.
+    """
+    check_choice("tracking", tracking, registry.TRACKINGS)
+    controller = SYSTEM.make_controller(values, law)
+    world_config = SYSTEM.world_config(values, tracking)
     if tracking == "ideal":
-        outcome = planar_world.run_ideal(world_config, controller, start_p, start_v, impacts,
-                                         duration, kicks)
-    else:
-        world = planar_world.PlanarWorld(world_config, start_p, start_v,
-                                         float(controller.safe_pose()[0]))
-        outcome = planar_world.run_servo(world, controller, impacts, duration,
-                                         np.random.default_rng(seed), kicks)
-    return outcome, law_config
+        outcome = planar_world.run_ideal(world_config, controller, values["initial_position"],
+                                         values["initial_velocity"], impacts, duration, kicks)
+        return outcome, controller.config
+    run, _ = servo_loop.run(SYSTEM, values, law, impacts, duration, seed, kicks=kicks,
+                            controller=controller)
+    return (planar_world.RunOutcome(run.impacts, run.dropped, run.reason, run.duration),
+            controller.config)
 
 
 def simulate(values: Mapping[str, Any], tracking: str, law: str, impacts: int | None,
@@ -87,6 +81,11 @@ def simulate(values: Mapping[str, Any], tracking: str, law: str, impacts: int | 
     return RunResult(system=NAME, params=resolved_params(values, law_config),
                      impacts=outcome.impacts, dropped=outcome.dropped, reason=outcome.reason,
                      duration=outcome.duration)
+
+
+def _check(tracking: str, law: str) -> None:
+    check_choice("tracking", tracking, registry.TRACKINGS)
+    SYSTEM.check_law(law)
 
 
 def _simulated_map(world_config: planar_world.PlanarWorldConfig,

@@ -1,0 +1,305 @@
+"""The controller's servo tick, without ROS: ball estimate in, joint reference out.
+
+What the mirror-law node runs at every servo deadline, and what the in-process runners run
+for the same ticks (docs/conventions.md, "Runtime parts"):
+
+1. the newest accepted ball estimate is propagated ballistically (3) from its stamp to the
+   tick and the mirror law is evaluated there (the law and its rate along the flight);
+2. **watchdog**: with no estimate younger than ``estimate_timeout``, or no joint state younger
+   than ``joint_state_timeout`` (0: not checked), the reference moves towards the controller's
+   safe pose at no more than ``safe_speed``; tracking resumes with the next fresh estimate;
+3. the reference is clipped into the joint limits (a clipped joint's velocity is zero); a
+   reference that is not finite is never given out: the tick holds the safe-pose ramp instead.
+
+Estimates are checked on the way in (:meth:`ControllerTick.estimate`): a non-finite value, a
+ball farther than ``max_ball_distance`` from the origin or faster than ``max_ball_speed`` is
+refused and counted, and is no estimate for the watchdog (safe pose, then resume when valid
+estimates return).
+
+Times are integer nanoseconds on one clock; vectors are in the system's coordinates (the
+vertical last). :meth:`ControllerTick.tick` is one tick; :meth:`ControllerTick.plan` is the
+same ticks for a batch of deadlines (what the in-process runners step many periods with),
+equal to successive :meth:`tick` calls, and :meth:`ControllerTick.commit` keeps the state
+after the first ``count`` of them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
+from typing import Any, NamedTuple
+
+import numpy as np
+from juggler_core.params import ParamSpec
+from numpy.typing import NDArray
+
+from juggler_control.controller import Controller
+from juggler_core import ballistics
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+TICK_PARAMS: tuple[ParamSpec, ...] = (
+    ParamSpec("estimate_timeout", "float", 0.25, "an older ball estimate sends the arm to its "
+              "safe pose", "s", minimum=0.0, maximum=10.0, exclusive_minimum=True),
+    ParamSpec("joint_state_timeout", "float", 0.2, "older joint states (arm gone) send it to its "
+              "safe pose; 0 disables this check", "s", minimum=0.0, maximum=10.0),
+    ParamSpec("safe_speed", "float", 1.0, "largest joint speed on the way to the safe pose",
+              "m/s or rad/s", minimum=0.0, maximum=100.0, exclusive_minimum=True),
+    ParamSpec("max_ball_distance", "float", 20.0, "a ball estimate farther than this from the "
+              "origin is refused (a wrong estimate, not a ball)", "m", minimum=0.0,
+              maximum=1000.0, exclusive_minimum=True),
+    ParamSpec("max_ball_speed", "float", 50.0, "a ball estimate faster than this is refused",
+              "m/s", minimum=0.0, maximum=1000.0, exclusive_minimum=True),
+)
+
+#: Why the tick is not tracking (``TickState.reason``).
+NO_ESTIMATE_YET = "no ball estimate yet"
+NO_ESTIMATE = "no ball estimate"
+NO_JOINT_STATES = "no joint states"
+NOT_FINITE = "law not finite"
+
+
+@dataclass(frozen=True)
+class TickSettings:
+    """The tick's constants.
+
+    Attributes:
+        period_s: servo period [s].
+        estimate_timeout_ns, joint_state_timeout_ns: watchdog limits [ns] (0: no joint check).
+        safe_step: largest joint move per tick towards the safe pose [m or rad].
+        max_ball_distance: [m]; max_ball_speed: [m/s]: larger estimates are refused.
+    """
+
+    period_s: float
+    estimate_timeout_ns: int
+    joint_state_timeout_ns: int
+    safe_step: float
+    max_ball_distance: float
+    max_ball_speed: float
+
+    @classmethod
+    def from_params(cls, values: Mapping[str, Any], period_s: float) -> TickSettings:
+        """From resolved values of :data:`TICK_PARAMS` and the servo period [s]."""
+        return cls(period_s=period_s,
+                   estimate_timeout_ns=round(float(values["estimate_timeout"]) * 1e9),
+                   joint_state_timeout_ns=round(float(values["joint_state_timeout"]) * 1e9),
+                   safe_step=float(values["safe_speed"]) * period_s,
+                   max_ball_distance=float(values["max_ball_distance"]),
+                   max_ball_speed=float(values["max_ball_speed"]))
+
+
+@dataclass(frozen=True)
+class TickState:
+    """What a tick leaves for the next: the reference given out (position, velocity, shapes
+    ``(n,)``), whether it tracks the ball and why not, and counters."""
+
+    position: FloatArray
+    velocity: FloatArray
+    tracking: bool = False
+    reason: str = NO_ESTIMATE_YET
+    safe_entries: int = 0
+    clipped_ticks: int = 0
+    non_finite_ticks: int = 0
+
+
+class TickPlan(NamedTuple):
+    """The references of a batch of ticks, shapes ``(m, n)``, and the state after each
+    (``states[i]``, a sequence)."""
+
+    position: FloatArray
+    velocity: FloatArray
+    states: Any
+
+
+def valid_ball(position: FloatArray, velocity: FloatArray, max_distance: float,
+               max_speed: float) -> bool:
+    """Finite, no farther than ``max_distance`` [m] and no faster than ``max_speed`` [m/s]."""
+    distance = math.sqrt(sum(float(x) * float(x) for x in position))
+    speed = math.sqrt(sum(float(x) * float(x) for x in velocity))
+    # NaN fails both comparisons; inf fails the bound
+    return distance <= max_distance and speed <= max_speed
+
+
+class ControllerTick:
+    """The mirror-law node's per-tick work on a controller (see the module docstring).
+
+    Args:
+        controller: the mirror law (juggler_control.controller.Controller).
+        settings: the watchdog and input limits.
+        position: the reference to start from (default the safe pose), shape ``(n,)``.
+    """
+
+    def __init__(self, controller: Controller, settings: TickSettings,
+                 position: FloatArray | None = None) -> None:
+        self.configure(controller, settings)
+        start = self.safe if position is None else np.asarray(position, dtype=float)
+        self.state = TickState(start.copy(), np.zeros_like(start))
+        self.estimate_stamp_ns = -1
+        self.estimate_received_ns = -1
+        self.joint_state_received_ns = -1
+        self.ball_position = np.zeros(0)
+        self.ball_velocity = np.zeros(0)
+        self.estimates_refused = 0
+        self.estimate_used = True  # the newest estimate has already produced a reference
+
+    def configure(self, controller: Controller, settings: TickSettings) -> None:
+        """A new controller or new settings, from the next tick on."""
+        self.controller = controller
+        self.settings = settings
+        self.gravity = float(controller.gravity)
+        self.lower, self.upper = (np.asarray(limit, dtype=float)
+                                  for limit in controller.joint_limits)
+        self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
+                            self.lower, self.upper)
+
+    # -- inputs --------------------------------------------------------------------------
+    def estimate(self, stamp_ns: int, position: FloatArray, velocity: FloatArray,
+                 received_ns: int) -> bool:
+        """A ball estimate for ``stamp_ns`` (system coordinates); False when refused."""
+        s = self.settings
+        if not valid_ball(position, velocity, s.max_ball_distance, s.max_ball_speed):
+            self.estimates_refused += 1
+            return False
+        self.estimate_stamp_ns = int(stamp_ns)
+        self.estimate_received_ns = int(received_ns)
+        self.ball_position = np.asarray(position, dtype=float)
+        self.ball_velocity = np.asarray(velocity, dtype=float)
+        self.estimate_used = False
+        return True
+
+    def joint_states(self, received_ns: int) -> None:
+        """Joint states arrived at ``received_ns`` (the arm is there)."""
+        self.joint_state_received_ns = int(received_ns)
+
+    @property
+    def engaged(self) -> bool:
+        """Whether an estimate has ever been accepted (before it, nothing is given out)."""
+        return self.estimate_stamp_ns >= 0
+
+    # -- one tick ------------------------------------------------------------------------
+    def watchdog(self, now_ns: int, estimate_stamp_ns: int) -> str:
+        """Why a tick at ``now_ns`` may not track ("" when it may)."""
+        s = self.settings
+        if estimate_stamp_ns < 0:
+            return NO_ESTIMATE_YET
+        if now_ns - estimate_stamp_ns > s.estimate_timeout_ns:
+            return NO_ESTIMATE
+        if s.joint_state_timeout_ns > 0 and (
+                self.joint_state_received_ns < 0
+                or now_ns - self.joint_state_received_ns > s.joint_state_timeout_ns):
+            return NO_JOINT_STATES
+        return ""
+
+    def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
+        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``."""
+        reason = self.watchdog(now_ns, self.estimate_stamp_ns)
+        if reason:
+            self.state = self._safe_step(self.state, reason)
+        else:
+            elapsed = (now_ns - self.estimate_stamp_ns) * 1e-9
+            position, velocity = ballistics.flight(self.ball_position, self.ball_velocity,
+                                                   elapsed, self.gravity)
+            reference = self.controller.reference(position, velocity)
+            self.state = self._tracked(self.state, np.asarray(reference.position, dtype=float),
+                                       np.asarray(reference.velocity, dtype=float))
+        return self.state.position, self.state.velocity
+
+    def _safe_step(self, state: TickState, reason: str) -> TickState:
+        """One tick of the ramp towards the safe pose."""
+        step = np.clip(self.safe - state.position, -self.settings.safe_step,
+                       self.settings.safe_step)
+        return replace(state, position=state.position + step,
+                       velocity=step / self.settings.period_s, tracking=False, reason=reason,
+                       safe_entries=state.safe_entries + int(state.tracking))
+
+    def _tracked(self, state: TickState, target: FloatArray, rate: FloatArray) -> TickState:
+        """The law's reference clipped into the limits; the safe ramp when it is not finite."""
+        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(rate))):
+            ramp = self._safe_step(state, NOT_FINITE)
+            return replace(ramp, non_finite_ticks=state.non_finite_ticks + 1)
+        clipped = np.clip(target, self.lower, self.upper)
+        outside = clipped != target
+        if np.any(outside):
+            rate = np.where(outside, 0.0, rate)
+        return replace(state, position=clipped, velocity=rate, tracking=True, reason="",
+                       clipped_ticks=state.clipped_ticks + int(np.any(outside)))
+
+    # -- a batch of ticks ----------------------------------------------------------------
+    def plan(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
+             velocities: FloatArray) -> TickPlan:
+        """The ticks at deadlines ``now_ns`` (m,), tick i with the estimate stamped
+        ``stamps_ns[i]`` (positions, velocities ``(m, d)``) as the newest; the state is not
+        changed (see :meth:`commit`). Equal to :meth:`estimate` + :meth:`tick` per row."""
+        now_ns = np.asarray(now_ns, dtype=np.int64)
+        stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
+        s = self.settings
+        ages = now_ns - stamps_ns
+        joints_fresh = s.joint_state_timeout_ns <= 0 or (
+            self.joint_state_received_ns >= 0
+            and int(now_ns[-1]) - self.joint_state_received_ns <= s.joint_state_timeout_ns)
+        limit = s.max_ball_distance
+        valid = (np.all(np.linalg.norm(positions, axis=-1) <= limit)
+                 and np.all(np.linalg.norm(velocities, axis=-1) <= s.max_ball_speed))
+        if not (joints_fresh and valid and np.all(stamps_ns >= 0)
+                and np.all(ages <= s.estimate_timeout_ns)):
+            return self._plan_each(now_ns, stamps_ns, positions, velocities)
+        position, velocity = ballistics.flight(positions, velocities, ages * 1e-9, self.gravity)
+        reference = self.controller.reference(position, velocity)
+        target = np.asarray(reference.position, dtype=float)
+        rate = np.asarray(reference.velocity, dtype=float)
+        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(rate))):
+            return self._plan_each(now_ns, stamps_ns, positions, velocities)
+        clipped = np.clip(target, self.lower, self.upper)
+        outside = clipped != target
+        rate = np.where(outside, 0.0, rate)
+        clipped_count = self.state.clipped_ticks + np.cumsum(np.any(outside, axis=-1))
+        return TickPlan(clipped, rate, _TrackedStates(self.state, clipped, rate, clipped_count))
+
+    def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
+                   velocities: FloatArray) -> TickPlan:
+        saved = (self.state, self.estimate_stamp_ns, self.estimate_received_ns,
+                 self.ball_position, self.ball_velocity, self.estimates_refused,
+                 self.estimate_used)
+        rows_p, rows_v, states = [], [], []
+        for now, stamp, p, v in zip(now_ns.tolist(), stamps_ns.tolist(), positions, velocities,
+                                    strict=True):
+            if stamp != self.estimate_stamp_ns:
+                self.estimate(stamp, p, v, stamp)
+            position, velocity = self.tick(now)
+            rows_p.append(position)
+            rows_v.append(velocity)
+            states.append(self.state)
+        (self.state, self.estimate_stamp_ns, self.estimate_received_ns, self.ball_position,
+         self.ball_velocity, self.estimates_refused, self.estimate_used) = saved
+        return TickPlan(np.array(rows_p), np.array(rows_v), states)
+
+    def commit(self, plan: TickPlan, count: int, stamps_ns: IntArray, positions: FloatArray,
+               velocities: FloatArray) -> None:
+        """Keep the state after the first ``count`` ticks of ``plan`` (the inputs it was made
+        with: the estimate in effect at tick ``count - 1`` becomes the newest)."""
+        if count <= 0:
+            return
+        index = count - 1
+        stamp = int(stamps_ns[index])
+        if stamp != self.estimate_stamp_ns:
+            self.estimate(stamp, positions[index], velocities[index], stamp)
+        self.state = plan.states[index]
+
+
+class _TrackedStates:
+    """The per-row states of a vectorised plan (every row tracking), built when asked for."""
+
+    def __init__(self, before: TickState, position: FloatArray, velocity: FloatArray,
+                 clipped: NDArray[np.int64]) -> None:
+        self._before, self._position, self._velocity = before, position, velocity
+        self._clipped = clipped
+
+    def __getitem__(self, index: int) -> TickState:
+        return replace(self._before, position=self._position[index],
+                       velocity=self._velocity[index], tracking=True, reason="",
+                       clipped_ticks=int(self._clipped[index]))
+
+    def __len__(self) -> int:
+        return len(self._position)
