@@ -2,21 +2,8 @@
 # and the analyses. Units SI: m, s, rad, kg·m², N·m. See docs/planar_juggler.md.
 # With these values both mirror laws juggle stably: fixed point (apex_x, apex_height) with
 # Jacobian eigenvalues |λ| = 0.50 (modified) / 0.44 (original) horizontally and 0.36 vertically.
-# vision_node's Kalman filter: the planar ball falls with γ = g·sin(incline) along world -z (the
-# incline's plane is the world's x-z plane, docs/interfaces.md), not with g. Keep it equal to
-# gravity·sin(incline) below (test/test_graph_planar.py checks it, and the running node's value).
-# Two keys on purpose: config/vision.yaml, loaded after this file by `juggler launch`, sets
-# vision_node's gravity to 9.81, and a later file's value for the same key wins. rcl applies the
-# node entries of all params files in the order their keys first appear, so `/**/vision_node`
-# (first seen here, right after `vision_node`) is applied after every `vision_node` entry,
-# whichever file it comes from. These come before `/**` so that `juggler sim planar --config
-# config/planar.yaml`, which merges a file's sections in order, still takes gravity = g from `/**`.
-vision_node:
-  ros__parameters:
-    gravity: 4.703164533707231  # [m/s²] γ = 9.81·sin(0.5)
-/**/vision_node:
-  ros__parameters:
-    gravity: 4.703164533707231  # [m/s²] the same γ, applied after config/vision.yaml
+# The vision node's filter falls with γ = g·sin(incline) (the incline's plane is the world's x-z
+# plane, docs/interfaces.md): the node computes it from gravity and incline below.
 /**:
   ros__parameters:
     gravity: 9.81               # g [m/s²]

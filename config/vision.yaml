@@ -26,7 +26,6 @@ vision_node:
     size_tolerance: 0.2           # relative blob-size mismatch allowed while acquiring
     min_visible_fraction: 0.85    # less of the ball's image area visible: occluded, not used
     # --- Kalman filter
-    gravity: 9.81                 # [m/s^2]
     acceleration_noise: 1.0e-8    # [m^2/s^3] q; the simulator is exactly ballistic, a real ball (drag) needs ~0.1
     pixel_sigma: 0.15             # [px] centroid noise (the simulator's centroid_jitter)
     gate_probability: 0.9999      # chi-square gate, 3 dof (d^2 < 21.1)

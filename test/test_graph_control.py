@@ -123,7 +123,7 @@ def test_gain_changed_at_run_time_takes_effect_and_bad_values_are_refused(contro
     reasons = {name: probe.set_parameters("mirror_law_node", {name: value})[0].reason
                for name, value in refused.items()}
     assert "k(w" in reasons["kappa1"] and "(-1, 1)" in reasons["kappa1"]
-    assert "not one of" in reasons["system"]
+    assert "read-only" in reasons["system"]  # fixed at start
     assert "read-only" in reasons["servo_rate"]
     # Nothing refused changed anything.
     assert probe.get_parameters("mirror_law_node", ["kappa1", "estimate_timeout"]) == [

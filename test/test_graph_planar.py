@@ -22,14 +22,14 @@ import yaml
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from graph_harness import CONFIG, Probe, Processes, domain
-from juggler_core.params import load_params_file
+from juggler_core.params import known_values, resolve
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
 
 from juggler_bringup import launcher
-from juggler_control import control_node, planar_law
-from juggler_core import planar_kinematics
-from juggler_sim import planar as planar_world
+from juggler_control import planar_law
+from juggler_core import planar_kinematics, registry
+from juggler_vision import vision_node
 
 JUGGLE_S = 30.0
 SETTLE_IMPACTS = 8  # the apex converges to its target over the first bounces
@@ -65,35 +65,34 @@ def _reported(probe: Probe, name: str) -> bool:
 
 
 def test_bar_geometry_is_declared_once_in_the_core():
-    names = {spec.name for spec in planar_kinematics.GEOMETRY_PARAMS}
-    assert names == set(control_node.PLANAR_GEOMETRY)
-    world = {spec.name: spec for spec in planar_world.WORLD_PARAMS}
+    physics = {spec.name: spec for spec in registry.PLANAR.physics}
     for spec in planar_kinematics.GEOMETRY_PARAMS:
-        assert world[spec.name] is spec  # the world imports the core's specs, no second copy
+        assert physics[spec.name] is spec  # the registry takes the core's specs, no copy
+    law = {spec.name for spec in registry.PLANAR.law_params()}
+    world = {spec.name for spec in registry.PLANAR.world_params()}
+    assert set(physics) <= law and set(physics) <= world  # both sides see the same physics
 
 
 def test_control_node_builds_the_planar_laws_with_the_incline_gravity():
-    system = control_node.law_system("planar")
-    values = {spec.name: spec.default for spec in system.params} | _planar_values()
+    system = registry.PLANAR
+    values = resolve(system.law_params(), known_values(system.law_params(), _planar_values()))
     gamma = planar_kinematics.incline_gravity(values["gravity"], values["incline"])
     for law in planar_law.LAWS:
-        controller = system.build(values, law)
+        controller = system.make_controller(values, law)
         assert controller.name == law
-        assert control_node.gravity_of(controller) == pytest.approx(gamma)
-        lower, upper = control_node.limits_of(controller)
+        assert controller.gravity == pytest.approx(gamma)
+        lower, upper = controller.joint_limits
         assert upper[0] == pytest.approx(values["joint_limit"]) and lower[0] == -upper[0]
     assert system.axes == (0, 2)  # planar (x, z) = world (x, z)
 
 
-def test_planar_params_give_the_vision_node_the_incline_gravity():
-    values = _planar_values()
-    document = yaml.safe_load((CONFIG / "planar.yaml").read_text())
+def test_the_vision_node_computes_the_incline_gravity():
+    table = vision_node.vision_params(registry.PLANAR)
+    values = resolve(table, {**known_values(table, _planar_values()), "system": "planar"})
     gamma = values["gravity"] * math.sin(values["incline"])
-    for key in ("vision_node", "/**/vision_node"):
-        assert document[key]["ros__parameters"]["gravity"] == pytest.approx(gamma, rel=1e-9)
-    # `juggler sim planar --config config/planar.yaml` merges the sections in file order: it
-    # must still see g, not the vision node's γ.
-    assert load_params_file(CONFIG / "planar.yaml")["gravity"] == values["gravity"]
+    assert vision_node.build(values).estimator.gravity == pytest.approx(gamma, rel=1e-15)
+    # no params file copies γ: every node reads g and the incline from config/planar.yaml
+    assert "vision_node" not in yaml.safe_load((CONFIG / "planar.yaml").read_text())
 
 
 @pytest.mark.ros
@@ -129,7 +128,8 @@ def test_planar_graph_juggles_for_30_s(tmp_path, law):
         processes.start("sim_node", nodes["sim_node"].command())
         assert probe.wait_for(
             lambda: _status(probe, "sim_node: world").get("ball") == "flying", 40.0), logs()
-        assert probe.get_parameters("vision_node", ["gravity"])[0] == pytest.approx(gamma)
+        assert probe.get_parameters("vision_node", ["gravity", "incline"]) == pytest.approx(
+            [values["gravity"], values["incline"]])
         assert probe.get_parameters("mirror_law_node", ["law"])[0] == law
         released = time.monotonic()
         time.sleep(JUGGLE_S)

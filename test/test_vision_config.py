@@ -15,7 +15,9 @@ from juggler_sim.camera_publisher import (
 )
 from juggler_sim.cameras import CAMERA_PARAMS, CameraRigConfig, StereoRig
 from juggler_vision.detection import decode_mono8
-from juggler_vision.vision_node import VISION_PARAMS, build
+from juggler_vision.vision_node import VISION_PARAMS, build, vision_params
+
+from juggler_core import registry
 
 
 def _files() -> tuple[dict, dict]:
@@ -29,10 +31,19 @@ def test_params_files_resolve_against_the_tables() -> None:
     camera_values = resolve(CAMERA_PARAMS, {k: v for k, v in cameras.items()
                                             if k in {spec.name for spec in CAMERA_PARAMS}})
     assert CameraRigConfig.from_params(camera_values) == CameraRigConfig()  # the file = defaults
-    config = build(resolve(VISION_PARAMS, vision))
+    config = build(resolve(vision_params(registry.SPATIAL), vision))
     assert config.estimator.pixel_sigma == pytest.approx(camera_values["centroid_jitter"])
     assert config.ball_radius == camera_values["ball_radius"]
-    assert set(vision) == {spec.name for spec in VISION_PARAMS}  # every parameter documented
+    # every parameter documented; the system (and its physics) come from graph.yaml and
+    # config/<system>.yaml, which every node reads
+    assert set(vision) == {spec.name for spec in VISION_PARAMS} - {"system"}
+
+
+def test_the_filter_falls_with_the_systems_gravity() -> None:
+    _, vision = _files()
+    for system, gamma in ((registry.SPATIAL, 9.81), (registry.PLANAR, 9.81 * np.sin(0.5))):
+        values = resolve(vision_params(system), {**vision, "system": system.name})
+        assert build(values).estimator.gravity == pytest.approx(gamma, rel=1e-15)
 
 
 def test_vision_rig_pose_matches_the_simulated_rig() -> None:
@@ -49,10 +60,11 @@ def test_vision_rig_pose_matches_the_simulated_rig() -> None:
 
 
 def test_bad_vision_parameters_are_refused_with_the_name() -> None:
+    table = vision_params(registry.SPATIAL)
     with pytest.raises(ParameterError, match="rig_orientation"):
-        build(resolve(VISION_PARAMS, {"rig_orientation": [0, 0, 0, 0]}))
+        build(resolve(table, {"rig_orientation": [0, 0, 0, 0]}))
     with pytest.raises(ParameterError, match="window_max_half_size"):
-        build(resolve(VISION_PARAMS, {"window_max_half_size": 5, "window_min_half_size": 10}))
+        build(resolve(table, {"window_max_half_size": 5, "window_min_half_size": 10}))
     with pytest.raises(ParameterError, match="pair_tolerance"):
         resolve(VISION_PARAMS, {"pair_tolerance": -1})
 

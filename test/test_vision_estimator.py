@@ -54,11 +54,13 @@ def _nees(filt: BallFilter, time: float, position, velocity) -> float:
     return float(error @ np.linalg.solve(estimate.covariance, error))
 
 
-def test_config_defaults_match_the_parameter_table() -> None:
+def test_config_defaults_are_the_parameter_table() -> None:
     defaults = {f.name: f.default for f in dataclasses.fields(EstimatorConfig)}
-    assert defaults == {spec.name: spec.default for spec in ESTIMATOR_PARAMS}
+    assert defaults == {"gravity": 9.81, **{spec.name: spec.default for spec in ESTIMATOR_PARAMS}}
     config = EstimatorConfig.from_params(resolve(ESTIMATOR_PARAMS))
     assert config == EstimatorConfig()
+    assert EstimatorConfig.from_params({**resolve(ESTIMATOR_PARAMS), "gravity": 4.7}).gravity \
+        == 4.7
     assert config.gate == pytest.approx(chi2.ppf(0.9999, 3))
 
 

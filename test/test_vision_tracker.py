@@ -44,7 +44,8 @@ def test_tracker_config_from_the_parameter_table() -> None:
     defaults = {f.name: f.default for f in dataclasses.fields(TrackerConfig)
                 if f.name not in ("detection", "estimator")}
     assert defaults == {spec.name: spec.default for spec in PAIRING_PARAMS}
-    config = TrackerConfig.from_params(resolve(TRACKER_PARAMS, {"threshold": 30, "gravity": 9.8}))
+    config = TrackerConfig.from_params({**resolve(TRACKER_PARAMS, {"threshold": 30}),
+                                        "gravity": 9.8})  # γ: the system's, given by the caller
     assert config.detection.threshold == 30.0 and config.estimator.gravity == 9.8
 
 

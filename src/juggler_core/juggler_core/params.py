@@ -205,3 +205,24 @@ def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str
         if node_name is None or name in ("**", node_name) or name.endswith("/" + node_name):
             merged.update(section)
     return merged
+
+
+def defaults_from(specs: Iterable[ParamSpec]) -> Any:
+    """A class decorator, under ``@dataclass``: the defaults of the fields named in ``specs``
+    are the specs' defaults, so that a default is written once, in its table.
+
+        @dataclass(frozen=True)
+        @defaults_from(DETECTION_PARAMS)
+        class DetectionConfig:
+            threshold: float  # default: DETECTION_PARAMS' threshold
+    """
+    table = spec_table(specs)
+
+    def decorate(cls: type) -> type:
+        for name in getattr(cls, "__annotations__", {}):
+            spec = table.get(name)
+            if spec is not None and spec.default is not None:
+                setattr(cls, name, spec.default)
+        return cls
+
+    return decorate

@@ -40,7 +40,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from juggler_core import physics
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec
+from juggler_core.params import ParamSpec, defaults_from
 
 FloatArray = NDArray[np.float64]
 
@@ -66,6 +66,7 @@ ARM_PARAMS: tuple[ParamSpec, ...] = (
 
 
 @dataclass(frozen=True)
+@defaults_from(ARM_PARAMS)
 class ArmGeometry:
     """The arm's dimensions and joint limits.
 
@@ -78,12 +79,12 @@ class ArmGeometry:
         joint_upper_limit: (yaw, shoulder, roll) upper limits [rad].
     """
 
-    shoulder_height: float = 0.3
-    paddle_inner_radius: float = 0.15
-    paddle_outer_radius: float = 0.85
-    paddle_width: float = 0.2
-    joint_lower_limit: tuple[float, float, float] = (-2.0 * math.pi, -1.2, -0.8)
-    joint_upper_limit: tuple[float, float, float] = (2.0 * math.pi, 1.2, 0.8)
+    shoulder_height: float
+    paddle_inner_radius: float
+    paddle_outer_radius: float
+    paddle_width: float
+    joint_lower_limit: tuple[float, float, float]
+    joint_upper_limit: tuple[float, float, float]
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any]) -> ArmGeometry:

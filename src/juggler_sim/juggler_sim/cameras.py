@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 from juggler_core.camera_model import CameraInfoData, PinholeCamera
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, ParamValue, known_values
+from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
 from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
@@ -137,6 +137,7 @@ CAMERA_PARAMS: tuple[ParamSpec, ...] = EXPOSURE_PARAMS + RIG_PARAMS
 
 
 @dataclass(frozen=True)
+@defaults_from(CAMERA_PARAMS)
 class CameraRigConfig:
     """The simulated stereo rig (see the module docstring for every quantity's meaning).
 
@@ -148,23 +149,23 @@ class CameraRigConfig:
         clutter_enabled, clutter_position [m], clutter_radius [m], drop_probability [-].
     """
 
-    frame_rate: float = 60.0
-    exposure_offset: float = 0.0
-    image_width: int = 640
-    image_height: int = 480
-    focal_length: float = 600.0
-    rig_center: tuple[float, float, float] = (0.45, -2.4, 0.9)
-    rig_look_at: tuple[float, float, float] = (0.45, 0.0, 0.55)
-    baseline: float = 0.6
-    ball_radius: float = 0.02
-    ball_intensity: float = 230.0
-    background_intensity: float = 20.0
-    pixel_noise: float = 4.0
-    centroid_jitter: float = 0.15
-    clutter_enabled: bool = False
-    clutter_position: tuple[float, float, float] = (0.9, 0.3, 0.8)
-    clutter_radius: float = 0.03
-    drop_probability: float = 0.0
+    frame_rate: float
+    exposure_offset: float
+    image_width: int
+    image_height: int
+    focal_length: float
+    rig_center: tuple[float, float, float]
+    rig_look_at: tuple[float, float, float]
+    baseline: float
+    ball_radius: float
+    ball_intensity: float
+    background_intensity: float
+    pixel_noise: float
+    centroid_jitter: float
+    clutter_enabled: bool
+    clutter_position: tuple[float, float, float]
+    clutter_radius: float
+    drop_probability: float
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> CameraRigConfig:

@@ -27,7 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from juggler_core.errors import JugglerError, ParameterError
-from juggler_core.params import ParamSpec, ParamValue, known_values
+from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
 from numpy.typing import NDArray
 
 Image = NDArray[np.uint8]
@@ -72,16 +72,17 @@ class BadImageError(JugglerError, ValueError):
 
 
 @dataclass(frozen=True)
+@defaults_from(DETECTION_PARAMS)
 class DetectionConfig:
     """Blob detection settings (see :data:`DETECTION_PARAMS` for units and ranges)."""
 
-    threshold: float = 40.0
-    min_blob_area: int = 3
-    max_blob_area: int = 40000
-    max_candidates: int = 4
-    window_sigmas: float = 5.0
-    window_min_half_size: int = 12
-    window_max_half_size: int = 80
+    threshold: float
+    min_blob_area: int
+    max_blob_area: int
+    max_candidates: int
+    window_sigmas: float
+    window_min_half_size: int
+    window_max_half_size: int
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> DetectionConfig:

@@ -48,7 +48,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from juggler_core.ballistics import flight
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, ParamValue, known_values
+from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
+from juggler_core.physics import GRAVITY
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
@@ -106,20 +107,21 @@ class Outcome(enum.Enum):
 
 
 @dataclass(frozen=True)
+@defaults_from(ESTIMATOR_PARAMS)
 class EstimatorConfig:
     """Filter settings (units in :data:`ESTIMATOR_PARAMS`); ``gate`` = χ²₃(gate_probability)."""
 
-    gravity: float = 9.81
-    acceleration_noise: float = 1e-8
-    pixel_sigma: float = 0.15
-    gate_probability: float = 0.9999
-    initial_velocity_sigma: float = 4.0
-    impact_velocity_sigma: float = 3.0
-    max_velocity_change: float = 8.0
-    confirm_updates: int = 3
-    max_rejections: int = 4
-    min_impact_interval: float = 0.1
-    lost_timeout: float = 0.3
+    gravity: float = GRAVITY.default  # γ along -z, the system's (from_params)
+    acceleration_noise: float
+    pixel_sigma: float
+    gate_probability: float
+    initial_velocity_sigma: float
+    impact_velocity_sigma: float
+    max_velocity_change: float
+    confirm_updates: int
+    max_rejections: int
+    min_impact_interval: float
+    lost_timeout: float
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> EstimatorConfig:

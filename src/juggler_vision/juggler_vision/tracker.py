@@ -30,7 +30,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from juggler_core.params import ParamSpec, ParamValue, known_values
+from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
 from numpy.typing import NDArray
 
 from juggler_vision.detection import (
@@ -73,15 +73,16 @@ TRACKER_PARAMS: tuple[ParamSpec, ...] = DETECTION_PARAMS + ESTIMATOR_PARAMS + PA
 
 
 @dataclass(frozen=True)
+@defaults_from(PAIRING_PARAMS)
 class TrackerConfig:
     """Detection, filter and pairing settings (units in :data:`TRACKER_PARAMS`)."""
 
     detection: DetectionConfig = field(default_factory=DetectionConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
-    ball_radius: float = 0.02
-    max_reprojection_error: float = 2.0
-    size_tolerance: float = 0.2
-    min_visible_fraction: float = 0.85
+    ball_radius: float
+    max_reprojection_error: float
+    size_tolerance: float
+    min_visible_fraction: float
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> TrackerConfig:

@@ -13,7 +13,8 @@ there becomes ``SetParametersResult(successful=False, reason=...)``).
 
 Integers given for a float parameter (``restitution: 1`` in a YAML file, or an integer through
 the parameter service) are accepted as floats. A float spec whose default is ``None``
-(optional, derived when absent) is declared as a statically typed, uninitialised double.
+(optional, derived when absent) is declared unset with dynamic typing, so that
+``get_parameters`` answers it (type NOT_SET) and a number can be set later.
 """
 
 from __future__ import annotations
@@ -143,7 +144,10 @@ class NodeParameters:
                 spec.validate(self._plain(spec, overrides[name].value))
             descriptor = descriptor_for(spec, name in read_only)
             if spec.default is None:
-                node.declare_parameter(name, Parameter.Type.DOUBLE, descriptor)
+                # optional, derived when unset: declared unset (NOT_SET) but answerable by
+                # get_parameters, and settable to a number later
+                descriptor.dynamic_typing = True
+                node.declare_parameter(name, None, descriptor)
             else:
                 node.declare_parameter(name, to_ros_value(spec, spec.default), descriptor)
         self._values = self._read_all()
