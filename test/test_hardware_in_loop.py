@@ -33,6 +33,8 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from graph_harness import Probe, Processes, domain, pid_alive
+from juggler_core import registry
+from juggler_core.params import known_values, load_params_file, resolve
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
@@ -42,8 +44,20 @@ from juggler_bringup import launcher
 pytestmark = pytest.mark.ros
 
 DOMAIN_INDEX = 14  # graph_harness.domain(14) = session domain + 51 (this area: +50..+59)
-TARGET_APEX = 0.8  # [m] config/spatial.yaml apex_height
-SAFE_POSE = np.zeros(3)  # the spatial controller's safe pose
+
+def _spatial_controller():
+    """The controller the graph runs: the registry's, from the params files the launcher gives."""
+    values = {}
+    for path in launcher.params_files("spatial"):
+        values.update(load_params_file(path, "mirror_law_node"))
+    table = registry.SPATIAL.law_params()
+    return registry.SPATIAL.make_controller(resolve(table, known_values(table, values)),
+                                            "original")
+
+
+CONTROLLER = _spatial_controller()
+TARGET_APEX = CONTROLLER.config.apex_height  # [m]
+SAFE_POSE = CONTROLLER.safe_pose().position  # where the arm waits without estimates
 JUGGLE_S = 8.0
 MIN_IMPACTS = 5
 RESUMED_IMPACTS = 3

@@ -10,6 +10,7 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
 
 from juggler_bringup import systems
+from juggler_core import registry
 
 
 def _before_impacts(result: closed_loop.ClosedLoopResult) -> np.ndarray:
@@ -55,11 +56,13 @@ def test_modified_law_juggles_through_vision() -> None:
     assert result.tracker.filter.counters.lost == 0
 
 
-def test_closed_loop_is_a_system_with_a_clean_parameter_table() -> None:
+def test_closed_loop_is_the_spatial_system_with_cameras_and_vision() -> None:
     assert "closed_loop" in systems.names()
-    module = systems.load("closed_loop")
-    names = [spec.name for spec in module.PARAMS]
-    assert len(names) == len(set(names))  # gravity and ball_radius once
-    assert {"frame_rate", "pixel_sigma", "apex_height", "servo_rate"} <= set(names)
+    table = {spec.name: spec for spec in systems.load("closed_loop").PARAMS}
+    for spec in registry.SPATIAL.params():
+        if spec.name not in closed_loop.START:  # the registry's own specs, not copies
+            assert table[spec.name] is spec, spec.name
+    assert {"frame_rate", "pixel_sigma", "vision_latency", "estimate_timeout"} <= set(table)
+    assert table["gravity"] is registry.SPATIAL.physics[0]  # the filter falls with the system's
     with pytest.raises(ParameterError, match="vision_latency"):
         closed_loop.run_closed_loop(resolve(closed_loop.PARAMS, {"vision_latency": 0.05}))

@@ -20,7 +20,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from juggler_core.errors import ParameterError
@@ -202,7 +202,18 @@ def return_map(config: LineConfig, impact_velocity: ArrayLike) -> FloatArray:
     return velocity * (config.impact_factor - config.beta * (velocity**2 - target_sq))
 
 
-def apex_map(config: LineConfig, apex: ArrayLike) -> FloatArray:
+class VerticalLaw(Protocol):
+    """What the apex map (9) needs of a law's configuration (line or planar: γ along the
+    vertical, α, κ0, κ1, the target apex height)."""
+
+    gravity: float
+    restitution: float
+    kappa0: float
+    kappa1: float
+    apex_height: float
+
+
+def apex_map(config: VerticalLaw, apex: ArrayLike) -> FloatArray:
     """Γ̄ of (9): apex height of one flight [m] → apex height of the next one [m]."""
     apex = np.asarray(apex, dtype=float)
     gain = config.kappa0 + config.kappa1 * config.gravity * (config.apex_height - apex)

@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import solve_discrete_lyapunov
 
+from juggler_control import line_law
 from juggler_control import planar_return_map as rm
 from juggler_control.planar_law import PlanarLawConfig
 
@@ -42,11 +43,9 @@ def horizontal_matrix(config: PlanarLawConfig, fall: ArrayLike, rise: ArrayLike,
 
 
 def vertical_line_map(config: PlanarLawConfig, height: ArrayLike) -> FloatArray:
-    """(9): Γ̄(Z) = (α + (1 + α) k(Z))² Z, the apex map of the line juggler [m]."""
-    c = config
-    height = np.asarray(height, dtype=float)
-    k = c.kappa0 + c.kappa1 * c.gravity * (c.apex_height - height)
-    return (c.restitution + (1.0 + c.restitution) * k) ** 2 * height
+    """(9): Γ̄(Z) = (α + (1 + α) k(Z))² Z, the apex map of the line juggler [m], with the
+    incline's γ (the line juggler's own function, :func:`juggler_control.line_law.apex_map`)."""
+    return line_law.apex_map(config, height)
 
 
 def spectral_radius_grid(config: PlanarLawConfig, law: str, kappa1: ArrayLike,

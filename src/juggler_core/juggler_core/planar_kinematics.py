@@ -108,12 +108,6 @@ def bar_point_velocity(angular_velocity: ArrayLike, point: ArrayLike) -> FloatAr
     return omega * np.stack([-point[..., 1], point[..., 0]], axis=-1)
 
 
-def bar_tip(angle: ArrayLike, bar_length: float) -> FloatArray:
-    """Position of the bar's tip [m], shape ``(..., 2)``."""
-    angle = np.asarray(angle, dtype=float)
-    return bar_length * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
-
-
 def angular_momentum_coefficients(
     position: ArrayLike, velocity: ArrayLike, gravity: float
 ) -> FloatArray:

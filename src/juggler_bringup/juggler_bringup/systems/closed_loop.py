@@ -59,8 +59,7 @@ START = {"initial_position": (0.5, 0.02, 0.8)}
 PARAMS: tuple[ParamSpec, ...] = tuple(
     replace(spec, default=START[spec.name]) if spec.name in START else spec
     for spec in SYSTEM.params(TICK_PARAMS, REFERENCE_INPUT_PARAMS, CLOSED_LOOP_PARAMS,
-                              CAMERA_PARAMS, tuple(t for t in TRACKER_PARAMS
-                                                   if t.name != "gravity")))
+                              CAMERA_PARAMS, TRACKER_PARAMS))
 
 
 @dataclass

@@ -59,25 +59,6 @@ def diagnostic_array(stamp: Time, statuses: Iterable[DiagnosticStatus]) -> Diagn
     return array
 
 
-def level_of(diagnostic_status: DiagnosticStatus) -> int:
-    """The level as an int (the message stores it as one byte)."""
-    level = diagnostic_status.level
-    return level[0] if isinstance(level, bytes | bytearray) else int(level)
-
-
-def values_of(diagnostic_status: DiagnosticStatus) -> dict[str, str]:
-    """The key/value pairs of one status as a dict (for summaries and tests)."""
-    return {kv.key: kv.value for kv in diagnostic_status.values}
-
-
-def find_status(array: DiagnosticArray, name_suffix: str) -> DiagnosticStatus | None:
-    """The first status whose name ends with ``name_suffix``, or None."""
-    for item in array.status:
-        if item.name.endswith(name_suffix):
-            return item
-    return None
-
-
 def loop_values(stats: Any) -> dict[str, Any]:
     """The servo-loop keys of /diagnostics (docs/interfaces.md) from a paced loop's LoopStats."""
     return {
