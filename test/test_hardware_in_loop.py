@@ -33,13 +33,13 @@ import numpy as np
 import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from graph_harness import Probe, Processes, domain, pid_alive
-from juggler_core import registry
 from juggler_core.params import known_values, load_params_file, resolve
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import JointState
 
 from juggler_bringup import launcher
+from juggler_core import registry
 
 pytestmark = pytest.mark.ros
 
