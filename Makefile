@@ -4,6 +4,9 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(abspath $(VENV))/bin
 STAMP := $(VENV)/.installed
+# The Foxglove protocol client of the bridge test (npm: @foxglove/ws-protocol), pinned by its lock.
+CLIENT := test/foxglove_client
+CLIENT_STAMP := $(CLIENT)/node_modules/.package-lock.json
 
 # DDS stays on loopback, and every make invocation gets its own domain (0-101) unless one is given.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
@@ -26,12 +29,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e ".[dev]"
 	touch $(STAMP)
 
-venv: $(STAMP)
+$(CLIENT_STAMP): $(CLIENT)/package.json $(CLIENT)/package-lock.json
+	cd $(CLIENT) && npm ci --no-audit --no-fund --loglevel=error
+
+venv: $(STAMP) $(CLIENT_STAMP)
 
 demo: $(STAMP)
 	$(BIN)/juggler demo --out demo_output
 
-test: $(STAMP)
+test: $(STAMP) $(CLIENT_STAMP)
 	$(BIN)/ruff check src test bench
 	$(BIN)/python -m pytest -q test
 

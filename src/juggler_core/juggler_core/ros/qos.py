@@ -20,6 +20,8 @@ profile            reliability  history        used for
 ``DIAGNOSTICS``    reliable     keep last 10   /diagnostics
 ``MARKERS``        reliable     keep last 5    /markers (visualization_msgs/MarkerArray)
 ``CLOCK``          best effort  keep last 1    /clock (as rclpy's TimeSource subscribes)
+``LIVE_VIEW``      best effort  keep last 10   the Foxglove bridge's subscriptions (a
+                                               viewer never slows a publisher down)
 =================  ===========  =============  ======================================
 
 All are volatile.
@@ -78,6 +80,11 @@ MARKERS = _profile(RELIABLE, 5)
 CLOCK = _profile(BEST_EFFORT, 1)
 """/clock (rosgraph_msgs/Clock): what rclpy's TimeSource subscribes with."""
 
+LIVE_VIEW = _profile(BEST_EFFORT, 10)
+"""Subscriptions of a live viewer (the Foxglove bridge): best effort matches every publisher
+and asks for no retransmission or acknowledgement, so a slow or remote viewer costs the graph's
+publishers nothing but the copies it receives."""
+
 PROFILES: dict[str, QoSProfile] = {
     "SERVO_PUBLISH": SERVO_PUBLISH,
     "SERVO_LATEST": SERVO_LATEST,
@@ -88,6 +95,7 @@ PROFILES: dict[str, QoSProfile] = {
     "DIAGNOSTICS": DIAGNOSTICS,
     "MARKERS": MARKERS,
     "CLOCK": CLOCK,
+    "LIVE_VIEW": LIVE_VIEW,
 }
 """Every profile by name (for documentation and tests)."""
 
