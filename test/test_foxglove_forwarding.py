@@ -4,6 +4,7 @@ the image rate limit."""
 from __future__ import annotations
 
 import pytest
+from juggler_bringup.bag.schemas import SchemaLibrary
 from juggler_core.errors import BagError, ParameterError
 from juggler_foxglove.forwarding import (
     ChannelTable,
@@ -12,8 +13,6 @@ from juggler_foxglove.forwarding import (
     is_hidden,
     parse_address,
 )
-
-from juggler_bringup.bag.schemas import SchemaLibrary
 
 
 @pytest.mark.parametrize(("text", "expected"), [

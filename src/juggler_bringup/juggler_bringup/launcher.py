@@ -50,6 +50,7 @@ class NodeSpec:
     package: str
     arguments: tuple[str, ...] = ()  # before --ros-args (the recorder's flags)
     ros_arguments: tuple[str, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()  # added to the launcher's environment (transport)
 
     def command(self, python: str = sys.executable) -> list[str]:
         return [python, "-m", self.module, *self.arguments, "--ros-args",
@@ -89,10 +90,32 @@ def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, .
     return tuple(files)
 
 
+def foxglove_node(address: str) -> NodeSpec:
+    """The Foxglove bridge (juggler_foxglove) serving on ``address`` ([HOST:]PORT)."""
+    from juggler_foxglove.forwarding import parse_address
+
+    host, port = parse_address(address, name="foxglove")
+    return NodeSpec("foxglove_bridge", "juggler_foxglove.bridge_node", "foxglove_bridge",
+                    "juggler_foxglove", ros_arguments=("-p", f"address:={host}:{port}"))
+
+
+def with_transport(nodes: Sequence[NodeSpec], transport: str, env: Mapping[str, str],
+                   folder: Path) -> tuple[NodeSpec, ...]:
+    """``nodes`` with the Fast DDS profile of ``transport`` (juggler_bringup.transport) in
+    their environment; profiles of ``tcp-tls`` are written into ``folder``."""
+    from dataclasses import replace
+
+    from juggler_bringup import transport as transports
+
+    extra = transports.node_environments(transport, [n.name for n in nodes], env, folder)
+    return tuple(replace(node, env=tuple(sorted(extra[node.name].items()))) for node in nodes)
+
+
 def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] = (),
                record: str | Path | None = None, sim: bool = True,
-               overrides: Mapping[str, str] | None = None) -> GraphPlan:
-    """The nodes of one run of the graph."""
+               overrides: Mapping[str, str] | None = None,
+               foxglove: str | None = None) -> GraphPlan:
+    """The nodes of one run of the graph (``foxglove``: also the bridge, on that address)."""
     if system not in SYSTEMS:
         raise ParameterError("system", f"'{system}' is not one of {', '.join(SYSTEMS)}")
     if law not in LAWS:
@@ -128,6 +151,8 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                                  # graph.yaml's recorder section: its `priority`
                                  ros_arguments=tuple(a for path in files
                                                      for a in ("--params-file", str(path)))))
+    if foxglove is not None:
+        nodes.append(foxglove_node(foxglove))
     return GraphPlan(system, law, files, tuple(nodes))
 
 
@@ -193,8 +218,9 @@ class Launcher:
             self.log(f"removed {removed} stale Fast DDS shared-memory files")
         for spec in self._specs:
             process = subprocess.Popen(
-                spec.command(), env=self._env, cwd=self._cwd, stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                spec.command(), env={**self._env, **dict(spec.env)}, cwd=self._cwd,
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                text=True, bufsize=1,
                 start_new_session=True)
             self._processes.append((spec, process))
             reader = threading.Thread(target=self._stream, args=(spec.name, process),

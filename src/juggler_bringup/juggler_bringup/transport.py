@@ -247,9 +247,12 @@ def node_environments(transport: str, names: Sequence[str], env: Mapping[str, st
                       folder: Path) -> dict[str, dict[str, str]]:
     """The extra environment of each node (``names`` in start order) for ``transport``;
     ``tcp-tls`` profiles are written into ``folder``."""
+    # With LOCALHOST, rmw_fastrtps (Jazzy) replaces a profile's transports by its own SHM +
+    # UDPv4 (measured): the profiles switch multicast off themselves, and list their peers.
+    subnet = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
     if transport != "tcp-tls":
         path = profile_for(transport)
-        return {name: ({PROFILE_ENV: str(path)} if path else {}) for name in names}
+        return {name: ({PROFILE_ENV: str(path), **subnet} if path else {}) for name in names}
     link = link_from_environment(env, len(names))
     link.files()  # missing certificates: one clear line before any node starts
     folder.mkdir(parents=True, exist_ok=True)
@@ -257,5 +260,5 @@ def node_environments(transport: str, names: Sequence[str], env: Mapping[str, st
     for index, name in enumerate(names):
         path = folder / f"fastdds_{name}.xml"
         path.write_text(tcp_tls_profile(link, index))
-        extra[name] = {PROFILE_ENV: str(path)}
+        extra[name] = {PROFILE_ENV: str(path), **subnet}
     return extra

@@ -32,14 +32,14 @@ from typing import Any
 
 import foxglove
 from foxglove.websocket import ChannelView, Client
-from rclpy.node import Node
-
 from juggler_core.errors import JugglerError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import qos
 from juggler_core.ros.node_main import run_node
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import NeverExecutedGroup
+from rclpy.node import Node
+
 from juggler_foxglove.forwarding import (
     DEFAULT_HOST,
     DEFAULT_PORT,

@@ -7,6 +7,8 @@ import importlib.util
 import json
 import os
 import sys
+import tempfile
+from pathlib import Path
 
 from juggler_core.errors import ParameterError
 from juggler_core.params import parse_assignments
@@ -37,6 +39,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="ROS_DOMAIN_ID of the nodes (default: inherited)")
     parser.add_argument("--stop-timeout", type=float, default=3.0, metavar="S",
                         help="after SIGINT, wait S s before SIGTERM, then S s before SIGKILL")
+    parser.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                        help="also run the Foxglove bridge (juggler_foxglove) on this address "
+                        "(HOST default 127.0.0.1); open ws://HOST:PORT in Foxglove")
+    parser.add_argument("--transport", default="shm", metavar="shm|udp|tcp-tls|FILE.xml",
+                        help="Fast DDS transport of every node (default shm; udp: UDPv4 only, "
+                        "tcp-tls: TCP with TLS, see docs/hardware.md)")
     parser.add_argument("--json", action="store_true",
                         help="print the summary as one JSON object on the last line")
 
@@ -51,15 +59,18 @@ def run(args: argparse.Namespace) -> int:
     if args.record and importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
         raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not installed")
     plan = launcher.graph_plan(args.system, args.law, args.params, args.record,
-                               sim=not args.no_sim, overrides=parse_assignments(args.set))
+                               sim=not args.no_sim, overrides=parse_assignments(args.set),
+                               foxglove=args.foxglove)
     env = launcher.environment(domain_id=args.domain_id)
+    profiles = tempfile.TemporaryDirectory(prefix="juggler_fastdds_")
+    nodes = launcher.with_transport(plan.nodes, args.transport, env, Path(profiles.name))
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH"):
         if key in env:  # the launcher's own summary node follows the same rule
             os.environ[key] = env[key]
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    supervisor = launcher.Launcher(plan.nodes, env, stop_timeout=args.stop_timeout)
+    supervisor = launcher.Launcher(nodes, env, stop_timeout=args.stop_timeout)
     supervisor.log(f"{plan.system} juggler, {plan.law} law, domain "
-                   f"{env.get('ROS_DOMAIN_ID', '0')}, params "
+                   f"{env.get('ROS_DOMAIN_ID', '0')}, transport {args.transport}, params "
                    f"{', '.join(str(p) for p in plan.params_files)}")
     collector = launcher.SummaryCollector()
     try:
@@ -67,6 +78,7 @@ def run(args: argparse.Namespace) -> int:
             outcome = supervisor.run(args.duration)
     finally:
         collector.close()
+        profiles.cleanup()
     figures = collector.summary()
     print("summary:")
     for line in launcher.format_summary(figures):

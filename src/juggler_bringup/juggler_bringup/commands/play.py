@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="HZ", help="publish /clock with the bag time at HZ (default 40)")
     parser.add_argument("--remap", nargs="+", action="extend", default=[], metavar="FROM:=TO",
                         help="publish topic FROM as TO")
+    parser.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
+                        help="also run the Foxglove bridge on this address while playing "
+                        "(HOST default 127.0.0.1); give it a --delay to connect")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -38,7 +41,18 @@ def run(args: argparse.Namespace) -> int:
                           exclude=args.exclude, start_offset=args.start_offset,
                           playback_duration=args.playback_duration, delay=args.delay,
                           clock_hz=args.clock, remap=parse_remaps(args.remap))
-    result = play(args.file, options, log=lambda line: print(line, file=sys.stderr))
+    bridge = None
+    if args.foxglove is not None:  # the bridge as its own process, next to the player
+        from juggler_bringup import launcher
+
+        bridge = launcher.Launcher([launcher.foxglove_node(args.foxglove)],
+                                   launcher.environment(), out=sys.stderr)
+        bridge.start()
+    try:
+        result = play(args.file, options, log=lambda line: print(line, file=sys.stderr))
+    finally:
+        if bridge is not None:
+            bridge.stop()
     for topic, count in sorted(result.published.items()):
         target = options.remap.get(topic, topic)
         shown = topic if target == topic else f"{topic} -> {target}"
