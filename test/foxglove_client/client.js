@@ -4,6 +4,8 @@
 //
 //   node client.js ws://127.0.0.1:8765 /joint_states,/ball/state,/camera/left/image_raw 20 30
 //   (url, topics, messages per topic before disconnecting, timeout in seconds)
+//   node client.js ws://127.0.0.1:8765 '*' 0 20 count
+//   (every topic, until the timeout; print only the counts: the bridge benchmark)
 //
 // foxglove-sdk's server speaks the subprotocol "foxglove.sdk.v1" and refuses
 // "foxglove.websocket.v1" alone; the WebSocket offers both.
@@ -14,7 +16,10 @@ const { parse } = require("@foxglove/rosmsg");
 const { MessageReader } = require("@foxglove/rosmsg2-serialization");
 
 const [url, topicList, countText, timeoutText] = process.argv.slice(2);
-const wanted = new Set((topicList || "").split(",").filter(Boolean));
+const everything = topicList === "*";
+const wanted = new Set(everything ? [] : (topicList || "").split(",").filter(Boolean));
+const countOnly = process.argv[6] === "count";
+const bytesByTopic = new Map();
 const perTopic = Number(countText || 10);
 const timeoutMs = 1000 * Number(timeoutText || 30);
 
@@ -60,6 +65,7 @@ client.on("advertise", (channels) => {
     emit({ event: "advertise", id: channel.id, topic: channel.topic, encoding: channel.encoding,
       schemaName: channel.schemaName, schemaEncoding: channel.schemaEncoding,
       schema: channel.schema });
+    if (everything) wanted.add(channel.topic);
     if (!wanted.has(channel.topic) || closing) continue;
     let reader;
     try {
@@ -78,6 +84,11 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
   const entry = subscriptions.get(subscriptionId);
   if (!entry || closing) return;
   const count = received.get(entry.topic);
+  if (countOnly) {
+    received.set(entry.topic, count + 1);
+    bytesByTopic.set(entry.topic, (bytesByTopic.get(entry.topic) || 0) + data.byteLength);
+    return;
+  }
   if (count >= perTopic) return;
   let value;
   try {
@@ -96,6 +107,10 @@ client.on("message", ({ subscriptionId, timestamp, data }) => {
 client.on("error", (error) => emit({ event: "error", error: String(error && error.message) }));
 client.on("close", (event) => {
   clearTimeout(timer);
+  if (countOnly) {
+    emit({ event: "counts", messages: Object.fromEntries(received),
+      bytes: Object.fromEntries(bytesByTopic) });
+  }
   emit({ event: "closed", code: event && event.code });
   process.exit(0);
 });
