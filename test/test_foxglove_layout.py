@@ -26,8 +26,8 @@ def test_committed_layout_is_the_generated_one_and_shows_the_graph():
     assert LAYOUT.read_text() == layout_json(), "regenerate: python -m juggler_foxglove.layout"
     panels = list(_panels(json.loads(LAYOUT.read_text())))
     kinds = sorted(panel["panelType"] for panel in panels)
-    assert kinds == ["DiagnosticSummary", "Image", "Image", "Plot", "Plot", "Plot", "ThreeDee"] \
-        or kinds.count("Plot") == 3
+    assert kinds.count("Plot") == 3 and kinds.count("Image") == 2, kinds
+    assert "ThreeDee" in kinds and any("Diagnostic" in kind for kind in kinds), kinds
     text = LAYOUT.read_text()
     for topic in ("/markers", "/camera/left/image_raw", "/camera/right/image_raw",
                   "/ball/state.pose.pose.position.z", "/joint_references.position[0]",
