@@ -20,8 +20,10 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-SYSTEMS = ("line", "planar", "spatial")
-LAWS = ("original", "modified")
+from juggler_core import registry
+
+SYSTEMS = registry.names()
+LAWS = tuple(dict.fromkeys(law for name in SYSTEMS for law in registry.get(name).laws))
 
 
 def params_files(system: str, extra: str) -> list[str]:
