@@ -419,7 +419,8 @@ class SummaryCollector:
                 figures["sim_impacts"] = int(values.get("impacts", 0))
             elif part == "servo loop":
                 for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed",
-                            "early_ticks"):
+                            "early_ticks", "tick_cpu_mean_us", "tick_cpu_p50_us",
+                            "tick_cpu_p99_us"):
                     if key in values:
                         figures[f"{node}_{key}"] = float(values[key])
             elif part == "latency":

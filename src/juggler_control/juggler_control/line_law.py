@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+from juggler_core.elementwise import joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
@@ -120,8 +121,8 @@ class LineConfig:
         """c = α + (1 + α) κ0 [-]: takeoff/impact speed ratio at the target energy."""
         return self.restitution + (1.0 + self.restitution) * self.kappa0
 
-    def gain(self, height: ArrayLike, vertical_velocity: ArrayLike) -> FloatArray:
-        """k(w) = κ0 + κ1 (η* - η) (5) [-], broadcast over the inputs."""
+    def gain(self, height: Any, vertical_velocity: Any) -> Any:
+        """k(w) = κ0 + κ1 (η* - η) (5) [-], floats or broadcast arrays."""
         energy = ballistics.scaled_energy(height, vertical_velocity, self.gravity)
         return self.kappa0 + self.kappa1 * (self.target_energy - energy)
 
@@ -158,18 +159,17 @@ class LineMirrorLaw:
 
     def reference(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> JointReference:
         """Mirror-law reference for ball states ``(..., 1)`` (height, its rate): arrays
-        ``(..., 1)`` [m, m/s, m/s²]."""
-        height = np.asarray(ball_position, dtype=float)
-        velocity = np.asarray(ball_velocity, dtype=float)
+        ``(..., 1)`` [m, m/s, m/s²] (one state in plain floats, juggler_core.elementwise)."""
+        maths, (height,) = split(ball_position, 1)
+        _, (velocity,) = split(ball_velocity, 1)
         config = self.config
-        energy = 0.5 * velocity * velocity + config.gravity * height
         # (5), in the project's sign: r = -k(w) b
-        gain = config.kappa0 + config.kappa1 * (config.target_energy - energy)
+        gain = config.gain(height, velocity)
         return JointReference(
-            position=-gain * height,
+            position=joined(maths, (-gain * height,)),
             # (6): ṙ = -k ḃ, k being constant in flight
-            velocity=-gain * velocity,
-            acceleration=gain * config.gravity,
+            velocity=joined(maths, (-gain * velocity,)),
+            acceleration=joined(maths, (gain * config.gravity,)),
         )
 
     def safe_pose(self) -> JointReference:

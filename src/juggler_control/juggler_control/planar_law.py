@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from juggler_core.elementwise import SCALAR, Maths, joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
@@ -143,16 +144,29 @@ class PlanarMirrorLaw:
         """The bar horizontal, θ_r = 0 [rad], at rest."""
         return JointReference(np.zeros(1), np.zeros(1), np.zeros(1))
 
-    def gain(self, position: Any, velocity: Any) -> Any:
-        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ b_z [-], states ``(..., 2)``."""
+    # The equations are written once on components (floats for one state, arrays for a batch,
+    # juggler_core.elementwise); the public methods take states (..., 2).
+    def _gain(self, bz: Any, vz: Any) -> Any:
+        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ b_z [-]."""
         c = self.config
-        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
-        energy = 0.5 * velocity[..., 1] ** 2 + c.gravity * position[..., 1]
+        energy = 0.5 * vz * vz + c.gravity * bz
         return c.kappa0 + c.kappa1 * (c.target_energy - energy)
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
+    def gain(self, position: Any, velocity: Any) -> Any:
+        """(5) for states ``(..., 2)`` [-], shape ``(...)``."""
+        _, (_, bz) = split(position, 2)
+        _, (_, vz) = split(velocity, 2)
+        return self._gain(bz, vz)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
         """The law's offset and its rate along the flight: (offset [rad], rate [rad/s])."""
         raise NotImplementedError
+
+    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
+        """The law's offset and its rate along the flight: (offset [rad], rate [rad/s])."""
+        maths, (bx, bz) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._target_angle(maths, bx, bz, vx, vz)
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
         """The angle where the ball meets the bar along the current flight, P(t).
@@ -163,33 +177,42 @@ class PlanarMirrorLaw:
         """
         raise NotImplementedError
 
-    def angle(self, position: Any, velocity: Any) -> float:
+    def angle(self, position: Any, velocity: Any) -> Any:
         """The law's bar angle θ_r [rad], unclipped."""
-        return self._reference(position, velocity)[0]
+        maths, (bx, bz) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._reference(maths, bx, bz, vx, vz)[0]
 
     def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference:
         """θ_r and its first two time derivatives along the free flight, clipped to the limits;
         ball states ``(..., 2)``, arrays ``(..., 1)`` [rad, rad/s, rad/s²]."""
-        angle, rate, acceleration = self._reference(ball_position, ball_velocity)
+        maths, (bx, bz) = split(ball_position, 2)
+        _, (vx, vz) = split(ball_velocity, 2)
+        angle, rate, acceleration = self._reference(maths, bx, bz, vx, vz)
         limit = self.config.joint_limit
-        beyond = np.abs(angle) > limit
-        angle = np.where(beyond, np.copysign(limit, angle), angle)
-        rate = np.where(beyond, 0.0, rate)
-        acceleration = np.where(beyond, 0.0, acceleration)
-        return JointReference(angle[..., np.newaxis], rate[..., np.newaxis],
-                              acceleration[..., np.newaxis])
+        if maths is SCALAR:
+            if abs(angle) > limit:
+                angle, rate, acceleration = math.copysign(limit, angle), 0.0, 0.0
+        else:
+            beyond = np.abs(angle) > limit
+            angle = np.where(beyond, np.copysign(limit, angle), angle)
+            rate = np.where(beyond, 0.0, rate)
+            acceleration = np.where(beyond, 0.0, acceleration)
+        return JointReference(joined(maths, (angle,)), joined(maths, (rate,)),
+                              joined(maths, (acceleration,)))
 
-    def _reference(self, position: Any, velocity: Any) -> tuple[Any, Any, Any]:
+    def _reference(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any
+                   ) -> tuple[Any, Any, Any]:
         c = self.config
-        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
-        bx, bz = position[..., 0], position[..., 1]
-        vx, vz = velocity[..., 0], velocity[..., 1]
-        rho2 = np.maximum(bx * bx + bz * bz, MIN_DISTANCE**2)
-        theta = np.arctan2(bz, bx)
+        rho2 = bx * bx + bz * bz
+        # the law is singular at the pivot: never divide by less than MIN_DISTANCE²
+        rho2 = max(rho2, MIN_DISTANCE**2) if maths is SCALAR else np.maximum(rho2,
+                                                                            MIN_DISTANCE**2)
+        theta = maths.atan2(bz, bx)
         theta_rate = (bx * vz - bz * vx) / rho2
         theta_accel = (-c.gravity * bx - 2.0 * theta_rate * (bx * vx + bz * vz)) / rho2
-        k = self.gain(position, velocity)
-        offset, offset_rate = self.target_angle(position, velocity)
+        k = self._gain(bz, vz)
+        offset, offset_rate = self._target_angle(maths, bx, bz, vx, vz)
         # (12)/(15): θ_r = -k θ_b + offset; k and the offset's rate are constant in flight.
         return -k * theta + offset, -k * theta_rate + offset_rate, -k * theta_accel
 
@@ -199,23 +222,27 @@ class OriginalMirrorLaw(PlanarMirrorLaw):
 
     name = "original"
 
-    def horizontal_term(self, position: Any, velocity: Any) -> Any:
+    def _horizontal_term(self, bx: Any, vx: Any) -> Any:
         """(12): l(w) = κ10 (b_x - x*) + κ11 ḃ_x [rad]."""
         c = self.config
-        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
-        return c.kappa10 * (position[..., 0] - c.apex_x) + c.kappa11 * velocity[..., 0]
+        return c.kappa10 * (bx - c.apex_x) + c.kappa11 * vx
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
+    def horizontal_term(self, position: Any, velocity: Any) -> Any:
+        """(12) for states ``(..., 2)`` [rad]."""
+        _, (bx, _) = split(position, 2)
+        _, (vx, _) = split(velocity, 2)
+        return self._horizontal_term(bx, vx)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
         # l̇ = κ10 ḃ_x (b̈_x = 0 in flight).
-        velocity = np.asarray(velocity, dtype=float)
-        return self.horizontal_term(position, velocity), self.config.kappa10 * velocity[..., 0]
+        return self._horizontal_term(bx, vx), self.config.kappa10 * vx
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
-        k = self.gain(position, velocity)
+        k = float(self.gain(position, velocity))
         if not -1.0 < k < 1.0:
             return None
         # (14): θ_b (1 + k) = l(t) = l(0) + κ10 ḃ_x t.
-        l0 = self.horizontal_term(position, velocity)
+        l0 = float(self.horizontal_term(position, velocity))
         return np.array([l0, self.config.kappa10 * float(velocity[0])]) / (1.0 + k)
 
 
@@ -224,24 +251,29 @@ class ModifiedMirrorLaw(PlanarMirrorLaw):
 
     name = "modified"
 
-    def impact_slope(self, position: Any, velocity: Any) -> Any:
+    def _impact_slope(self, bx: Any, vx: Any, vz: Any) -> Any:
         """λ(w̄) = tan φ: the PD term at the apex w̄ = F^{t_a}(w) (17) of the current flight [-]."""
         c = self.config
-        position, velocity = np.asarray(position, dtype=float), np.asarray(velocity, dtype=float)
         # (17): b̄_x = b_x + ḃ_x t_a, t_a = ḃ_z / γ; ḃ̄_x = ḃ_x.
-        apex_x = position[..., 0] + velocity[..., 0] * velocity[..., 1] / c.gravity
-        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * velocity[..., 0]
+        apex_x = bx + vx * vz / c.gravity
+        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * vx
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
-        k = self.gain(position, velocity)
+    def impact_slope(self, position: Any, velocity: Any) -> Any:
+        """λ(w̄) for states ``(..., 2)`` [-]."""
+        _, (bx, _) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._impact_slope(bx, vx, vz)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
+        k = self._gain(bz, vz)
         # (15): (1 + k) [g⁻¹]_1(l(w̄)), l(w̄) = (b̄_x, λ b̄_x), constant in flight.
-        return (1.0 + k) * np.arctan(self.impact_slope(position, velocity)), np.zeros_like(k)
+        return (1.0 + k) * maths.atan(self._impact_slope(bx, vx, vz)), 0.0 * k
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
-        k = self.gain(position, velocity)
+        k = float(self.gain(position, velocity))
         if not -1.0 < k < 1.0:
             return None
-        return np.array([math.atan(self.impact_slope(position, velocity))])
+        return np.array([math.atan(float(self.impact_slope(position, velocity)))])
 
     def impact_time(self, position: Any, velocity: Any) -> Crossing | None:
         """Closed-form time [s] from now to the impact, (16) solved: b_z(t) = λ b_x(t).

@@ -40,10 +40,11 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from juggler_core.elementwise import ARRAY, Maths, joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
-from juggler_core.spatial_arm import JOINT_NAMES, ArmGeometry, wrap_angle
+from juggler_core.spatial_arm import JOINT_NAMES, ArmGeometry
 from numpy.typing import ArrayLike, NDArray
 
 from juggler_core import physics, registry
@@ -160,26 +161,28 @@ class SpatialLawConfig:
         return np.array([-math.sin(self.apex_azimuth), math.cos(self.apex_azimuth), 0.0])
 
 
-def atan2_derivatives(y: FloatArray, y_rate: FloatArray, y_accel: FloatArray, x: FloatArray,
-                      x_rate: FloatArray, x_accel: FloatArray
-                      ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """θ = atan2(y, x) and its first two time derivatives from those of x and y.
+def atan2_derivatives(y: Any, y_rate: Any, y_accel: Any, x: Any, x_rate: Any, x_accel: Any,
+                      maths: Maths = ARRAY) -> tuple[Any, Any, Any]:
+    """θ = atan2(y, x) and its first two time derivatives from those of x and y (floats with
+    :data:`~juggler_core.elementwise.SCALAR`, arrays with ``ARRAY``).
 
     θ̇ = (x ẏ - y ẋ)/r², θ̈ = (x ÿ - y ẍ)/r² - 2 θ̇ (x ẋ + y ẏ)/r², r² = x² + y².
     """
     radius_sq = x * x + y * y
     rate = (x * y_rate - y * x_rate) / radius_sq
     accel = ((x * y_accel - y * x_accel) - 2.0 * rate * (x * x_rate + y * y_rate)) / radius_sq
-    return np.arctan2(y, x), rate, accel
+    return maths.atan2(y, x), rate, accel
 
 
 class SpatialMirrorLaw:
-    """A spatial mirror law as a controller (the runtime part the ROS control node runs).
+    """A spatial mirror law as a controller (juggler_control.controller.Controller).
 
     ``joint_names`` = ("yaw", "shoulder", "roll"); ``reference(ball_position, ball_velocity)``
     returns the law and its first two time derivatives along the ballistic flow (the servo's
-    feed-forward); ``safe_pose()`` is the paddle level under the target; ``joint_limits``
-    = (lower, upper) [rad]. Use :func:`make_controller` to get the one a config names.
+    feed-forward), for one state in plain floats (the servo tick) or a batch in numpy, by the
+    same code (:mod:`juggler_core.elementwise`); ``safe_pose()`` is the paddle level under the
+    target; ``joint_limits`` = (lower, upper) [rad]. Use :func:`make_controller` to get the one
+    a config names.
     """
 
     name = ""
@@ -187,10 +190,10 @@ class SpatialMirrorLaw:
 
     def __init__(self, config: SpatialLawConfig) -> None:
         self.config = config
-        self._shoulder = config.arm.shoulder
-        self._target = config.target_apex
-        self._radial = config.radial_direction
-        self._lateral = config.lateral_direction
+        self._shoulder = config.arm.shoulder_height
+        self._target = tuple(config.target_apex.tolist())
+        self._radial = tuple(config.radial_direction[:2].tolist())
+        self._lateral = tuple(config.lateral_direction[:2].tolist())
 
     @property
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
@@ -207,49 +210,57 @@ class SpatialMirrorLaw:
         return JointReference(np.array([self.config.apex_azimuth, 0.0, 0.0]), np.zeros(3),
                               np.zeros(3))
 
-    def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
-        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ (b_z - shoulder_height) [-], ``(...)``."""
+    def _gain(self, height: Any, vertical_velocity: Any) -> Any:
+        """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ (b_z - shoulder_height) [-]."""
         c = self.config
+        energy = 0.5 * vertical_velocity * vertical_velocity + c.gravity * (
+            height - self._shoulder)
+        return c.kappa0 + c.kappa1 * (c.target_energy - energy)
+
+    def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
+        """(5) for ball states ``(..., 3)`` [-], shape ``(...)``."""
         position = np.asarray(ball_position, dtype=float)
         velocity = np.asarray(ball_velocity, dtype=float)
-        height = position[..., 2] - c.arm.shoulder_height
-        energy = 0.5 * velocity[..., 2] ** 2 + c.gravity * height
-        return c.kappa0 + c.kappa1 * (c.target_energy - energy)
+        return self._gain(position[..., 2], velocity[..., 2])
 
     def reference(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> JointReference:
         """Joint reference for ball states ``(..., 3)`` [m, m/s]: arrays ``(..., 3)`` [rad, rad/s,
         rad/s²], the law and its derivatives along the free flight through that state."""
-        position = np.asarray(ball_position, dtype=float)
-        velocity = np.asarray(ball_velocity, dtype=float)
+        maths, (bx, by, bz) = split(ball_position, 3)
+        _, (vx, vy, vz) = split(ball_velocity, 3)
+        terms = self._reference_terms(maths, bx, by, bz, vx, vy, vz)
+        return JointReference(joined(maths, terms[0:3]), joined(maths, terms[3:6]),
+                              joined(maths, terms[6:9]))
+
+    def _reference_terms(self, maths: Maths, bx: Any, by: Any, bz: Any, vx: Any, vy: Any,
+                         vz: Any) -> tuple[Any, ...]:
+        """(yaw, shoulder, roll), their rates and their accelerations, floats or arrays."""
         c = self.config
         gravity = c.gravity
-        p = position - self._shoulder
-        vx, vy, vz = velocity[..., 0], velocity[..., 1], velocity[..., 2]
-        zero = np.zeros_like(vx)
-        radius = np.hypot(p[..., 0], p[..., 1])
-        radius_rate = (p[..., 0] * vx + p[..., 1] * vy) / radius
-        radius_accel = (vx * vx + vy * vy - radius_rate**2) / radius
+        px, py, pz = bx, by, bz - self._shoulder
+        radius = maths.hypot(px, py)
+        radius_rate = (px * vx + py * vy) / radius
+        radius_accel = (vx * vx + vy * vy - radius_rate * radius_rate) / radius
+        zero = 0.0 * vx
         azimuth, azimuth_rate, azimuth_accel = atan2_derivatives(
-            p[..., 1], vy, zero, p[..., 0], vx, zero)
+            py, vy, zero, px, vx, zero, maths)
         elevation, elevation_rate, elevation_accel = atan2_derivatives(
-            p[..., 2], vz, zero - gravity, radius, radius_rate, radius_accel)
-        gain = self.gain(position, velocity)
-        offset = position - self._target
-        radial = np.sum(offset * self._radial, axis=-1)
-        radial_rate = np.sum(velocity * self._radial, axis=-1)
-        lateral = np.sum(offset * self._lateral, axis=-1)
-        lateral_rate = np.sum(velocity * self._lateral, axis=-1)
-        # yaw = φ_b, kept continuous about the target's azimuth
-        yaw = c.apex_azimuth + wrap_angle(azimuth - c.apex_azimuth)
+            pz, vz, zero - gravity, radius, radius_rate, radius_accel, maths)
+        gain = self._gain(bz, vz)
+        (ex, ey), (tx, ty), target = self._radial, self._lateral, self._target
+        dx, dy = bx - target[0], by - target[1]
+        radial, radial_rate = dx * ex + dy * ey, vx * ex + vy * ey
+        lateral, lateral_rate = dx * tx + dy * ty, vx * tx + vy * ty
+        # yaw = φ_b, kept continuous about the target's azimuth (wrapped into [-π, π))
+        yaw = c.apex_azimuth + ((azimuth - c.apex_azimuth + math.pi) % (2.0 * math.pi)
+                                - math.pi)
         shoulder, roll = self._terms(
-            gain, radius, radius_rate, radius_accel, elevation, elevation_rate, elevation_accel,
-            radial, radial_rate, lateral, lateral_rate, vz)
-        return JointReference(
-            np.stack([yaw, shoulder[0], roll[0]], axis=-1),
-            np.stack([azimuth_rate, shoulder[1], roll[1]], axis=-1),
-            np.stack([azimuth_accel, shoulder[2], roll[2]], axis=-1))
+            maths, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
+            elevation_accel, radial, radial_rate, lateral, lateral_rate, vz)
+        return (yaw, shoulder[0], roll[0], azimuth_rate, shoulder[1], roll[1],
+                azimuth_accel, shoulder[2], roll[2])
 
-    def _terms(self, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
+    def _terms(self, maths, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
                elevation_accel, radial, radial_rate, lateral, lateral_rate, vertical_rate):
         """(shoulder, roll) as (value, rate, acceleration) triples; defined by each law."""
         raise NotImplementedError
@@ -263,7 +274,7 @@ class OriginalSpatialLaw(SpatialMirrorLaw):
 
     name = "original"
 
-    def _terms(self, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
+    def _terms(self, maths, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
                elevation_accel, radial, radial_rate, lateral, lateral_rate, vertical_rate):
         c = self.config
         # (13): l1 = κ_r x + κ_ṙ ẋ, shoulder = -k ε_b + l1
@@ -272,7 +283,7 @@ class OriginalSpatialLaw(SpatialMirrorLaw):
                     -gain * elevation_accel)
         # (13): roll = l2 = κ_l y + κ_l̇ ẏ
         roll = (c.lateral_gain * lateral + c.lateral_rate_gain * lateral_rate,
-                c.lateral_gain * lateral_rate, np.zeros_like(lateral))
+                c.lateral_gain * lateral_rate, 0.0 * lateral)
         return shoulder, roll
 
 
@@ -290,14 +301,15 @@ class ModifiedSpatialLaw(SpatialMirrorLaw):
         """(k, h [m], roll l2(w̄) [rad]) of the flight through each state, shapes ``(...)``."""
         position = np.asarray(ball_position, dtype=float)
         velocity = np.asarray(ball_velocity, dtype=float)
-        offset = position - self._target
-        radial_rate = np.sum(velocity * self._radial, axis=-1)
-        lateral_rate = np.sum(velocity * self._lateral, axis=-1)
+        (ex, ey), (tx, ty), target = self._radial, self._lateral, self._target
+        dx, dy = position[..., 0] - target[0], position[..., 1] - target[1]
+        vx, vy = velocity[..., 0], velocity[..., 1]
+        radial_rate, lateral_rate = vx * ex + vy * ey, vx * tx + vy * ty
         to_apex = velocity[..., 2] / self.config.gravity
-        radial = np.sum(offset * self._radial, axis=-1) + radial_rate * to_apex
-        lateral = np.sum(offset * self._lateral, axis=-1) + lateral_rate * to_apex
-        return self._apex_terms(self.gain(position, velocity), radial, radial_rate, lateral,
-                                lateral_rate)
+        radial = dx * ex + dy * ey + radial_rate * to_apex
+        lateral = dx * tx + dy * ty + lateral_rate * to_apex
+        return self._apex_terms(self._gain(position[..., 2], velocity[..., 2]), radial,
+                                radial_rate, lateral, lateral_rate)
 
     def _apex_terms(self, gain, apex_radial, radial_rate, apex_lateral, lateral_rate):
         c = self.config
@@ -307,15 +319,15 @@ class ModifiedSpatialLaw(SpatialMirrorLaw):
         roll = c.lateral_gain * apex_lateral + c.lateral_rate_gain * lateral_rate
         return gain, height, roll
 
-    def _terms(self, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
+    def _terms(self, maths, gain, radius, radius_rate, radius_accel, elevation, elevation_rate,
                elevation_accel, radial, radial_rate, lateral, lateral_rate, vertical_rate):
         # w̄ = F^{t_a}(w): the horizontal errors at the apex, t_a = ḃ_z/γ (17)
         to_apex = vertical_rate / self.config.gravity
         _, height, roll = self._apex_terms(gain, radial + radial_rate * to_apex, radial_rate,
                                            lateral + lateral_rate * to_apex, lateral_rate)
-        zero = np.zeros_like(height)
+        zero = 0.0 * height
         mirrored, mirrored_rate, mirrored_accel = atan2_derivatives(
-            height, zero, zero, radius, radius_rate, radius_accel)
+            height, zero, zero, radius, radius_rate, radius_accel, maths)
         # shoulder = -k ε_b + (1 + k) [g⁻¹]_2(point at ρ_h, h above S)
         shoulder = (-gain * elevation + (1.0 + gain) * mirrored,
                     -gain * elevation_rate + (1.0 + gain) * mirrored_rate,

@@ -9,6 +9,8 @@ Gravity ``gravity`` (γ in the paper) is the magnitude of the acceleration along
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -65,10 +67,10 @@ def apex_height(height: ArrayLike, vertical_velocity: ArrayLike, gravity: float)
     return np.asarray(height, dtype=float) + vertical_velocity**2 / (2.0 * gravity)
 
 
-def scaled_energy(height: ArrayLike, vertical_velocity: ArrayLike, gravity: float) -> FloatArray:
-    """η = ½ ḃ_z² + γ b_z (5): the ball's vertical energy per unit mass [J/kg]."""
-    vertical_velocity = np.asarray(vertical_velocity, dtype=float)
-    return 0.5 * vertical_velocity**2 + gravity * np.asarray(height, dtype=float)
+def scaled_energy(height: Any, vertical_velocity: Any, gravity: float) -> Any:
+    """η = ½ ḃ² + γ b [J/kg]: the ball's energy per unit mass above the mirror plane
+    (floats, or arrays that broadcast)."""
+    return 0.5 * vertical_velocity * vertical_velocity + gravity * height
 
 
 def collide(

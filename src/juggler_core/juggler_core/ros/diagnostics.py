@@ -73,6 +73,9 @@ def loop_values(stats: Any) -> dict[str, Any]:
         "jitter_max_ms": stats.jitter_max_ms,
         "wake_latency_p99_ms": stats.wake_latency_p99_ms,
         "tick_duration_p99_ms": stats.tick_duration_p99_ms,
+        "tick_cpu_mean_us": getattr(stats, "tick_cpu_mean_us", 0.0),
+        "tick_cpu_p50_us": getattr(stats, "tick_cpu_p50_us", 0.0),
+        "tick_cpu_p99_us": getattr(stats, "tick_cpu_p99_us", 0.0),
         "realtime": bool(getattr(stats, "realtime", False)),
     }
 

@@ -15,8 +15,10 @@ either delivered (its tick started inside it) or missed, and
     delivered ratio = ticks run / periods elapsed.
 
 Measured per tick (ring buffers of the last ``window`` ticks): wake latency (start − deadline)
-and period jitter (time between consecutive tick starts − nominal period), and the tick's own
-duration. :meth:`PacedLoop.stats` summarises them (p50/p99/max, ms).
+and period jitter (time between consecutive tick starts − nominal period), the tick's own
+duration, and the CPU time the loop's thread spent in it (``time.thread_time_ns`` around the
+tick: the CPU budget of a servo tick, independent of how loaded the machine is).
+:meth:`PacedLoop.stats` summarises them (p50/p99/max, ms; CPU in µs).
 
 **Early ticks.** Given a ``waiter`` (``waiter(timeout_ns) -> bool``: block at most that long,
 True when an event arrived, such as a new ball estimate), the loop waits on it until
@@ -133,6 +135,9 @@ class LoopStats:
     tick_duration_p50_ms: float
     tick_duration_p99_ms: float
     tick_duration_max_ms: float
+    tick_cpu_mean_us: float = 0.0
+    tick_cpu_p50_us: float = 0.0
+    tick_cpu_p99_us: float = 0.0
     realtime: bool = False
 
     def as_dict(self) -> dict[str, float | int]:
@@ -192,6 +197,7 @@ class PacedLoop:
         self._latency = np.zeros(window, dtype=np.int64)
         self._jitter = np.zeros(window, dtype=np.int64)
         self._duration = np.zeros(window, dtype=np.int64)
+        self._cpu = np.zeros(window, dtype=np.int64)
         self.ticks = 0
         self.samples = 0  # on-deadline ticks (the wake-latency and jitter windows)
         self.early_ticks = 0
@@ -228,7 +234,9 @@ class PacedLoop:
         period = self.period_ns
         window = self._window
         latency, jitter, duration = self._latency, self._jitter, self._duration
+        cpu = self._cpu
         monotonic_ns = time.monotonic_ns
+        thread_time_ns = time.thread_time_ns
         tick = self._tick
         stop = self._stop
         waiter, guard = self._waiter, self._wake_guard_ns
@@ -259,9 +267,12 @@ class PacedLoop:
                     previous_late = late
                     self.samples += 1
                 self.last_deadline_ns = deadline
+                cpu_started = thread_time_ns()
                 tick(deadline)
                 finished = monotonic_ns()
-                duration[self.ticks % window] = finished - started
+                slot = self.ticks % window
+                cpu[slot] = thread_time_ns() - cpu_started
+                duration[slot] = finished - started
                 self.ticks += 1
                 deadline += period
                 if finished > deadline:
@@ -285,6 +296,7 @@ class PacedLoop:
         if self.samples > 1 and samples == self.samples:
             jitter = jitter[1:]  # the first tick has no previous one
         duration = self._duration[:min(ticks, self._window)].copy()
+        cpu = self._cpu[:min(ticks, self._window)].copy()
         periods = ticks + missed
         elapsed = periods * self.period_ns * 1e-9
         lat = _percentiles(latency)
@@ -309,5 +321,8 @@ class PacedLoop:
             tick_duration_p50_ms=dur[0],
             tick_duration_p99_ms=dur[1],
             tick_duration_max_ms=dur[2],
+            tick_cpu_mean_us=float(cpu.mean()) * 1e-3 if cpu.size else 0.0,
+            tick_cpu_p50_us=float(np.percentile(cpu, 50)) * 1e-3 if cpu.size else 0.0,
+            tick_cpu_p99_us=float(np.percentile(cpu, 99)) * 1e-3 if cpu.size else 0.0,
             realtime=self.realtime,
         )
