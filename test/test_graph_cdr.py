@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 from juggler_core.ros import cdr
 from nav_msgs.msg import Odometry
+from sensor_msgs.msg import JointState
 from rclpy.serialization import deserialize_message, serialize_message
 
 
@@ -64,3 +65,39 @@ def test_odometry_state_refuses_what_is_not_odometry() -> None:
         cdr.odometry_state(good[:100])
     with pytest.raises(cdr.CdrError):
         cdr.odometry_state(b"\x00\x00" + good[2:])  # big-endian encapsulation
+
+
+@pytest.mark.parametrize(("frame", "names", "with_effort"), [
+    ("", ("yaw", "shoulder", "roll"), True), ("world", ("robot",), False),
+    ("ab", ("bar_joint",), True), ("", ("a", "bc", "def", "ghij"), False)])
+def test_joint_state_cdr_is_rclpys_serialisation(frame, names, with_effort) -> None:
+    rng = np.random.default_rng(len(names))
+    position, velocity = rng.normal(size=len(names)), rng.normal(size=len(names))
+    effort = rng.normal(size=len(names)) if with_effort else np.zeros(0)
+    message = JointState()
+    message.header.stamp.sec, message.header.stamp.nanosec = 1_797_000_123, 456_789
+    message.header.frame_id, message.name = frame, list(names)
+    message.position, message.velocity = position.tolist(), velocity.tolist()
+    message.effort = effort.tolist()
+    encoder = cdr.JointStateCdr(names, frame, with_effort=with_effort)
+    data = encoder.encode(1_797_000_123_000_456_789, position, velocity,
+                          effort if with_effort else None)
+    assert deserialize_message(data, JointState) == message
+    reference = serialize_message(message)
+    for decoded in (cdr.read_joint_state(data), cdr.read_joint_state(reference)):
+        stamp, got_names, got_p, got_v, got_e = decoded
+        assert stamp == 1_797_000_123_000_456_789 and got_names == names
+        np.testing.assert_array_equal(got_p, position)
+        np.testing.assert_array_equal(got_v, velocity)
+        np.testing.assert_array_equal(got_e, effort)
+
+
+@pytest.mark.parametrize("damage", ["truncated", "endian", "huge count", "garbage"])
+def test_read_joint_state_refuses_what_is_not_a_joint_state(damage) -> None:
+    good = cdr.JointStateCdr(("yaw", "shoulder", "roll")).encode(5, [1, 2, 3], [4, 5, 6],
+                                                                  [7, 8, 9])
+    bad = {"truncated": good[:60], "endian": b"\x00\x00" + good[2:],
+           "huge count": good[:20] + b"\xff\xff\xff\x7f" + good[24:],
+           "garbage": bytes(range(256)) * 2}[damage]
+    with pytest.raises(cdr.CdrError):
+        cdr.read_joint_state(bad)

@@ -114,7 +114,13 @@ def test_triggers_sent_ahead_are_resent_only_when_the_world_disagrees() -> None:
 
     node = _Node()
     trigger = ExposureTrigger(node, {"frame_rate": 100.0, "exposure_offset": 0.0}, 9.81)
-    paddle = np.array([[0.3, -0.1, 0.0], [0.6, -0.1, 0.0], [0.6, 0.1, 0.0], [0.3, 0.1, 0.0]])
+    corners = np.array([[0.3, -0.1, 0.0], [0.6, -0.1, 0.0], [0.6, 0.1, 0.0], [0.3, 0.1, 0.0]])
+    asked = []
+
+    def paddle():  # the sim's paddle, asked for only when a trigger goes out
+        asked.append(1)
+        return corners
+
     position, velocity = np.array([0.45, 0.0, 0.6]), np.array([0.0, 0.0, 2.0])
     for tick in range(60):  # free flight: the world follows the flight map exactly
         world_ns = tick * PERIOD_NS
@@ -123,6 +129,7 @@ def test_triggers_sent_ahead_are_resent_only_when_the_world_disagrees() -> None:
     balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
     stamps = [exposure.stamp_ns_of(m) for m in balls]
     assert stamps == sorted(set(stamps)) and trigger.corrections == 0
+    assert len(asked) == len(balls) < 60
     assert stamps[:6] == [0, 10_000_000, 20_000_000, 30_000_000, 40_000_000, 50_000_000]
     for message in balls:  # each is the flight at its instant
         expected, _ = flight(position, velocity, exposure.stamp_ns_of(message) * 1e-9, 9.81)

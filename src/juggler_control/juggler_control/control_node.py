@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import CdrError, odometry_state
+from juggler_core.ros.cdr import CdrError, JointStateCdr, odometry_state
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
@@ -124,8 +124,8 @@ class MirrorLawNode(Node):
                                                 qos.SERVO_PUBLISH)
         self._diagnostics = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        self._message = JointState()
-        self._message.name = list(self._system.joint_names)
+        # references go out as hand-built CDR (juggler_core.ros.cdr): the servo path's cost
+        self._encoder = JointStateCdr(self._system.joint_names, with_effort=False)
         self._estimate_waiter = SubscriptionWaiter(self, [self._estimates.subscription])
         # wake on a new estimate (docs/interfaces.md, "Timing")
         waiter = self._estimate_arrived if values["early_update"] else None
@@ -138,7 +138,7 @@ class MirrorLawNode(Node):
         self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         self.get_logger().info(
             f"{self._system.name} juggler, {values['law']} law, {rate:g} Hz, joints "
-            f"{', '.join(self._message.name)}")
+            f"{', '.join(self._system.joint_names)}")
 
     # -- parameters --------------------------------------------------------------------------
     def _build(self, values: dict[str, Any]) -> Any:
@@ -174,11 +174,7 @@ class MirrorLawNode(Node):
             return
         with self._lock:
             position, velocity = core.tick(now)
-        message = self._message
-        stamps.to_msg(now, message.header.stamp)
-        message.position = position.tolist()
-        message.velocity = velocity.tolist()
-        self._publisher.publish(message)
+        self._publisher.publish(self._encoder.encode(now, position, velocity))
         if core.state.tracking and not core.estimate_used:
             core.estimate_used = True
             published = time.time_ns()

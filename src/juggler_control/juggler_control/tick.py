@@ -116,8 +116,8 @@ class TickPlan(NamedTuple):
 def valid_ball(position: FloatArray, velocity: FloatArray, max_distance: float,
                max_speed: float) -> bool:
     """Finite, no farther than ``max_distance`` [m] and no faster than ``max_speed`` [m/s]."""
-    distance = math.sqrt(sum(float(x) * float(x) for x in position))
-    speed = math.sqrt(sum(float(x) * float(x) for x in velocity))
+    distance = math.sqrt(sum(x * x for x in map(float, position)))
+    speed = math.sqrt(sum(x * x for x in map(float, velocity)))
     # NaN fails both comparisons; inf fails the bound
     return distance <= max_distance and speed <= max_speed
 
@@ -151,6 +151,7 @@ class ControllerTick:
         self.gravity = float(controller.gravity)
         self.lower, self.upper = (np.asarray(limit, dtype=float)
                                   for limit in controller.joint_limits)
+        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
         self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
                             self.lower, self.upper)
 
@@ -166,6 +167,9 @@ class ControllerTick:
         self.estimate_received_ns = int(received_ns)
         self.ball_position = np.asarray(position, dtype=float)
         self.ball_velocity = np.asarray(velocity, dtype=float)
+        # the same, in plain floats for the tick
+        self._ball_position = self.ball_position.tolist()
+        self._ball_velocity = self.ball_velocity.tolist()
         self.estimate_used = False
         return True
 
@@ -193,17 +197,36 @@ class ControllerTick:
         return ""
 
     def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
-        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``."""
+        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``.
+
+        The tracking path runs in plain floats (the law too: juggler_core.elementwise), in
+        the same operations as :meth:`plan`'s numpy, so the two agree to round-off."""
         reason = self.watchdog(now_ns, self.estimate_stamp_ns)
         if reason:
             self.state = self._safe_step(self.state, reason)
-        else:
-            elapsed = (now_ns - self.estimate_stamp_ns) * 1e-9
-            position, velocity = ballistics.flight(self.ball_position, self.ball_velocity,
-                                                   elapsed, self.gravity)
-            reference = self.controller.reference(position, velocity)
-            self.state = self._tracked(self.state, np.asarray(reference.position, dtype=float),
-                                       np.asarray(reference.velocity, dtype=float))
+            return self.state.position, self.state.velocity
+        t = (now_ns - self.estimate_stamp_ns) * 1e-9
+        # (3), component by component as juggler_core.ballistics.flight: b + ḃ t + ½ a t²
+        accelerations = [0.0] * (len(self._ball_position) - 1) + [-self.gravity]
+        position = [b + v * t + 0.5 * a * t * t for b, v, a in
+                    zip(self._ball_position, self._ball_velocity, accelerations, strict=True)]
+        velocity = [v + a * t for v, a in zip(self._ball_velocity, accelerations, strict=True)]
+        reference = self.controller.reference(position, velocity)
+        target, rate = reference.position.tolist(), reference.velocity.tolist()
+        if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
+            ramp = self._safe_step(self.state, NOT_FINITE)
+            self.state = replace(ramp, non_finite_ticks=self.state.non_finite_ticks + 1)
+            return self.state.position, self.state.velocity
+        clipped = False
+        for index, (low, high) in enumerate(self._limits):
+            value = target[index]
+            if value < low or value > high:
+                target[index] = low if value < low else high
+                rate[index] = 0.0
+                clipped = True
+        state = self.state
+        self.state = TickState(np.array(target), np.array(rate), True, "", state.safe_entries,
+                               state.clipped_ticks + clipped, state.non_finite_ticks)
         return self.state.position, self.state.velocity
 
     def _safe_step(self, state: TickState, reason: str) -> TickState:

@@ -39,6 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from juggler_core import physics
+from juggler_core.elementwise import SCALAR, Maths, joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, defaults_from
 
@@ -153,18 +154,26 @@ class PaddlePose(NamedTuple):
     width: float
 
 
+def _frame_axes(maths: Maths, q0: Any, q1: Any, q2: Any) -> tuple[tuple[Any, Any, Any], ...]:
+    """(u, w, n): the arm's axis, across the paddle, the paddle's normal (see the module
+    docstring), each as its three components, floats or arrays (juggler_core.elementwise)."""
+    c0, s0 = maths.cos(q0), maths.sin(q0)
+    c1, s1 = maths.cos(q1), maths.sin(q1)
+    c2, s2 = maths.cos(q2), maths.sin(q2)
+    zero = 0.0 * c0
+    axis = (c1 * c0, c1 * s0, s1)
+    lateral = (-s0, c0, zero)
+    normal0 = (-s1 * c0, -s1 * s0, c1)
+    # n = c2 n0 - s2 e,  w = c2 e + s2 n0
+    normal = tuple(c2 * n - s2 * e for n, e in zip(normal0, lateral, strict=True))
+    across = tuple(c2 * e + s2 * n for n, e in zip(normal0, lateral, strict=True))
+    return axis, across, normal
+
+
 def paddle_frame(joint_position: ArrayLike, geometry: ArmGeometry) -> PaddleFrame:
     """Forward kinematics of the paddle: its frame for joint angles ``(..., 3)`` [rad]."""
-    q = np.asarray(joint_position, dtype=float)
-    c0, s0 = np.cos(q[..., 0]), np.sin(q[..., 0])
-    c1, s1 = np.cos(q[..., 1]), np.sin(q[..., 1])
-    c2, s2 = np.cos(q[..., 2]), np.sin(q[..., 2])
-    zero = np.zeros_like(c0)
-    axis = np.stack([c1 * c0, c1 * s0, s1], axis=-1)
-    lateral = np.stack([-s0, c0, zero], axis=-1)
-    normal0 = np.stack([-s1 * c0, -s1 * s0, c1], axis=-1)
-    normal = c2[..., None] * normal0 - s2[..., None] * lateral
-    across = c2[..., None] * lateral + s2[..., None] * normal0
+    maths, (q0, q1, q2) = split(joint_position, 3)
+    axis, across, normal = (joined(maths, vector) for vector in _frame_axes(maths, q0, q1, q2))
     origin = np.broadcast_to(geometry.shoulder, axis.shape).copy()
     return PaddleFrame(origin, axis, across, normal)
 
@@ -279,12 +288,16 @@ def axis_point(joint_position: ArrayLike, distance: ArrayLike, geometry: ArmGeom
 
 
 def paddle_corners(joint_position: ArrayLike, geometry: ArmGeometry) -> FloatArray:
-    """The paddle's four corners, shape ``(4, 3)`` [m] (near-left, far-left, far-right, ...)."""
-    frame = paddle_frame(np.asarray(joint_position, dtype=float), geometry)
+    """The paddle's four corners, shape ``(4, 3)`` [m] (near-left, far-left, far-right, ...),
+    for one configuration ``(3,)`` [rad] (plain floats: markers and exposures, per tick)."""
+    q0, q1, q2 = (float(q) for q in joint_position)
+    axis, across, _ = _frame_axes(SCALAR, q0, q1, q2)
     half = 0.5 * geometry.paddle_width
+    origin = (0.0, 0.0, geometry.shoulder_height)
     corners = [(geometry.paddle_inner_radius, half), (geometry.paddle_outer_radius, half),
                (geometry.paddle_outer_radius, -half), (geometry.paddle_inner_radius, -half)]
-    return np.array([frame.origin + a * frame.axis + b * frame.across for a, b in corners])
+    return np.array([[o + a * u + b * w for o, u, w in zip(origin, axis, across, strict=True)]
+                     for a, b in corners])
 
 
 def rotation_to_quaternion(rotation: ArrayLike) -> FloatArray:

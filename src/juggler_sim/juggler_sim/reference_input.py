@@ -15,21 +15,23 @@ runners do with the controller tick's references (docs/conventions.md, "Runtime 
 - with no reference younger than ``reference_timeout`` the arm **holds** the position it had
   when references stopped, at rest.
 
-Times are integer nanoseconds; joint arrays shape ``(n,)``. :meth:`ReferenceInput.plan`
-runs a batch of ticks, each with a new reference, as successive :meth:`update` + :meth:`at`
-calls would, without changing the state; :meth:`ReferenceInput.commit` keeps the state after
-the first ``count`` of them.
+Times are integer nanoseconds; joint arrays shape ``(n,)``. :meth:`ReferenceInput.update` and
+:meth:`ReferenceInput.at` are one tick, in plain floats (the servo path's budget);
+:meth:`ReferenceInput.plan` runs a batch of ticks, each with a new reference, in numpy, as
+successive update + at calls would, without changing the state; :meth:`ReferenceInput.commit`
+keeps the state after the first ``count`` of them.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -45,21 +47,36 @@ MAX_DIFFERENCE_GAP_NS = 50_000_000
 LIMIT_TOLERANCE = 1e-9
 
 
-@dataclass(frozen=True)
-class InputState:
-    """The newest accepted reference and what is derived from it.
+def median(values: list[float]) -> float:
+    """The median of one to three numbers, as ``numpy.median`` gives it."""
+    if len(values) == 3:
+        a, b, c = values
+        return max(min(a, b), min(max(a, b), c))
+    if len(values) == 2:
+        return (values[0] + values[1]) / 2.0
+    return values[0]
 
-    ``stamp_ns`` -1 before the first; ``differences`` the last ≤ 3 velocity differences,
-    shape ``(k, n)``; ``acceleration`` their median; ``hold_position`` where the arm holds
-    (None while references flow)."""
+
+@dataclass
+class InputState:
+    """The newest accepted reference and what follows from it, in plain floats: its stamp
+    (-1 before the first), position and velocity, the last ≤ 3 velocity differences (one list
+    per difference), their median (the acceleration), and the hold (None while references
+    flow)."""
 
     stamp_ns: int
-    position: FloatArray
-    velocity: FloatArray
-    differences: FloatArray
-    acceleration: FloatArray
+    position: list[float]
+    velocity: list[float]
+    differences: list[list[float]]
+    acceleration: list[float]
     holding: bool = True
-    hold_position: FloatArray | None = None
+    hold_position: list[float] | None = None
+
+    def copy(self) -> InputState:
+        return InputState(self.stamp_ns, list(self.position), list(self.velocity),
+                          [list(d) for d in self.differences], list(self.acceleration),
+                          self.holding, None if self.hold_position is None
+                          else list(self.hold_position))
 
 
 class InputPlan(NamedTuple):
@@ -74,11 +91,6 @@ class InputPlan(NamedTuple):
     ends: IntArray | None = None
 
 
-def median_rows(rows: FloatArray) -> FloatArray:
-    """The median of ``rows`` ``(k, n)`` along k (k ≤ 3), as ``numpy.median`` gives it."""
-    return np.median(rows, axis=0)
-
-
 class ReferenceInput:
     """The references a servo applies (see the module docstring).
 
@@ -87,13 +99,14 @@ class ReferenceInput:
         timeout_ns: older references are not applied: the arm holds.
     """
 
-    def __init__(self, lower: FloatArray, upper: FloatArray, timeout_ns: int) -> None:
+    def __init__(self, lower: ArrayLike, upper: ArrayLike, timeout_ns: int) -> None:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
+        self._bounds = list(zip((self.lower - LIMIT_TOLERANCE).tolist(),
+                                (self.upper + LIMIT_TOLERANCE).tolist(), strict=True))
         self.timeout_ns = int(timeout_ns)
         count = len(self.lower)
-        self.state = InputState(-1, np.zeros(count), np.zeros(count), np.zeros((0, count)),
-                                np.zeros(count))
+        self.state = InputState(-1, [0.0] * count, [0.0] * count, [], [0.0] * count)
         self.refused = 0
 
     @property
@@ -104,28 +117,56 @@ class ReferenceInput:
     def stamp_ns(self) -> int:
         return self.state.stamp_ns
 
-    def valid(self, position: FloatArray, velocity: FloatArray) -> bool:
-        """Finite, and the position inside the joint limits."""
-        return bool(np.all(np.isfinite(position)) and np.all(np.isfinite(velocity))
-                    and np.all(position >= self.lower - LIMIT_TOLERANCE)
-                    and np.all(position <= self.upper + LIMIT_TOLERANCE))
+    def valid(self, position: list[float], velocity: list[float]) -> bool:
+        """Finite, and the position inside the joint limits (plain floats)."""
+        return (all(low <= q <= high for q, (low, high) in zip(position, self._bounds,
+                                                                 strict=True))
+                and all(map(math.isfinite, velocity)))
 
-    def update(self, stamp_ns: int, position: FloatArray, velocity: FloatArray) -> bool:
+    def update(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike) -> bool:
         """A received reference for the deadline ``stamp_ns``; False when refused."""
-        position = np.asarray(position, dtype=float)
-        velocity = np.asarray(velocity, dtype=float)
-        if not self.valid(position, velocity):
+        position = [float(q) for q in position]
+        velocity = [float(v) for v in velocity]
+        if len(position) != len(self._bounds) or len(velocity) != len(self._bounds) or \
+                not self.valid(position, velocity):
             self.refused += 1
             return False
-        self.state = _updated(self.state, int(stamp_ns), position, velocity)
+        state = self.state
+        stamp_ns = int(stamp_ns)
+        gap = stamp_ns - state.stamp_ns
+        if state.stamp_ns >= 0 and 0 < gap <= MAX_DIFFERENCE_GAP_NS:
+            seconds = gap * 1e-9
+            state.differences.append([(v - w) / seconds
+                                      for v, w in zip(velocity, state.velocity, strict=True)])
+            del state.differences[:-3]
+            state.acceleration = [median(list(column))
+                                  for column in zip(*state.differences, strict=True)]
+        elif stamp_ns != state.stamp_ns:
+            state.differences = []
+            state.acceleration = [0.0] * len(velocity)
+        state.stamp_ns, state.position, state.velocity = stamp_ns, position, velocity
         return True
 
-    def at(self, now_ns: int, measured_position: FloatArray) -> JointReference:
+    def at(self, now_ns: int, measured_position: ArrayLike) -> JointReference:
         """The reference for the period starting at ``now_ns``, or a hold at the position
         ``measured_position`` [m or rad] the arm had when references stopped."""
-        self.state, reference = _applied(self.state, int(now_ns), self.timeout_ns,
-                                         np.asarray(measured_position, dtype=float))
-        return reference
+        state = self.state
+        age = now_ns - state.stamp_ns
+        if state.stamp_ns < 0 or age > self.timeout_ns:
+            if not state.holding or state.hold_position is None:
+                state.hold_position = [float(q) for q in measured_position]
+            state.holding = True
+            zero = np.zeros(len(state.hold_position))
+            return JointReference(np.array(state.hold_position), zero, zero)
+        state.holding, state.hold_position = False, None
+        # an early reference (docs/interfaces.md, "Timing") is for a deadline still ahead:
+        # the same polynomial, evaluated back to now
+        t = age * 1e-9
+        acceleration = state.acceleration
+        position = [q + v * t + 0.5 * a * t * t
+                    for q, v, a in zip(state.position, state.velocity, acceleration, strict=True)]
+        velocity = [v + a * t for v, a in zip(state.velocity, acceleration, strict=True)]
+        return JointReference(np.array(position), np.array(velocity), np.array(acceleration))
 
     # -- a batch of ticks ----------------------------------------------------------------
     def plan(self, now_ns: IntArray, positions: FloatArray, velocities: FloatArray,
@@ -140,15 +181,18 @@ class ReferenceInput:
         gaps = np.diff(np.concatenate([[state.stamp_ns], now_ns]))
         regular = bool(np.all((gaps[1:] > 0) & (gaps[1:] <= MAX_DIFFERENCE_GAP_NS))
                        and (gaps[0] != 0 or state.stamp_ns < 0))
-        if not (regular and self.valid(positions, velocities)):
+        inside = bool(np.all(positions >= self.lower - LIMIT_TOLERANCE)
+                      and np.all(positions <= self.upper + LIMIT_TOLERANCE)
+                      and np.all(np.isfinite(velocities)))
+        if not (regular and inside):
             return self._plan_each(now_ns, positions, velocities, measured_position)
         first_continues = state.stamp_ns >= 0 and 0 < gaps[0] <= MAX_DIFFERENCE_GAP_NS
-        previous = np.vstack([state.velocity[np.newaxis], velocities[:-1]])
+        previous = np.vstack([np.array(state.velocity)[np.newaxis], velocities[:-1]])
         differences = (velocities - previous) / (gaps[:, np.newaxis] * 1e-9)
-        history = state.differences if first_continues else state.differences[:0]
+        history = np.array(state.differences).reshape(-1, len(state.velocity)) \
+            if first_continues else np.zeros((0, len(state.velocity)))
         if not first_continues:
             differences = differences[1:]
-        # rows of (history, differences); tick i's window is the last ≤ 3 rows up to its own
         stacked = np.vstack([history, differences])
         # the window of tick i ends after row ends[i] of ``stacked`` (0: no difference yet)
         ends = len(history) + np.arange(len(positions)) + (1 if first_continues else 0)
@@ -160,13 +204,13 @@ class ReferenceInput:
             windows = np.stack([stacked[last - 3], stacked[last - 2], stacked[last - 1]])
             acceleration[full] = np.sort(windows, axis=0)[1]
         for row in np.flatnonzero((ends > 0) & ~full).tolist():
-            acceleration[row] = median_rows(stacked[:ends[row]])
+            acceleration[row] = np.median(stacked[:ends[row]], axis=0)
         reference = JointReference(positions, velocities, acceleration)
         return InputPlan(reference, differences=stacked, ends=ends)
 
     def _plan_each(self, now_ns: IntArray, positions: FloatArray, velocities: FloatArray,
                    measured_position: FloatArray) -> InputPlan:
-        saved, refused = self.state, self.refused
+        saved, refused = self.state.copy(), self.refused
         rows_p, rows_v, rows_a, states, counts = [], [], [], [], []
         for now, position, velocity in zip(now_ns.tolist(), positions, velocities, strict=True):
             self.update(now, position, velocity)
@@ -174,7 +218,7 @@ class ReferenceInput:
             rows_p.append(reference.position)
             rows_v.append(reference.velocity)
             rows_a.append(reference.acceleration)
-            states.append(self.state)
+            states.append(self.state.copy())
             counts.append(self.refused - refused)
         self.state, self.refused = saved, refused
         return InputPlan(JointReference(np.array(rows_p), np.array(rows_v), np.array(rows_a)),
@@ -187,48 +231,11 @@ class ReferenceInput:
         index = count - 1
         if plan.states is not None:
             self.refused += plan.refused[index]
-            self.state = plan.states[index]
+            self.state = plan.states[index].copy()
             return
         end = int(plan.ends[index])
         reference = plan.reference
-        self.state = InputState(int(now_ns[index]), reference.position[index].copy(),
-                                reference.velocity[index].copy(),
-                                plan.differences[max(0, end - 3):end].copy(),
-                                reference.acceleration[index].copy(), holding=False)
-
-
-def _updated(state: InputState, stamp_ns: int, position: FloatArray,
-             velocity: FloatArray) -> InputState:
-    """The state after an accepted reference."""
-    gap = stamp_ns - state.stamp_ns
-    if state.stamp_ns >= 0 and 0 < gap <= MAX_DIFFERENCE_GAP_NS:
-        difference = (velocity - state.velocity) / (gap * 1e-9)
-        differences = np.vstack([state.differences, difference[np.newaxis]])[-3:]
-        acceleration = median_rows(differences)
-    elif stamp_ns != state.stamp_ns:
-        differences = state.differences[:0]
-        acceleration = np.zeros_like(velocity)
-    else:
-        differences, acceleration = state.differences, state.acceleration
-    return replace(state, stamp_ns=stamp_ns, position=position, velocity=velocity,
-                   differences=differences, acceleration=acceleration)
-
-
-def _applied(state: InputState, now_ns: int, timeout_ns: int,
-             measured_position: FloatArray) -> tuple[InputState, JointReference]:
-    """The reference a tick at ``now_ns`` applies, and the state after it."""
-    age = now_ns - state.stamp_ns
-    if state.stamp_ns < 0 or age > timeout_ns:
-        hold = state.hold_position
-        if not state.holding or hold is None:
-            hold = measured_position.copy()
-        zero = np.zeros_like(measured_position)
-        return replace(state, holding=True, hold_position=hold), JointReference(hold, zero, zero)
-    # an early reference (docs/interfaces.md, "Timing") is for a deadline still ahead: the
-    # same polynomial, evaluated back to now
-    elapsed = age * 1e-9
-    acceleration = state.acceleration
-    position = state.position + state.velocity * elapsed + 0.5 * acceleration * elapsed**2
-    velocity = state.velocity + acceleration * elapsed
-    return (replace(state, holding=False, hold_position=None),
-            JointReference(position, velocity, acceleration))
+        self.state = InputState(int(now_ns[index]), reference.position[index].tolist(),
+                                reference.velocity[index].tolist(),
+                                plan.differences[max(0, end - 3):end].tolist(),
+                                reference.acceleration[index].tolist(), holding=False)

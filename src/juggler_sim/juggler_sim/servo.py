@@ -62,6 +62,11 @@ class JointServo:
         self._damping = 2.0 * config.damping * self._inertia * config.bandwidth
         self._effort_limit = np.asarray(config.effort_limit, dtype=float)
         self._velocity_limit = np.asarray(config.velocity_limit, dtype=float)
+        self._inertia_list = self._inertia.tolist()
+        self._stiffness_list = self._stiffness.tolist()
+        self._damping_list = self._damping.tolist()
+        self._effort_limit_list = self._effort_limit.tolist()
+        self._velocity_limit_list = self._velocity_limit.tolist()
         self.position = np.array(position, dtype=float)
         self.velocity = np.array(velocity, dtype=float)
         self.acceleration = np.zeros_like(self.position)
@@ -78,31 +83,28 @@ class JointServo:
         """Sample the reference at the start of a period; returns the held acceleration.
 
         ``load`` is the environment's effort on each joint (added to the dynamics and
-        compensated by the servo). Afterwards :meth:`advance` moves the joints.
+        compensated by the servo). Afterwards :meth:`advance` moves the joints. Plain floats
+        per joint (:func:`held_effort`): a servo period's budget is microseconds.
         """
-        error = np.asarray(reference_position, dtype=float) - self.position
-        error_rate = np.asarray(reference_velocity, dtype=float) - self.velocity
-        load = np.asarray(load, dtype=float)
-        effort = (
-            self._inertia * np.asarray(reference_acceleration, dtype=float)
-            + self._stiffness * error
-            + self._damping * error_rate
-            - load
-        )
-        clipped = np.clip(effort, -self._effort_limit, self._effort_limit)
-        acceleration = (clipped + load) / self._inertia
-        # Velocity limit: never end the period faster than the limit.
-        period = self.config.period
-        end_velocity = self.velocity + acceleration * period
-        over = np.abs(end_velocity) > self._velocity_limit
-        if np.any(over):
-            capped = np.clip(end_velocity, -self._velocity_limit, self._velocity_limit)
-            acceleration = np.where(over, (capped - self.velocity) / period, acceleration)
-            clipped = np.where(over, acceleration * self._inertia - load, clipped)
-        self.saturated = bool(np.any(clipped != effort) or np.any(over))
-        self.effort = clipped
-        self.acceleration = acceleration
-        return acceleration
+        count = len(self._inertia_list)
+        loads = [float(load)] * count if np.ndim(load) == 0 else [float(x) for x in load]
+        positions, velocities = self.position.tolist(), self.velocity.tolist()
+        targets = np.asarray(reference_position, dtype=float).tolist()
+        rates = np.asarray(reference_velocity, dtype=float).tolist()
+        accels = np.asarray(reference_acceleration, dtype=float).tolist()
+        acceleration, effort, saturated = [], [], False
+        for j in range(count):
+            a, e, limited = held_effort(
+                self._inertia_list[j], self._stiffness_list[j], self._damping_list[j],
+                self._effort_limit_list[j], self._velocity_limit_list[j], self.config.period,
+                positions[j], velocities[j], targets[j], rates[j], accels[j], loads[j])
+            acceleration.append(a)
+            effort.append(e)
+            saturated = saturated or limited
+        self.saturated = saturated
+        self.effort = np.array(effort)
+        self.acceleration = np.array(acceleration)
+        return self.acceleration
 
     def joint_state(self) -> JointState:
         """A copy of the joint positions, velocities and efforts (the last held effort)."""
@@ -117,5 +119,32 @@ class JointServo:
 
     def advance(self, elapsed: float) -> None:
         """Move the joints ``elapsed`` seconds (at most one period) with the held effort."""
-        position, velocity = self.state_after(elapsed)
-        self.position, self.velocity = position, velocity
+        t = float(elapsed)
+        positions, velocities = self.position.tolist(), self.velocity.tolist()
+        accelerations = self.acceleration.tolist()
+        # the same operations as state_after's, per joint in plain floats
+        self.position = np.array([q + w * t + 0.5 * a * t**2 for q, w, a in
+                                  zip(positions, velocities, accelerations, strict=True)])
+        self.velocity = np.array([w + a * t for w, a in
+                                  zip(velocities, accelerations, strict=True)])
+
+
+def held_effort(inertia: float, stiffness: float, damping: float, effort_limit: float,
+                velocity_limit: float, period: float, position: float, velocity: float,
+                reference_position: float, reference_velocity: float,
+                reference_acceleration: float, load: float) -> tuple[float, float, bool]:
+    """One joint, one period (plain floats): (held acceleration, held effort, saturated).
+
+    τ = I q̈_ref + K_p (q_ref - q) + K_d (q̇_ref - q̇) - τ_load, clipped to the effort limit;
+    if the joint would end the period faster than its velocity limit, the acceleration that
+    reaches the limit exactly (and the effort that gives it).
+    """
+    demand = (inertia * reference_acceleration + stiffness * (reference_position - position)
+              + damping * (reference_velocity - velocity) - load)
+    effort = min(max(demand, -effort_limit), effort_limit)
+    acceleration = (effort + load) / inertia
+    end = velocity + acceleration * period
+    if abs(end) > velocity_limit:
+        acceleration = (min(max(end, -velocity_limit), velocity_limit) - velocity) / period
+        return acceleration, acceleration * inertia - load, True
+    return acceleration, effort, effort != demand

@@ -38,6 +38,7 @@ from geometry_msgs.msg import PointStamped
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros.cdr import CdrError, JointStateCdr, read_joint_state
 from juggler_core.ros.messages import MarkerSet, fill_odometry, name_order, odometry, xyz
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
@@ -99,6 +100,7 @@ class SimNode(Node):
         self._rate = float(values["servo_rate"])
         self._period_ns = round(1e9 / self._rate)
         self._world = self._system.make_world(values, "servo")
+        self._world_values = values
         self._joint_names = list(self._system.joint_names)
         lower, upper = self._world.joint_limits
         self._reference = ReferenceInput(lower, upper, int(values["reference_timeout"] * 1e9))
@@ -114,8 +116,9 @@ class SimNode(Node):
         self._decimation: dict[str, int] = {}
         self._counters = {"ground_truth": 0, "markers": 0}
         self._set_decimation(values)
+        # references are taken as CDR bytes and read in place (juggler_core.ros.cdr)
         self._references = PolledSubscription(self, JointState, "joint_references",
-                                              qos.SERVO_LATEST)
+                                              qos.SERVO_LATEST, raw=True)
         self._joint_pub = self.create_publisher(JointState, "joint_states", qos.SERVO_PUBLISH)
         self._truth_pub = self.create_publisher(Odometry, "ball/ground_truth", qos.BALL_STATE)
         self._impact_pub = self.create_publisher(Odometry, "impacts", qos.EVENTS)
@@ -123,8 +126,7 @@ class SimNode(Node):
         self._marker_pub = self.create_publisher(MarkerArray, "markers", qos.MARKERS)
         self._diagnostics = self.create_publisher(diagnostics.DiagnosticArray, "/diagnostics",
                                                   qos.DIAGNOSTICS)
-        self._joint_msg = JointState()
-        self._joint_msg.name = self._joint_names
+        self._joint_cdr = JointStateCdr(self._joint_names)
         self._truth_msg = odometry("world", "ball")
         self._markers = MarkerSet("world")
         self._cameras = (sim_parts.ExposureTrigger(self, values,
@@ -161,7 +163,8 @@ class SimNode(Node):
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
         state = self._world.joint_state
-        self._fill_joint_state(now, state)  # the state at now; sent after the trigger below
+        # the state at now, sent after the trigger below (hand-built CDR: the servo path)
+        joint_states = self._joint_cdr.encode(now, state.position, state.velocity, state.effort)
         self._take_references()
         reference = self._reference.at(now, state.position)
         for period in range(periods):
@@ -177,8 +180,8 @@ class SimNode(Node):
         ball_velocity = xyz(self._system.axes, self._world.ball_velocity)
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
             self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
-                               self._world.outline()[0])
-        self._joint_pub.publish(self._joint_msg)
+                               self._paddle)
+        self._joint_pub.publish(joint_states)
         self._after_step(world_ns, ball_position, ball_velocity)
 
     def _hold_ball(self, now: int) -> None:
@@ -196,33 +199,38 @@ class SimNode(Node):
             self._last_loss = f"cannot place a new ball: {error.reason}"
 
     def _place_ball(self) -> None:
-        """A new ball at the start, in a world built from the current values, the arm kept."""
+        """A new ball at the start, the arm kept; in a world built anew when the parameters
+        changed since the last one (they take effect with the next ball)."""
+        if self._world_values is self._values:
+            self._world.place_ball(*self._system.start_state(self._values))
+            return
         state = self._world.joint_state
-        world = self._system.make_world(self._values, "servo", state.position, state.velocity)
-        self._world = world
+        self._world = self._system.make_world(self._values, "servo", state.position,
+                                              state.velocity)
+        self._world_values = self._values
 
-    def _fill_joint_state(self, now: int, state: Any) -> None:
-        msg = self._joint_msg
-        stamps.to_msg(now, msg.header.stamp)
-        msg.position = state.position.tolist()
-        msg.velocity = state.velocity.tolist()
-        msg.effort = state.effort.tolist()
+    def _paddle(self) -> np.ndarray | None:
+        """The paddle's corners now, for an exposure (computed only when one is due)."""
+        return self._world.outline()[0]
 
     def _take_references(self) -> None:
         taken = self._references.take_latest()
         if taken is None:
             return
-        msg = taken[0]
-        names = tuple(msg.name)
+        try:
+            stamp, names, position, velocity, _ = read_joint_state(taken[0])
+        except CdrError:
+            self._ignored += 1
+            return
         order = self._name_maps.get(names, False)
         if order is False:
             order = name_order(names, self._joint_names)
             self._name_maps[names] = order
-        if order is None or len(msg.position) != len(names) or len(msg.velocity) != len(names):
+        if order is None or len(position) != len(names) or len(velocity) != len(names):
             self._ignored += 1
             return
-        self._reference.update(stamps.from_msg(msg.header.stamp),
-                               np.asarray(msg.position)[order], np.asarray(msg.velocity)[order])
+        self._reference.update(stamp, [position[i] for i in order],
+                               [velocity[i] for i in order])
 
     def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
         stamp = stamps.to_msg(stamp_ns)

@@ -7,7 +7,7 @@ joints, axes) is the registry's (:mod:`juggler_core.registry`).
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -57,7 +57,8 @@ class ExposureTrigger:
         self._pending: tuple[int, np.ndarray] | None = None  # a trigger sent ahead: (t_k, ball)
 
     def tick(self, world_ns: int, period_ns: int, position: tuple, velocity: tuple,
-             paddle: np.ndarray | None) -> None:
+             paddle: Callable[[], np.ndarray | None]) -> None:
+        """``paddle()`` gives the paddle's corners now (called only when a trigger goes out)."""
         pending, self._pending = self._pending, None
         if pending is not None and pending[0] >= world_ns:  # a prediction, instant still ahead
             exposure_ns, predicted = pending
@@ -80,9 +81,11 @@ class ExposureTrigger:
                                     (exposure_ns - world_ns) * 1e-9, self._gravity)
         return ball
 
-    def _send(self, exposure_ns: int, ball: np.ndarray, paddle: np.ndarray | None) -> None:
-        if paddle is not None:
-            self._paddle_pub.publish(self._exposure.paddle_message(exposure_ns, paddle))
+    def _send(self, exposure_ns: int, ball: np.ndarray,
+              paddle: Callable[[], np.ndarray | None]) -> None:
+        corners = paddle()
+        if corners is not None:
+            self._paddle_pub.publish(self._exposure.paddle_message(exposure_ns, corners))
         self._ball_pub.publish(self._exposure.ball_message(exposure_ns, ball))
 
     def status(self, node_name: str) -> Any:

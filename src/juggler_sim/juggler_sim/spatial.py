@@ -46,7 +46,6 @@ from juggler_core.spatial_arm import (
     JOINT_NAMES,
     ArmGeometry,
     PaddlePose,
-    axis_point,
     on_paddle,
     paddle_coordinates,
     paddle_corners,
@@ -241,7 +240,7 @@ class SpatialWorld:
         """
         position, velocity, acceleration = self._resolve(reference)
         if self.config.tracking == "servo":
-            load = np.array([0.0, self.shoulder_load(float(self.servo.position[1])), 0.0])
+            load = (0.0, self.shoulder_load(float(self.servo.position[1])), 0.0)
             self.servo.command(position, velocity, acceleration, load)
         else:
             self._set_ideal(position, velocity, acceleration)
@@ -339,9 +338,11 @@ class SpatialWorld:
         the arm (base, shoulder, the paddle's far end on the roll axis) ``(3, 3)``."""
         arm = self.config.arm
         joints = self.servo.position
-        reach = axis_point(joints, arm.paddle_outer_radius, arm)
-        return paddle_corners(joints, arm), np.array([(0.0, 0.0, 0.0), tuple(arm.shoulder),
-                                                      tuple(reach)])
+        corners = paddle_corners(joints, arm)
+        # the far end on the roll axis: midway between the two far corners
+        reach = 0.5 * (corners[1] + corners[2])
+        return corners, np.array([(0.0, 0.0, 0.0), (0.0, 0.0, arm.shoulder_height),
+                                  tuple(reach)])
 
     def place_ball(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> None:
         """A new ball there, the arm as it is (ParameterError when it is on the paddle)."""
@@ -432,7 +433,7 @@ class SpatialWorld:
             [0.0, self.shoulder_load(float(self.servo.position[1])), 0.0])
 
     def _gap_now(self) -> float:
-        q, b = self.servo.position, self.ball_position
+        q, b = self.servo.position.tolist(), self.ball_position.tolist()
         return paddle_gap_scalar(q[0], q[1], q[2], b[0], b[1], b[2],
                                  self.config.arm.shoulder_height)
 
@@ -447,19 +448,20 @@ class SpatialWorld:
         dt = self.period
         h = c.arm.shoulder_height
         s = self.servo
-        q0, v0, a0 = s.position.copy(), s.velocity.copy(), s.acceleration.copy()
-        p0, w0 = self.ball_position.copy(), self.ball_velocity.copy()
+        # plain floats on this path (once per servo period); numpy only around an impact
+        q0, v0, a0 = s.position.tolist(), s.velocity.tolist(), s.acceleration.tolist()
+        p0, w0 = self.ball_position.tolist(), self.ball_velocity.tolist()
         gravity = c.gravity
 
         def gap(t: float) -> float:
-            q = q0 + v0 * t + 0.5 * a0 * t * t
+            q = [q + v * t + 0.5 * a * t * t for q, v, a in zip(q0, v0, a0, strict=True)]
             z = p0[2] + w0[2] * t - 0.5 * gravity * t * t
             return paddle_gap_scalar(q[0], q[1], q[2], p0[0] + w0[0] * t, p0[1] + w0[1] * t,
                                      z, h)
 
         start = gap(0.0)
         time0 = self.time
-        if self._gap > 0.0 >= start and self._approaching(q0, v0):
+        if self._gap > 0.0 >= start and self._approaching(np.array(q0), np.array(v0)):
             # Ideal tracking only: the reference jumped onto a ball that was coming down.
             self._collide(q0, v0)
             self.ball_position, self.ball_velocity = ballistics.flight(
@@ -473,7 +475,10 @@ class SpatialWorld:
             self.ball_position, self.ball_velocity = ballistics.flight(
                 self.ball_position, self.ball_velocity, dt - contact, gravity)
         else:
-            self.ball_position, self.ball_velocity = ballistics.flight(p0, w0, dt, gravity)
+            # (3) in floats, the operations of juggler_core.ballistics.flight
+            self.ball_position = np.array([p0[0] + w0[0] * dt + 0.0, p0[1] + w0[1] * dt + 0.0,
+                                           p0[2] + w0[2] * dt + 0.5 * -gravity * dt * dt])
+            self.ball_velocity = np.array([w0[0] + 0.0, w0[1] + 0.0, w0[2] + -gravity * dt])
         s.advance(dt)
         self.time = time0 + dt
         self._gap = self._gap_now()
@@ -515,10 +520,12 @@ class SpatialWorld:
 
     def _check_bounds(self) -> None:
         c = self.config
-        b = self.ball_position
-        q = self.servo.position
-        if np.any((q < c.arm.lower) | (q > c.arm.upper)):
-            self._lose(f"robot hit a limit ({self._limit_name(q)})")
+        b = self.ball_position.tolist()
+        q = self.servo.position.tolist()
+        if not all(low <= x <= high for x, low, high in zip(q, c.arm.joint_lower_limit,
+                                                              c.arm.joint_upper_limit,
+                                                              strict=True)):
+            self._lose(f"robot hit a limit ({self._limit_name(self.servo.position)})")
         if b[2] <= 0.0:
             self._lose("ball fell to the floor")
             self.ball_position[2] = 0.0

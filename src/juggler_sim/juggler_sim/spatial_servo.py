@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.signal import lfilter
 
-from juggler_sim.servo import ServoConfig
+from juggler_sim.servo import ServoConfig, held_effort
 
 FloatArray = NDArray[np.float64]
 
@@ -110,18 +110,10 @@ def servo_loop(config: ServoConfig, joint_position: ArrayLike, joint_velocity: A
         start, rate, accel, effort = starts[k], rates[k], accels[k], efforts[k]
         flag = False
         for j in range(3):
-            load = loads[j]
-            demand = (inertia[j] * ra[j] + stiffness[j] * (rq[j] - q[j])
-                      + damping[j] * (rw[j] - w[j]) - load)
-            held = min(max(demand, -limit[j]), limit[j])
-            a = (held + load) / inertia[j]
-            end = w[j] + a * dt
-            if abs(end) > vlimit[j]:
-                a = (min(max(end, -vlimit[j]), vlimit[j]) - w[j]) / dt
-                held = a * inertia[j] - load
-                flag = True
-            elif held != demand:
-                flag = True
+            a, held, limited = held_effort(inertia[j], stiffness[j], damping[j], limit[j],
+                                           vlimit[j], dt, q[j], w[j], rq[j], rw[j], ra[j],
+                                           loads[j])
+            flag = flag or limited
             start[j], rate[j], accel[j], effort[j] = q[j], w[j], a, held
             q[j] = q[j] + w[j] * dt + 0.5 * a * dt_sq
             w[j] = w[j] + a * dt

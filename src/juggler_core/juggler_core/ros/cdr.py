@@ -83,3 +83,87 @@ def odometry_state(data: bytes) -> tuple[int, NDArray[np.float64], NDArray[np.fl
         raise CdrError(f"nav_msgs/Odometry truncated ({len(data)} bytes)")
     values = np.frombuffer(data, dtype="<f8", count=_DOUBLES, offset=4 + offset)
     return sec * 1_000_000_000 + nanosec, values[0:3].copy(), values[43:46].copy()
+
+
+class JointStateCdr:
+    """sensor_msgs/JointState as exact CDR bytes, for joints of fixed names (the servo path).
+
+        std_msgs/Header header      int32 sec, uint32 nanosec, string frame_id
+        string[] name               uint32 count, then each string (4-aligned)
+        float64[] position          uint32 count (4-aligned), the doubles (8-aligned)
+        float64[] velocity, effort  likewise
+
+    The layout depends only on the frame id and the names, so it is built once; each message
+    writes the stamp and the doubles into a copy of it (:meth:`encode`). An empty ``effort``
+    (``with_effort=False``) is the mirror-law node's reference (position and velocity only).
+    """
+
+    def __init__(self, names: tuple[str, ...] | list[str], frame_id: str = "",
+                 with_effort: bool = True) -> None:
+        self.names = tuple(names)
+        count = len(self.names)
+        payload = bytearray(struct.pack("<iI", 0, 0)) + _string(frame_id)
+        payload += _pad(len(payload), 4) + struct.pack("<I", count)
+        for name in self.names:
+            payload += _pad(len(payload), 4) + _string(name)
+        self._arrays: list[int] = []  # payload offsets of each array's first double
+        for size in (count, count, count if with_effort else 0):
+            payload += _pad(len(payload), 4) + struct.pack("<I", size)
+            if size:
+                payload += _pad(len(payload), 8)
+                self._arrays.append(len(payload))
+                payload += bytes(8 * size)
+        self._template = bytes(ENCAPSULATION + payload)
+        self._doubles = struct.Struct(f"<{count}d")
+
+    def encode(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike,
+               effort: ArrayLike | None = None) -> bytes:
+        """The CDR bytes of one message (``position``, ``velocity``, ``effort`` of len(names))."""
+        data = bytearray(self._template)
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        struct.pack_into("<iI", data, 4, sec, nanosec)
+        arrays = (position, velocity, effort)
+        for offset, values in zip(self._arrays, arrays, strict=False):
+            self._doubles.pack_into(data, 4 + offset, *values)
+        return bytes(data)
+
+
+def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
+                                           tuple[float, ...], tuple[float, ...]]:
+    """(stamp [ns], names, position, velocity, effort) of JointState CDR bytes (plain floats).
+
+    Raises CdrError for bytes that are not a little-endian CDR sensor_msgs/JointState.
+    """
+    try:
+        if data[:2] != ENCAPSULATION[:2]:
+            raise CdrError("not little-endian CDR")
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+        offset = _skip_string(data, 8)  # header.frame_id
+        offset += -offset % 4
+        (count,) = struct.unpack_from("<I", data, 4 + offset)
+        offset += 4
+        if count > 1024:
+            raise CdrError(f"{count} joints")
+        names = []
+        for _ in range(count):
+            offset += -offset % 4
+            (length,) = struct.unpack_from("<I", data, 4 + offset)
+            start = 4 + offset + 4
+            if length == 0 or start + length > len(data):
+                raise CdrError("a name runs past the end")
+            names.append(bytes(data[start:start + length - 1]).decode())
+            offset += 4 + length
+        arrays = []
+        for _ in range(3):
+            offset += -offset % 4
+            (size,) = struct.unpack_from("<I", data, 4 + offset)
+            offset += 4
+            if size:
+                offset += -offset % 8
+            if size > 1024 or 4 + offset + 8 * size > len(data):
+                raise CdrError(f"an array of {size} doubles runs past the end")
+            arrays.append(struct.unpack_from(f"<{size}d", data, 4 + offset))
+            offset += 8 * size
+    except (struct.error, UnicodeDecodeError) as error:
+        raise CdrError(f"not a sensor_msgs/JointState ({len(data)} bytes: {error})") from None
+    return sec * 1_000_000_000 + nanosec, tuple(names), arrays[0], arrays[1], arrays[2]

@@ -28,7 +28,8 @@ AXES = {1: (2,), 2: (0, 2), 3: (0, 1, 2)}
 def xyz(axes: Sequence[int], vector: ArrayLike) -> tuple[float, float, float]:
     """A system vector as world (x, y, z): the components it lacks are 0."""
     out = [0.0, 0.0, 0.0]
-    for axis, value in zip(axes, np.asarray(vector, dtype=float).reshape(-1), strict=True):
+    values = vector.tolist() if isinstance(vector, np.ndarray) else vector
+    for axis, value in zip(axes, values, strict=True):
         out[axis] = float(value)
     return out[0], out[1], out[2]
 
