@@ -38,7 +38,7 @@ from geometry_msgs.msg import PointStamped
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import CdrError, JointStateCdr, read_joint_state
+from juggler_core.ros.cdr import CdrError, JointStateCdr, OdometryCdr, read_joint_state
 from juggler_core.ros.messages import MarkerSet, fill_odometry, name_order, odometry, xyz
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
@@ -127,7 +127,7 @@ class SimNode(Node):
         self._diagnostics = self.create_publisher(diagnostics.DiagnosticArray, "/diagnostics",
                                                   qos.DIAGNOSTICS)
         self._joint_cdr = JointStateCdr(self._joint_names)
-        self._truth_msg = odometry("world", "ball")
+        self._truth_cdr = OdometryCdr("world", "ball")
         self._markers = MarkerSet("world")
         self._cameras = (sim_parts.ExposureTrigger(self, values,
                                                    self._system.vertical_gravity(values))
@@ -256,9 +256,8 @@ class SimNode(Node):
         counters["ground_truth"] += 1
         if counters["ground_truth"] >= self._decimation["ground_truth"]:
             counters["ground_truth"] = 0
-            stamps.to_msg(world_ns, self._truth_msg.header.stamp)
-            fill_odometry(self._truth_msg, ball_position, ball_velocity)
-            self._truth_pub.publish(self._truth_msg)
+            self._truth_pub.publish(self._truth_cdr.encode(world_ns, ball_position,
+                                                           ball_velocity))
         counters["markers"] += 1
         if counters["markers"] >= self._decimation["markers"]:
             counters["markers"] = 0

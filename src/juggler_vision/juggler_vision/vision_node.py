@@ -44,7 +44,7 @@ from juggler_core.camera_model import CameraInfoData
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import odometry_cdr
+from juggler_core.ros.cdr import OdometryCdr
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
@@ -134,6 +134,7 @@ class VisionNode(Node):
         self._last_bad_log = 0.0
         self._seen_bad_images = 0
         self._state_pub = self.create_publisher(Odometry, "ball/state", qos.BALL_STATE)
+        self._state_cdr = OdometryCdr("world", "ball")
         self._detection_pub = self.create_publisher(PointStamped, "ball/detection", qos.BALL_STATE)
         self._diagnostics_pub = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS
@@ -310,8 +311,8 @@ class VisionNode(Node):
     def _publish_state(self, stamp_ns: int, estimate: Any) -> None:
         """/ball/state as its exact CDR bytes (juggler_core.ros.cdr: the Python message
         conversion cost more than the rest of the publish, on the controller's critical path)."""
-        self._state_pub.publish(odometry_cdr(
-            stamp_ns, "world", "ball", estimate.position, estimate.velocity,
+        self._state_pub.publish(self._state_cdr.encode(
+            stamp_ns, estimate.position.tolist(), estimate.velocity.tolist(),
             _row_major_6x6(estimate.covariance[:3, :3], True),
             _row_major_6x6(estimate.covariance[3:, 3:], True)))
 

@@ -40,25 +40,48 @@ def _pad(length: int, alignment: int) -> bytes:
     return b"\0" * (-length % alignment)
 
 
+class OdometryCdr:
+    """nav_msgs/Odometry as exact CDR bytes for fixed frame ids: the layout is built once,
+    each message writes its stamp and doubles into a copy of it (:meth:`encode`)."""
+
+    def __init__(self, frame_id: str, child_frame_id: str) -> None:
+        payload = bytearray(struct.pack("<iI", 0, 0)) + _string(frame_id)
+        payload += _pad(len(payload), 4) + _string(child_frame_id)
+        payload += _pad(len(payload), 8)
+        self._doubles_at = 4 + len(payload)
+        self._template = bytes(ENCAPSULATION + payload + bytes(8 * _DOUBLES))
+        self._covariance = (0.0,) * 36
+
+    def encode(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike,
+               pose_covariance: ArrayLike | None = None,
+               twist_covariance: ArrayLike | None = None,
+               orientation: ArrayLike = (0.0, 0.0, 0.0, 1.0),
+               angular: ArrayLike = (0.0, 0.0, 0.0)) -> bytes:
+        """``position`` (3,) [m], ``velocity`` (3,) [m/s] (twist.linear), ``orientation``
+        (x, y, z, w), ``angular`` (3,) [rad/s], covariances (6, 6) or (36,) row-major (zero
+        when not given)."""
+        data = bytearray(self._template)
+        sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+        struct.pack_into("<iI", data, 4, sec, nanosec)
+        pose = self._covariance if pose_covariance is None else \
+            np.asarray(pose_covariance, dtype=float).reshape(36).tolist()
+        twist = self._covariance if twist_covariance is None else \
+            np.asarray(twist_covariance, dtype=float).reshape(36).tolist()
+        struct.pack_into(f"<{_DOUBLES}d", data, self._doubles_at, *position, *orientation, *pose,
+                         *velocity, *angular, *twist)
+        return bytes(data)
+
+
 def odometry_cdr(stamp_ns: int, frame_id: str, child_frame_id: str, position: ArrayLike,
                  velocity: ArrayLike, pose_covariance: ArrayLike, twist_covariance: ArrayLike,
                  orientation: ArrayLike = (0.0, 0.0, 0.0, 1.0),
                  angular: ArrayLike = (0.0, 0.0, 0.0)) -> bytes:
-    """The exact CDR bytes of a nav_msgs/Odometry.
-
-    ``position`` (3,) [m], ``velocity`` (3,) [m/s] (twist.linear), ``orientation`` (x, y, z, w),
-    ``angular`` (3,) [rad/s], covariances (6, 6) or (36,) row-major.
-    """
-    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-    payload = struct.pack("<iI", sec, nanosec)
-    payload += _string(frame_id)
-    payload += _pad(len(payload), 4) + _string(child_frame_id)
-    payload += _pad(len(payload), 8)
-    doubles = np.concatenate([
-        np.asarray(position, dtype="<f8").reshape(3), np.asarray(orientation, "<f8").reshape(4),
-        np.asarray(pose_covariance, "<f8").reshape(36), np.asarray(velocity, "<f8").reshape(3),
-        np.asarray(angular, "<f8").reshape(3), np.asarray(twist_covariance, "<f8").reshape(36)])
-    return ENCAPSULATION + payload + doubles.tobytes()
+    """The exact CDR bytes of one nav_msgs/Odometry (see :class:`OdometryCdr`)."""
+    return OdometryCdr(frame_id, child_frame_id).encode(
+        stamp_ns, np.asarray(position, dtype=float).reshape(3).tolist(),
+        np.asarray(velocity, dtype=float).reshape(3).tolist(), pose_covariance,
+        twist_covariance, tuple(float(x) for x in orientation),
+        tuple(float(x) for x in angular))
 
 
 def _skip_string(data: bytes, offset: int) -> int:

@@ -43,13 +43,23 @@ def realtime_minus_monotonic_ns() -> int:
 class StampClock:
     """Monotonic ns → ROS time ns for stamping; follows the node's clock under sim time."""
 
+    #: How often the clock is asked whether sim time is active [ns] (the question is a call
+    #: into rcl under a lock; the answer changes only when use_sim_time is set).
+    SIM_TIME_CHECK_NS = 100_000_000
+
     def __init__(self, clock: Clock) -> None:
         self._clock = clock
         self.offset_ns = realtime_minus_monotonic_ns()
+        self._sim_time = False
+        self._checked_ns = -self.SIM_TIME_CHECK_NS
 
     @property
     def sim_time(self) -> bool:
-        return bool(getattr(self._clock, "ros_time_is_active", False))
+        now = time.monotonic_ns()
+        if now - self._checked_ns >= self.SIM_TIME_CHECK_NS:
+            self._sim_time = bool(getattr(self._clock, "ros_time_is_active", False))
+            self._checked_ns = now
+        return self._sim_time
 
     def resync(self) -> None:
         """Re-sample the offset (after the system clock was stepped)."""
