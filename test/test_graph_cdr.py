@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from juggler_core.ros import cdr
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, TimeReference
 from rclpy.serialization import deserialize_message, serialize_message
 
 
@@ -101,3 +101,18 @@ def test_read_joint_state_refuses_what_is_not_a_joint_state(damage) -> None:
            "garbage": bytes(range(256)) * 2}[damage]
     with pytest.raises(cdr.CdrError):
         cdr.read_joint_state(bad)
+
+
+@pytest.mark.parametrize("frame, source", [("", "ball/state"), ("world", ""), ("ab", "xyz")])
+def test_time_reference_cdr_is_rclpys_serialisation(frame, source) -> None:
+    message = TimeReference()
+    message.header.stamp.sec, message.header.stamp.nanosec = 1_797_000_123, 456_789
+    message.header.frame_id, message.source = frame, source
+    message.time_ref.sec, message.time_ref.nanosec = 1_797_000_122, 999_000_001
+    data = cdr.time_reference_cdr(1_797_000_123_000_456_789, 1_797_000_122_999_000_001, source,
+                                  frame)
+    assert deserialize_message(data, TimeReference) == message
+    assert cdr.read_time_reference(serialize_message(message)) == (
+        1_797_000_123_000_456_789, 1_797_000_122_999_000_001, source)
+    with pytest.raises(cdr.CdrError):
+        cdr.read_time_reference(data[:14])

@@ -3,7 +3,10 @@
 Subscribes ``ball/state`` (nav_msgs/Odometry, the vision node's estimate, stamped with the
 time it is for) and ``joint_states`` (sensor_msgs/JointState, from the arm); publishes
 ``joint_references`` (sensor_msgs/JointState: name, position, velocity; stamp = the tick) and
-``/diagnostics``. Topic names are relative: remap them with ``--ros-args -r``.
+``/diagnostics``, and ``~/estimate_used`` (sensor_msgs/TimeReference: header.stamp = the first
+tick whose reference uses an estimate, time_ref = that estimate's stamp; one event per
+estimate, what ``juggler recheck`` needs to run the recorded ticks again). Topic names are
+relative: remap them with ``--ros-args -r``.
 
 Every tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_rate`` in its own
 thread, taking the subscriptions' newest samples itself) runs the controller tick of
@@ -32,14 +35,19 @@ from typing import Any
 import numpy as np
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import CdrError, JointStateCdr, odometry_state
+from juggler_core.ros.cdr import (
+    CdrError,
+    JointStateCdr,
+    odometry_state,
+    time_reference_cdr,
+)
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, TimeReference
 
 from juggler_control.tick import TICK_PARAMS, ControllerTick, TickSettings
 from juggler_core import registry
@@ -64,6 +72,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     *TICK_PARAMS,
 )
 READ_ONLY = ("system", "servo_rate", "servo_priority", "early_update")
+#: ``source`` of the ``~/estimate_used`` events.
+ESTIMATE_SOURCE = "ball/state"
 
 
 class _Latency:
@@ -122,6 +132,8 @@ class MirrorLawNode(Node):
                                                 qos.SERVO_LATEST, raw=True)
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
+        self._estimate_used = self.create_publisher(TimeReference, "~/estimate_used",
+                                                    qos.EVENTS)
         self._diagnostics = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         # references go out as hand-built CDR (juggler_core.ros.cdr): the servo path's cost
@@ -177,6 +189,10 @@ class MirrorLawNode(Node):
         self._publisher.publish(self._encoder.encode(now, position, velocity))
         if core.state.tracking and not core.estimate_used:
             core.estimate_used = True
+            # which estimate the references from this tick on use (docs/interfaces.md): what
+            # an offline recheck of a bag needs to run these ticks again (juggler recheck)
+            self._estimate_used.publish(time_reference_cdr(now, core.estimate_stamp_ns,
+                                                           ESTIMATE_SOURCE))
             published = time.time_ns()
             self._latency.add(core.estimate_received_ns - core.estimate_stamp_ns,
                               published - core.estimate_received_ns)

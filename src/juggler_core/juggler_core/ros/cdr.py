@@ -190,3 +190,37 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ..
     except (struct.error, UnicodeDecodeError) as error:
         raise CdrError(f"not a sensor_msgs/JointState ({len(data)} bytes: {error})") from None
     return sec * 1_000_000_000 + nanosec, tuple(names), arrays[0], arrays[1], arrays[2]
+
+
+def time_reference_cdr(stamp_ns: int, time_ref_ns: int, source: str,
+                       frame_id: str = "") -> bytes:
+    """The exact CDR bytes of a sensor_msgs/TimeReference (header, time_ref, source)."""
+    sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
+    payload = struct.pack("<iI", sec, nanosec) + _string(frame_id)
+    ref_sec, ref_nanosec = divmod(int(time_ref_ns), 1_000_000_000)
+    payload += _pad(len(payload), 4) + struct.pack("<iI", ref_sec, ref_nanosec)
+    payload += _string(source)
+    return ENCAPSULATION + payload
+
+
+def read_time_reference(data: bytes) -> tuple[int, int, str]:
+    """(header stamp [ns], time_ref [ns], source) of TimeReference CDR bytes.
+
+    Raises CdrError for bytes that are not a little-endian CDR sensor_msgs/TimeReference.
+    """
+    try:
+        if data[:2] != ENCAPSULATION[:2]:
+            raise CdrError("not little-endian CDR")
+        sec, nanosec = struct.unpack_from("<iI", data, 4)
+        offset = _skip_string(data, 8)
+        offset += -offset % 4
+        ref_sec, ref_nanosec = struct.unpack_from("<iI", data, 4 + offset)
+        offset += 8
+        (length,) = struct.unpack_from("<I", data, 4 + offset)
+        start = 4 + offset + 4
+        if length == 0 or start + length > len(data):
+            raise CdrError("the source runs past the end")
+        source = bytes(data[start:start + length - 1]).decode()
+    except (struct.error, UnicodeDecodeError) as error:
+        raise CdrError(f"not a sensor_msgs/TimeReference ({len(data)} bytes: {error})") from None
+    return (sec * 1_000_000_000 + nanosec, ref_sec * 1_000_000_000 + ref_nanosec, source)

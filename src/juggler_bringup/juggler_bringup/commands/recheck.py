@@ -1,0 +1,44 @@
+"""``juggler recheck FILE.mcap``: run the mirror-law node's ticks of a recorded run again."""
+
+from __future__ import annotations
+
+import argparse
+
+from juggler_core.params import parse_assignments
+
+from juggler_bringup import launcher, options
+from juggler_bringup.recheck import mirror_law_values, recheck
+
+HELP = ("run the recorded mirror-law ticks of a bag again offline (same code, same inputs) and "
+        "compare with the recorded references")
+TOLERANCE = 1e-9  # [rad or m]: same code, same inputs: round-off only
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("file", metavar="FILE.mcap", help="a bag of the graph (juggler launch "
+                        "--record)")
+    parser.add_argument("--system", default="spatial", choices=launcher.SYSTEMS,
+                        help="the recorded system (default spatial)")
+    parser.add_argument("--law", default="original", choices=launcher.LAWS)
+    parser.add_argument("--params", action="append", default=[], metavar="FILE",
+                        help="the extra params files of the run (as for juggler launch)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                        help="the --set values of the run")
+    parser.add_argument("--json", action="store_true", help="the figures as one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    values = mirror_law_values(args.system, args.law, tuple(args.params),
+                               parse_assignments(args.set))
+    result = recheck(args.file, values)
+    agree = (result.ticks > 0 and result.max_position_difference <= TOLERANCE
+             and result.max_velocity_difference <= TOLERANCE)
+    figures = {"ticks_compared": result.ticks, "estimates_used": result.estimates_used,
+               "max_position_difference": result.max_position_difference,
+               "max_velocity_difference": result.max_velocity_difference,
+               "worst_tick_ns": result.worst_tick_ns, "agree": agree, "tolerance": TOLERANCE}
+    if args.json:
+        options.write_json(figures)
+    else:
+        options.print_figures(figures)
+    return 0 if agree else 1
