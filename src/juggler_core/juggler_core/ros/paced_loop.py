@@ -47,6 +47,7 @@ import numpy as np
 _CLOCK_MONOTONIC = 1
 _TIMER_ABSTIME = 1
 _PR_SET_TIMERSLACK = 29
+_PR_SET_NAME = 15
 _EINTR = 4
 
 
@@ -90,6 +91,16 @@ class AbsoluteSleeper:
     def exact(self) -> bool:
         """True when clock_nanosleep with TIMER_ABSTIME is used (Linux)."""
         return self._libc is not None
+
+    def name_thread(self, name: str) -> bool:
+        """Give the calling thread its name in the kernel (``/proc/PID/task/TID/comm``, top,
+        py-spy), 15 bytes at most; True on success (Linux)."""
+        if self._libc is None:
+            return False
+        try:
+            return self._libc.prctl(_PR_SET_NAME, name.encode()[:15], 0, 0, 0) == 0
+        except (AttributeError, ctypes.ArgumentError):
+            return False
 
     def reduce_timer_slack(self) -> bool:
         """Set the calling thread's timer slack to 1 ns (Linux; default 50 µs)."""
@@ -230,6 +241,7 @@ class PacedLoop:
     def run(self) -> None:
         """The loop itself (blocks until :meth:`stop` or a failing tick)."""
         self._sleeper.reduce_timer_slack()
+        self._sleeper.name_thread(self._name)
         self._try_realtime()
         period = self.period_ns
         window = self._window
