@@ -5,9 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from juggler_core.ros import cdr
+from juggler_core.ros.messages import MarkerSet
 from nav_msgs.msg import Odometry
-from sensor_msgs.msg import JointState, TimeReference
 from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState, TimeReference
+from visualization_msgs.msg import MarkerArray
 
 
 def _message(stamp_ns: int, frame: str, child: str, rng: np.random.Generator) -> Odometry:
@@ -116,3 +118,27 @@ def test_time_reference_cdr_is_rclpys_serialisation(frame, source) -> None:
         1_797_000_123_000_456_789, 1_797_000_122_999_000_001, source)
     with pytest.raises(cdr.CdrError):
         cdr.read_time_reference(data[:14])
+
+
+@pytest.mark.parametrize("corners, arm", [(4, 3), (0, 2), (4, 2)])
+def test_markers_are_the_marker_array_rclpy_would_send(corners, arm) -> None:
+    rng = np.random.default_rng(corners + arm)
+    markers = MarkerSet("world", paddle_corners=corners, arm_points=arm)
+    ball, paddle, points = rng.normal(size=3), rng.normal(size=(corners, 3)), rng.normal(
+        size=(arm, 3))
+    data = markers.encode(1_797_000_123_000_456_789, ball, paddle if corners else None, points)
+    array = deserialize_message(data, MarkerArray)
+    assert [m.ns for m in array.markers] == ["ball", "paddle", "arm"]
+    for marker in array.markers:
+        assert (marker.header.stamp.sec, marker.header.stamp.nanosec) == (1_797_000_123, 456_789)
+        assert marker.header.frame_id == "world"
+    position = array.markers[0].pose.position
+    np.testing.assert_array_equal((position.x, position.y, position.z), ball)
+    outline = [(p.x, p.y, p.z) for p in array.markers[1].points]
+    expected = [*paddle.tolist(), paddle[0].tolist()] if corners else []
+    np.testing.assert_array_equal(np.array(outline).reshape(-1, 3),
+                                  np.array(expected).reshape(-1, 3))
+    np.testing.assert_array_equal([(p.x, p.y, p.z) for p in array.markers[2].points], points)
+    assert array.markers[2].color.a == pytest.approx(1.0) and array.markers[0].type == 2
+    with pytest.raises(Exception):  # noqa: B017 (rclpy raises its own error type)
+        deserialize_message(data[:-1], MarkerArray)  # exactly the CDR: one byte less fails

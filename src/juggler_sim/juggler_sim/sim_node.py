@@ -128,7 +128,9 @@ class SimNode(Node):
                                                   qos.DIAGNOSTICS)
         self._joint_cdr = JointStateCdr(self._joint_names)
         self._truth_cdr = OdometryCdr("world", "ball")
-        self._markers = MarkerSet("world")
+        paddle, arm = self._world.outline()  # the shape of the markers: fixed per system
+        self._markers = MarkerSet("world", paddle_corners=0 if paddle is None else len(paddle),
+                                  arm_points=len(arm))
         self._cameras = (sim_parts.ExposureTrigger(self, values,
                                                    self._system.vertical_gravity(values))
                          if values["cameras_enabled"] else None)
@@ -262,7 +264,7 @@ class SimNode(Node):
         if counters["markers"] >= self._decimation["markers"]:
             counters["markers"] = 0
             paddle, arm = world.outline()
-            self._marker_pub.publish(self._markers.update(world_ns, ball_position, paddle, arm))
+            self._marker_pub.publish(self._markers.encode(world_ns, ball_position, paddle, arm))
         if not self._held and world.dropped:
             self._ball_lost(world_ns)
 

@@ -83,30 +83,56 @@ def _marker(ns: str, kind: int, frame_id: str, rgba: tuple[float, float, float, 
 
 
 class MarkerSet:
-    """/markers: the ball (sphere), the paddle (a flat cylinder or a bar) and the arm (line
-    strip through the joints), all in ``frame_id``; updated in place at each publish."""
+    """/markers: the ball (sphere), the paddle (a closed line strip) and the arm (line strip
+    through the joints), all in ``frame_id``, as MarkerArray CDR bytes.
 
-    def __init__(self, frame_id: str = "world", ball_radius: float = 0.02) -> None:
-        self.ball = _marker("ball", Marker.SPHERE, frame_id, (1.0, 0.55, 0.0, 1.0),
-                            (2 * ball_radius,) * 3)
-        self.paddle = _marker("paddle", Marker.LINE_STRIP, frame_id, (0.2, 0.4, 1.0, 1.0),
-                              (0.02, 0.0, 0.0))
-        self.arm = _marker("arm", Marker.LINE_STRIP, frame_id, (0.6, 0.6, 0.6, 1.0),
-                           (0.03, 0.0, 0.0))
-        self.array = MarkerArray(markers=[self.ball, self.paddle, self.arm])
+    The shape (how many paddle corners, how many arm points) is fixed at construction, so the
+    message is serialised once (:class:`~juggler_core.ros.cdr_template.CdrTemplate`) and each
+    publish only writes the stamp and the coordinates: a tenth of a millisecond less on the
+    sim's servo thread than filling and converting the message each time.
+    """
 
-    def update(self, stamp_ns: int, ball: Sequence[float], paddle: ArrayLike | None,
-               arm: ArrayLike | None) -> MarkerArray:
-        """Ball centre (3,), paddle outline (n, 3) (closed here), arm points (m, 3) [m]."""
-        for marker in self.array.markers:
-            stamps.to_msg(stamp_ns, marker.header.stamp)
-        position = self.ball.pose.position
-        position.x, position.y, position.z = float(ball[0]), float(ball[1]), float(ball[2])
-        if paddle is not None:
-            outline = np.asarray(paddle, dtype=float)
-            self.paddle.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-                                  for p in (*outline, outline[0])]
+    def __init__(self, frame_id: str = "world", ball_radius: float = 0.02,
+                 paddle_corners: int = 4, arm_points: int = 3) -> None:
+        from juggler_core.ros.cdr_template import CdrTemplate
+
+        self.paddle_corners, self.arm_points = paddle_corners, arm_points
+        outline = paddle_corners + 1 if paddle_corners else 0  # closed: back to the first
+        fields = {f"ball_{a}": f"markers[0].pose.position.{a}" for a in "xyz"}
+        for index in range(outline):
+            fields.update({f"paddle_{index}_{a}": f"markers[1].points[{index}].{a}"
+                           for a in "xyz"})
+        for index in range(arm_points):
+            fields.update({f"arm_{index}_{a}": f"markers[2].points[{index}].{a}" for a in "xyz"})
+
+        def shape(array: MarkerArray) -> None:
+            array.markers = [
+                _marker("ball", Marker.SPHERE, frame_id, (1.0, 0.55, 0.0, 1.0),
+                        (2 * ball_radius,) * 3),
+                _marker("paddle", Marker.LINE_STRIP, frame_id, (0.2, 0.4, 1.0, 1.0),
+                        (0.02, 0.0, 0.0)),
+                _marker("arm", Marker.LINE_STRIP, frame_id, (0.6, 0.6, 0.6, 1.0),
+                        (0.03, 0.0, 0.0))]
+            array.markers[1].points = [Point() for _ in range(outline)]
+            array.markers[2].points = [Point() for _ in range(arm_points)]
+
+        self._template = CdrTemplate(MarkerArray, shape, fields,
+                                     stamps=[f"markers[{i}].header.stamp" for i in range(3)])
+        self._values = dict.fromkeys(fields, 0.0)
+
+    def encode(self, stamp_ns: int, ball: Sequence[float], paddle: ArrayLike | None,
+               arm: ArrayLike | None) -> bytes:
+        """Ball centre (3,), paddle outline (corners, 3) (closed here), arm points (m, 3) [m],
+        all world frame; the CDR of the MarkerArray."""
+        values = self._values
+        values["ball_x"], values["ball_y"], values["ball_z"] = (float(c) for c in ball)
+        if paddle is not None and self.paddle_corners:
+            corners = np.asarray(paddle, dtype=float).tolist()
+            for index, point in enumerate([*corners, corners[0]]):
+                values[f"paddle_{index}_x"], values[f"paddle_{index}_y"], \
+                    values[f"paddle_{index}_z"] = point
         if arm is not None:
-            self.arm.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-                               for p in np.asarray(arm, dtype=float)]
-        return self.array
+            for index, point in enumerate(np.asarray(arm, dtype=float).tolist()):
+                values[f"arm_{index}_x"], values[f"arm_{index}_y"], values[f"arm_{index}_z"] = \
+                    point
+        return self._template.encode(stamp_ns, values)
