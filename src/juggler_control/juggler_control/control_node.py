@@ -72,6 +72,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     *TICK_PARAMS,
 )
 READ_ONLY = ("system", "servo_rate", "servo_priority", "early_update")
+#: Ticks between two looks at ``joint_states`` (the watchdog's timeout is ~200 ticks).
+JOINT_STATE_CHECK_TICKS = 10
 #: ``source`` of the ``~/estimate_used`` events.
 ESTIMATE_SOURCE = "ball/state"
 
@@ -130,6 +132,7 @@ class MirrorLawNode(Node):
         # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
                                                 qos.SERVO_LATEST, raw=True)
+        self._joint_check = JOINT_STATE_CHECK_TICKS  # look at the first tick
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
         self._estimate_used = self.create_publisher(TimeReference, "~/estimate_used",
@@ -154,7 +157,9 @@ class MirrorLawNode(Node):
 
     # -- parameters --------------------------------------------------------------------------
     def _build(self, values: dict[str, Any]) -> Any:
-        """The registry's validation of the law's parameters: the controller they make."""
+        """The registry's validation of the law's parameters: the controller they make (and
+        the tick's settings, checked)."""
+        TickSettings.from_params(values, 1.0 / float(values["servo_rate"]))
         return self._system.make_controller(values, str(values["law"]))
 
     def _apply(self, values: dict[str, Any], controller: Any) -> None:
@@ -177,8 +182,13 @@ class MirrorLawNode(Node):
                 self.bad_estimates += 1
             else:
                 core.estimate(stamp, position[self._axes], velocity[self._axes], received)
-        if self._joint_states.take_latest() is not None:
-            core.joint_states(now)
+        # the watchdog needs to know only that joint states arrive (its timeout is hundreds of
+        # ticks): look every JOINT_STATE_CHECK_TICKS ticks, the queue keeps the newest
+        self._joint_check += 1
+        if self._joint_check >= JOINT_STATE_CHECK_TICKS:
+            self._joint_check = 0
+            if self._joint_states.take_latest() is not None:
+                core.joint_states(now)
         if not core.engaged:
             # Not engaged before the first estimate: the arm holds where it is (a driver holds
             # its position when references stop), and the sim releases no ball before

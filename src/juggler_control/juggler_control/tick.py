@@ -31,6 +31,7 @@ from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
+from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from numpy.typing import NDArray
 
@@ -53,6 +54,9 @@ TICK_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_ball_speed", "float", 50.0, "a ball estimate faster than this is refused",
               "m/s", minimum=0.0, maximum=1000.0, exclusive_minimum=True),
 )
+
+#: The shortest joint-state timeout [s] (joint states are looked at every few servo ticks).
+MIN_JOINT_STATE_TIMEOUT = 0.05
 
 #: Why the tick is not tracking (``TickState.reason``).
 NO_ESTIMATE_YET = "no ball estimate yet"
@@ -81,7 +85,16 @@ class TickSettings:
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any], period_s: float) -> TickSettings:
-        """From resolved values of :data:`TICK_PARAMS` and the servo period [s]."""
+        """From resolved values of :data:`TICK_PARAMS` and the servo period [s].
+
+        Raises:
+            ParameterError: a joint-state timeout shorter than MIN_JOINT_STATE_TIMEOUT (the
+                node looks at joint states every few ticks) and not 0 (off).
+        """
+        joint_timeout = float(values["joint_state_timeout"])
+        if 0.0 < joint_timeout < MIN_JOINT_STATE_TIMEOUT:
+            raise ParameterError("joint_state_timeout", f"{joint_timeout:g} s: must be 0 (off) "
+                                 f"or at least {MIN_JOINT_STATE_TIMEOUT:g} s")
         return cls(period_s=period_s,
                    estimate_timeout_ns=round(float(values["estimate_timeout"]) * 1e9),
                    joint_state_timeout_ns=round(float(values["joint_state_timeout"]) * 1e9),
