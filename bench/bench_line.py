@@ -11,6 +11,7 @@ from _timing import median_rate
 from juggler_bringup.systems import line as line_system
 from juggler_core.params import resolve
 
+from juggler_bringup import servo_loop
 from juggler_control import line_law
 from juggler_sim import line as line_world
 
@@ -21,8 +22,13 @@ def run() -> dict:
     controller = line_law.LineMirrorLaw(law_config)
 
     def servo(coast: bool, seconds: float) -> float:
-        outcome = line_world.run_servo(world_config, controller, None, seconds, coast=coast)
-        return outcome.duration
+        if coast:  # the graph's servo loop, batches of ticks (coasting through flights)
+            outcome, _ = line_system.run(values, "servo", None, seconds)
+            return outcome.duration
+        loop = servo_loop.Loop.build(line_system.SYSTEM, values, "original", 0)
+        while loop.world.time < seconds:  # one tick at a time, as the graph's nodes step
+            loop.step(1)
+        return loop.world.time
 
     def batch() -> float:
         result = line_law.ideal_batch(law_config, 200, kappa1=np.linspace(0.001, 0.09, 20000),

@@ -26,7 +26,7 @@ def run() -> dict:
     def one_period_at_a_time() -> float:
         # what a real-time sim node does: one step() per servo tick, law evaluated per tick
         controller = spatial.make_controller(values, "original")
-        world = spatial.make_world(values, "servo", controller)
+        world = spatial.SYSTEM.make_world(values, "servo", controller.safe_pose().position)
         for _ in range(2000):
             world.step(controller.reference(world.ball_position, world.ball_velocity))
         return world.time
