@@ -35,7 +35,7 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randrange(
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
-LOADGEN = [sys.executable, "-m", "juggler_bringup.bag.loadgen"]
+LOADGEN = [sys.executable, str(Path(__file__).resolve().parents[1] / "test" / "loadgen.py")]
 TICK = os.sysconf("SC_CLK_TCK")
 
 
@@ -57,7 +57,7 @@ def _cpu_seconds(pid: int) -> float:
 def _record_step(directory: Path, rate: int) -> tuple[int, int, float, float]:
     """(published, recorded, recorder CPU share, achieved publish rate [msg/s]) of one 2 s
     flood at ``rate`` msg/s."""
-    from juggler_bringup.bag.reader import BagReader
+    from juggler_bag.reader import BagReader
 
     out = directory / f"cap_{rate}.mcap"
     recorder = subprocess.Popen([*JUGGLER, "record", "/bench/js", "-o", str(out)],
@@ -89,10 +89,10 @@ def _record_step(directory: Path, rate: int) -> tuple[int, int, float, float]:
 
 
 def _player_timing(directory: Path) -> dict:
-    from juggler_bringup.bag.qos import OfferedQos
-    from juggler_bringup.bag.reader import BagReader
-    from juggler_bringup.bag.schemas import SchemaLibrary
-    from juggler_bringup.bag.writer import BagWriter
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.reader import BagReader
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
 
     source = directory / "timing.mcap"
     encode = SchemaLibrary().encoder("std_msgs/msg/Float64MultiArray")
@@ -135,10 +135,10 @@ def _player_timing(directory: Path) -> dict:
 
 
 def _info_on_large_bag(directory: Path, size: int = 1 << 30) -> dict:
-    from juggler_bringup.bag.info import bag_info
-    from juggler_bringup.bag.qos import OfferedQos
-    from juggler_bringup.bag.schemas import SchemaLibrary
-    from juggler_bringup.bag.writer import BagWriter
+    from juggler_bag.info import bag_info
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
 
     path = directory / "large.mcap"
     payload = SchemaLibrary().encoder("sensor_msgs/msg/CompressedImage")(

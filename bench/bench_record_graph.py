@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray
-from juggler_bringup.bag.reader import BagReader
+from juggler_bag.reader import BagReader
 from rclpy.serialization import deserialize_message
 
 from juggler_bringup import launcher

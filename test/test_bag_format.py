@@ -8,16 +8,16 @@ from pathlib import Path
 
 import pytest
 import yaml
-from juggler_bringup.bag import writer as writer_module
-from juggler_bringup.bag.info import bag_info
-from juggler_bringup.bag.qos import INFINITE_NS, OfferedQos, parse_qos_yaml, qos_yaml
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.schemas import SEPARATOR, SchemaLibrary, share_directory
-from juggler_bringup.bag.writer import BagWriter, serialized_metadata
+from juggler_bag.info import bag_info
+from juggler_bag.qos import INFINITE_NS, OfferedQos, parse_qos_yaml, qos_yaml
+from juggler_bag.reader import BagReader
+from juggler_bag.schemas import SEPARATOR, SchemaLibrary, share_directory
+from juggler_bag.writer import BagWriter, serialized_metadata
 from juggler_core.errors import BagError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from juggler_bag import writer as writer_module
 from juggler_bringup import cli
 
 REAL = Path(__file__).resolve().parents[2] / "shared" / "bags" / "rosbag2"
@@ -198,8 +198,14 @@ def test_corrupt_and_missing_files_are_clear_errors(tmp_path, capsys):
     bad.write_bytes(bytes(data))
     with BagReader(bad) as bag:  # opening reads only the summary ...
         assert bag.message_count == 300
-        with pytest.raises(BagError, match="corrupt"):  # ... reading finds the damage
-            list(bag.messages())
+        read = list(bag.messages())  # ... reading finds the damage, skips it, reads the rest
+        assert bag.damaged_chunks == [chunk.chunk_start_offset]
+        assert len(bag.warnings) == 1
+        assert f"damaged chunk at byte {chunk.chunk_start_offset}" in bag.warnings[0]
+    with open(path, "rb") as stream:
+        in_chunk = sum(1 for _, _, m in make_reader(stream).iter_messages()
+                       if chunk.message_start_time <= m.log_time <= chunk.message_end_time)
+    assert in_chunk > 0 and len(read) == 300 - in_chunk
     (tmp_path / "text.mcap").write_text("not a bag at all")
     (tmp_path / "empty.mcap").write_bytes(b"")
     for name, pattern in (("text.mcap", "bad magic"), ("empty.mcap", "empty file"),

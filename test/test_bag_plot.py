@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from juggler_bringup.bag.plot import parameters_from_events, plot_bag
-from juggler_bringup.bag.qos import OfferedQos
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.schemas import SchemaLibrary
-from juggler_bringup.bag.writer import BagWriter
+from juggler_bag.qos import OfferedQos
+from juggler_bag.reader import BagReader
+from juggler_bag.schemas import SchemaLibrary
+from juggler_bag.writer import BagWriter
+from juggler_bringup.bag_plot import parameters_from_events, plot_bag
 
 from juggler_bringup import cli
 
@@ -116,7 +116,7 @@ def test_plot_skips_missing_topics_with_a_note(tmp_path):
 
 
 def test_spatial_overlay_is_the_closed_form_return_map_with_its_fixed_point():
-    from juggler_bringup.bag.plot import _line_apex_map
+    from juggler_bringup.bag_plot import _line_apex_map
     from juggler_bringup.systems import spatial as spatial_system
     from juggler_core.params import resolve
 

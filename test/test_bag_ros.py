@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 import yaml
-from juggler_bringup.bag.loadgen import expected_index, make_message
-from juggler_bringup.bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.schemas import MessageDefinition, SchemaLibrary
-from juggler_bringup.bag.writer import BagWriter
+from juggler_bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
+from juggler_bag.reader import BagReader
+from juggler_bag.schemas import MessageDefinition, SchemaLibrary
+from juggler_bag.writer import BagWriter
+from loadgen import expected_index, make_message
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
@@ -23,7 +23,7 @@ from juggler_bringup import cli
 
 pytestmark = pytest.mark.ros
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
-LOADGEN = [sys.executable, "-m", "juggler_bringup.bag.loadgen"]
+LOADGEN = [sys.executable, str(Path(__file__).with_name("loadgen.py"))]
 REAL_BAGS = sorted(Path("/work/shared/bags/rosbag2").glob("*.mcap"))
 TYPES = {"/rt/js": "sensor_msgs/msg/JointState", "/rt/str": "std_msgs/msg/String",
          "/rt/odom": "nav_msgs/msg/Odometry"}

@@ -1,4 +1,4 @@
-"""``colcon build`` of the five ament_python packages lands everything where ``ros2 run`` looks."""
+"""``colcon build`` of the six ament_python packages lands everything where ``ros2 run`` looks."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from conftest import REPO_ROOT
 
 COLCON = Path(sys.executable).with_name("colcon")
-PACKAGES = ("juggler_core", "juggler_sim", "juggler_control", "juggler_vision",
+PACKAGES = ("juggler_core", "juggler_sim", "juggler_control", "juggler_vision", "juggler_bag",
             "juggler_bringup")
 
 
@@ -32,6 +32,7 @@ def console_scripts(package: str) -> list[str]:
 def test_every_package_declares_its_executables():
     assert "juggler" in console_scripts("juggler_bringup")
     assert "sim_node" in console_scripts("juggler_sim")
+    assert "recorder_node" in console_scripts("juggler_bag")
 
 
 @pytest.mark.timeout(600)

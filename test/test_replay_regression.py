@@ -70,8 +70,8 @@ import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
 from graph_harness import REPO_ROOT, Processes, domain
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.writer import BagWriter
+from juggler_bag.reader import BagReader
+from juggler_bag.writer import BagWriter
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
@@ -207,7 +207,7 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
     for spec in plan.nodes:
         processes.start(spec.name, spec.command())
     processes.start("replay_recorder", [
-        sys.executable, "-m", "juggler_bringup.bag.recorder_node", "/joint_references",
+        sys.executable, "-m", "juggler_bag.recorder_node", "/joint_references",
         "/ball/state", "/diagnostics", "-o", str(out), "--ros-args", "-r",
         "__node:=replay_recorder"])
     assert _wait_for_log(processes, "replay_recorder",

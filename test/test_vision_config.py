@@ -83,7 +83,7 @@ def test_image_cdr_is_exact_and_parsed_in_place() -> None:
     CDR decoder (mcap_ros2) and with rclpy to the same message as image_message, has no
     trailing bytes, and the vision node's parser (detection.parse_image_cdr) reads it back
     without copying the pixels."""
-    from juggler_bringup.bag.schemas import SchemaLibrary
+    from juggler_bag.schemas import SchemaLibrary
     from juggler_sim.camera_publisher import image_cdr
     from juggler_vision.detection import BadImageError, parse_image_cdr
     from mcap_ros2._dynamic import generate_dynamic

@@ -11,6 +11,7 @@
   <exec_depend>juggler_sim</exec_depend>
   <exec_depend>juggler_control</exec_depend>
   <exec_depend>juggler_vision</exec_depend>
+  <exec_depend>juggler_bag</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rosgraph_msgs</exec_depend>

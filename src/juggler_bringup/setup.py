@@ -18,12 +18,11 @@ setup(
     zip_safe=True,
     maintainer="Robot juggler maintainers",
     maintainer_email="juggler@example.org",
-    description="The juggler command line, launcher, launch file and MCAP bag tools",
+    description="The juggler command line, launcher, launch file and the juggler's bag plots",
     license="Apache-2.0",
     entry_points={
         "console_scripts": [
             "juggler = juggler_bringup.cli:main",
-            "recorder_node = juggler_bringup.bag.recorder_node:main",
         ],
     },
 )

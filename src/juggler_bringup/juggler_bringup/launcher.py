@@ -122,8 +122,8 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
         nodes.append(NodeSpec("sim_node", "juggler_sim.sim_node", "sim_node", "juggler_sim",
                               ros_arguments=ros_arguments("sim_node")))
     if record is not None:
-        nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
-                                 "recorder_node", "juggler_bringup",
+        nodes.insert(0, NodeSpec("recorder", "juggler_bag.recorder_node",
+                                 "recorder_node", "juggler_bag",
                                  arguments=("--all", "-o", str(record)),
                                  # graph.yaml's recorder section: its `priority`
                                  ros_arguments=tuple(a for path in files

@@ -54,7 +54,7 @@ def nodes(context, *_args, **_kwargs):
         for package, executable, name in graph
     ]
     if record:
-        actions.insert(0, Node(package="juggler_bringup", executable="recorder_node",
+        actions.insert(0, Node(package="juggler_bag", executable="recorder_node",
                                name="recorder", arguments=["--all", "-o", record],
                                parameters=parameters, output="screen"))
     return actions

@@ -137,7 +137,7 @@ def graph_demo(out: str | Path, system: str, law: str, duration: float) -> int:
     Returns the launcher's exit code (non-zero when a node died). Every run writes a new,
     time-stamped bag, so an earlier demo's recording is never overwritten.
     """
-    from juggler_bringup.bag.plot import plot_bag
+    from juggler_bringup.bag_plot import plot_bag
 
     if not duration > 0:
         raise ParameterError("duration", "must be positive")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from juggler_bringup.bag.info import bag_info, format_info
+from juggler_bag.info import bag_info, format_info
 
 HELP = "describe a bag (.mcap): duration, start/end, messages, topics, types, compression"
 

@@ -48,8 +48,8 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError("domain-id", "must be in 0..101")
     if args.system == "line" and args.law != "original":
         raise ParameterError("law", "the line juggler has only the original law")
-    if args.record and importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
-        raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not installed")
+    if args.record and importlib.util.find_spec("juggler_bag.recorder_node") is None:
+        raise ParameterError("record", "the recorder node (juggler_bag) is not installed")
     plan = launcher.graph_plan(args.system, args.law, args.params, args.record,
                                sim=not args.no_sim, overrides=parse_assignments(args.set))
     env = launcher.environment(domain_id=args.domain_id)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from juggler_bringup.bag.player import PlayOptions, parse_remaps
+from juggler_bag.player import PlayOptions, parse_remaps
 
 HELP = "play a bag (.mcap) back: recorded QoS, recorded timing (log_time), optional /clock"
 
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from juggler_bringup.bag.player import play
+    from juggler_bag.player import play
 
     options = PlayOptions(rate=args.rate, loop=args.loop, topics=tuple(args.topics),
                           exclude=args.exclude, start_offset=args.start_offset,

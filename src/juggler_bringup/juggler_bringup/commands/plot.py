@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from juggler_bringup.bag.plot import plot_bag
+from juggler_bringup.bag_plot import plot_bag
 
 HELP = "plot a recorded run: ball height, apex per impact, return map, joint tracking"
 

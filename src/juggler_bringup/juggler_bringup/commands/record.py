@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from juggler_bringup.bag.recorder_node import add_record_arguments, options_from_args
+from juggler_bag.recorder_node import add_record_arguments, options_from_args
 
 HELP = "record topics into a rosbag2-compatible .mcap (serialized, no deserialisation)"
 
@@ -14,6 +14,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from juggler_bringup.bag.recorder import record
+    from juggler_bag.recorder import record
 
     return record(options_from_args(args), report=print)

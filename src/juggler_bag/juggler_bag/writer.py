@@ -247,7 +247,7 @@ class BagWriter:
     def _start_file(self, path: Path) -> None:
         assert self._mcap is not None
         self._mcap.start(profile="ros2",
-                         library=f"juggler_bringup.bag (mcap-python {version('mcap')})")
+                         library=f"juggler_bag (mcap-python {version('mcap')})")
         self._mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(
             path.name, [], {}, None, None, self._distro)})
 

@@ -20,8 +20,7 @@ from collections.abc import Iterable
 from pathlib import Path
 
 import numpy as np
-
-from .reader import BagReader
+from juggler_bag.reader import BagReader
 
 APEX_MAP_LABEL = {"line": "analytic apex map (9)",
                   "spatial": "closed-form return map (18), over the target"}

@@ -1,6 +1,6 @@
 """Deterministic test traffic for the recorder and player (tests, benchmarks).
 
-``python -m juggler_bringup.bag.loadgen --topic /a sensor_msgs/msg/JointState --count 1000
+``python test/loadgen.py --topic /a sensor_msgs/msg/JointState --count 1000
 --rate 1000`` waits for ``--subscribers`` matched subscriptions on every topic, publishes
 ``--count`` messages per topic (round robin, paced on absolute deadlines, or as fast as possible
 with ``--rate 0``) and prints one JSON line: ``{"published": {topic: n}, "seconds": s}``.
@@ -87,9 +87,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     import rclpy
+    from juggler_bag.recorder import import_message_type
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
-    from .recorder import import_message_type
 
     stop = []
     for sig in (signal.SIGINT, signal.SIGTERM):

@@ -1,0 +1,25 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>juggler_bag</name>
+  <version>0.1.0</version>
+  <description>rosbag2-compatible MCAP tooling with no juggler knowledge: writer, reader (indexed, or a scan past truncations and damaged chunks), recorder, player, info, offered QoS and message schemas.</description>
+  <maintainer email="juggler@example.org">Robot juggler maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>juggler_core</exec_depend>
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>std_srvs</exec_depend>
+  <exec_depend>rcl_interfaces</exec_depend>
+  <exec_depend>ament_index_python</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-lz4</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
