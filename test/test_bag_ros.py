@@ -189,11 +189,8 @@ def test_sigkilled_recorder_leaves_a_readable_truncated_file(tmp_path, spawn, ca
 
 
 def _decoded_truncated(path: Path) -> list:
-    from mcap_ros2._dynamic import generate_dynamic
-
     with BagReader(path) as bag:
-        topic = bag.topics["/k/js"]
-        decode = generate_dynamic(topic.type, topic.schema_text)[topic.type]
+        decode = bag.decoder("/k/js")
         return [decode(m.data) for m in bag.messages()]
 
 

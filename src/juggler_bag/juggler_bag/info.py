@@ -34,15 +34,17 @@ def _stamp(ns: int | None) -> str:
     return f"{local}.{nsec:09d} ({sec}.{nsec:09d})"
 
 
-def bag_info(path: str | os.PathLike) -> dict:
+def bag_info(path: str | os.PathLike, *, progress: bool = False) -> dict:
     """Facts about a bag as a JSON-able dict (times in ns, frequencies in Hz).
 
     Keys: path, size_bytes, storage_id, profile, library, ros_distro, duration_ns, start_ns,
     end_ns, message_count, compression, chunk_count, indexed, truncated, problem, topics (list of
     dicts: name, type, count, frequency_hz, serialization_format, type_hash, qos_profiles) and
-    services (the ``/_service_event`` topics, same form). Frequency is count / bag duration.
+    services (the ``/_service_event`` topics, same form), warnings (damage read past, with
+    byte offsets). Frequency is count / bag duration. ``progress``: a bar on stderr (when it
+    is a terminal) while a truncated file is scanned.
     """
-    with BagReader(path) as bag:
+    with BagReader(path, progress=progress) as bag:
         duration = bag.duration
         distro = ""
         if bag.metadata is not None:
@@ -62,7 +64,8 @@ def bag_info(path: str | os.PathLike) -> dict:
             "duration_ns": duration, "start_ns": bag.start_time, "end_ns": bag.end_time,
             "message_count": bag.message_count, "compression": list(bag.compression),
             "chunk_count": bag.chunk_count, "indexed": bag.indexed, "truncated": bag.truncated,
-            "problem": bag.problem, "topics": topics, "services": services,
+            "problem": bag.problem, "warnings": list(bag.warnings), "topics": topics,
+            "services": services,
         }
 
 
@@ -82,6 +85,8 @@ def format_info(info: dict) -> str:
         label("Compression:") + ", ".join(info["compression"] or ["none"])
         + f" ({info['chunk_count']} chunks)",
     ]
+    for warning in info.get("warnings", []):
+        lines.append(label("Damage:") + warning)
     if info["truncated"] or not info["indexed"]:
         lines.append(label("Integrity:") + ("TRUNCATED: " if info["truncated"] else "")
                      + f"{info['problem']}; counts come from a scan of the complete chunks")

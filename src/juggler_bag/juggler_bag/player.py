@@ -11,6 +11,7 @@ time. No executor is needed: publishing does not spin.
 
 from __future__ import annotations
 
+import math
 import signal
 import threading
 import time
@@ -20,12 +21,14 @@ from pathlib import Path
 
 from juggler_core.errors import BagError
 
+from .environment import prepare_ros_environment
 from .qos import INFINITE_NS, OfferedQos, playback_qos
 from .reader import BagReader
 from .recorder import import_message_type
-from .select import compile_pattern, is_hidden
+from .select import check_topic_name, compile_pattern, is_hidden
 
 _SPIN_WINDOW = 0.0003  # s: sleep until this close to a deadline, then busy-wait
+MAX_CLOCK_HZ = 10_000.0  # /clock rate limit (rosbag2 publishes at tens of Hz)
 
 
 @dataclass
@@ -48,17 +51,25 @@ class PlayOptions:
     node_name: str = "juggler_player"
 
     def check(self) -> None:
-        """Raise BagError for values a user got wrong."""
-        if not self.rate > 0:
-            raise BagError("--rate must be positive")
-        if self.start_offset < 0:
-            raise BagError("--start-offset must be >= 0")
-        if self.playback_duration is not None and not self.playback_duration > 0:
-            raise BagError("--playback-duration must be positive")
-        if self.delay < 0:
-            raise BagError("--delay must be >= 0")
-        if self.clock_hz is not None and not self.clock_hz > 0:
-            raise BagError("--clock HZ must be positive")
+        """Raise BagError for values a user got wrong (non-finite ones included)."""
+        def finite(value: float, flag: str, positive: bool) -> None:
+            if not math.isfinite(value) or value < 0 or (positive and value == 0):
+                raise BagError(f"{flag} must be a finite number {'> 0' if positive else '>= 0'}"
+                               f" (got {value})")
+
+        finite(self.rate, "--rate", True)
+        finite(self.start_offset, "--start-offset", False)
+        if self.playback_duration is not None:
+            finite(self.playback_duration, "--playback-duration", True)
+        finite(self.delay, "--delay", False)
+        if self.clock_hz is not None:
+            finite(self.clock_hz, "--clock HZ", True)
+            if self.clock_hz > MAX_CLOCK_HZ:
+                raise BagError(f"--clock HZ must be at most {MAX_CLOCK_HZ:g} (got "
+                               f"{self.clock_hz:g})")
+        for source, target in self.remap.items():
+            check_topic_name(source, "--remap source", relative=True)
+            check_topic_name(target, "--remap target", relative=True)
 
 
 @dataclass
@@ -138,11 +149,11 @@ def to_rclpy_qos(qos: OfferedQos) -> object:
 def _wait_until(deadline: float, stop: threading.Event) -> bool:
     """Wait for monotonic time ``deadline`` (s); False when ``stop`` was set meanwhile."""
     while True:
+        if stop.is_set():  # first: a player that is behind its deadlines still stops
+            return False
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return True
-        if stop.is_set():
-            return False
         if remaining > _SPIN_WINDOW:
             time.sleep(min(remaining - _SPIN_WINDOW, 0.05))
 
@@ -160,7 +171,7 @@ class Player:
         self._node = node
         self._options = options
         self._log = log or (lambda line: node.get_logger().info(line))
-        self._reader = BagReader(path)
+        self._reader = BagReader(path, on_warning=lambda text: self._log(f"warning: {text}"))
         self.result = PlayResult(truncated=self._reader.truncated, problem=self._reader.problem)
         if self._reader.truncated:
             self._log(f"warning: {path} is truncated ({self._reader.problem}); playing the "
@@ -221,6 +232,9 @@ class Player:
         """Play (and loop, if asked) until the end or until ``stop`` is set."""
         stop = stop or threading.Event()
         options, reader = self._options, self._reader
+        if reader.start_time is None and (reader.truncated or reader.warnings):
+            raise BagError(f"nothing readable in {reader.path}: "
+                           f"{reader.problem or reader.warnings[-1]}")
         if reader.start_time is None or not self._publishers:
             self._log("nothing to play")
             return self.result
@@ -257,6 +271,7 @@ def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = No
     """Run a player process: rclpy up, play, rclpy down; SIGINT/SIGTERM stop it cleanly."""
     options.check()
     BagReader(path).close()  # a missing or corrupt file fails before ROS starts
+    notes = prepare_ros_environment()  # before rclpy
     import rclpy
 
     stop = threading.Event()
@@ -268,6 +283,8 @@ def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = No
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
         node = rclpy.create_node(options.node_name, context=context,
                                  start_parameter_services=False)
+        for note in notes:
+            node.get_logger().info(note)
         player = Player(node, path, options, log)
         try:
             return player.play(stop)

@@ -27,6 +27,7 @@ import heapq
 import io
 import os
 import struct
+import sys
 import zlib
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -413,6 +414,27 @@ class BagReader:
             return 0
         return self.end_time - self.start_time
 
+    def decoder(self, topic: str) -> Callable[[bytes], object]:
+        """A function that decodes the CDR of ``topic``'s messages from the schema stored in
+        the bag (mcap_ros2's ``DecoderFactory``: no type support needed); BagError when the
+        topic has no ``ros2msg`` schema or the schema does not parse."""
+        from mcap_ros2.decoder import DecoderFactory
+
+        info = self.topics.get(topic)
+        if info is None:
+            raise BagError(f"{self.path}: no topic {topic}")
+        schema = Schema(id=1, name=info.type, encoding=info.schema_encoding,
+                        data=info.schema_text.encode("utf-8"))
+        try:
+            decode = DecoderFactory().decoder_for(info.serialization_format, schema)
+        except Exception as error:  # a damaged schema text: mcap_ros2 raises what it raises
+            raise BagError(f"{self.path}: the schema of {topic} does not parse: {error}") \
+                from None
+        if decode is None:
+            raise BagError(f"{self.path}: cannot decode {topic} ({info.serialization_format}, "
+                           f"schema {info.schema_encoding or 'none'})")
+        return decode
+
     # -- messages ----------------------------------------------------------------------------
     def messages(self, topics: Iterable[str] | None = None, start_time: int | None = None,
                  end_time: int | None = None) -> Iterator[BagMessage]:
@@ -426,6 +448,18 @@ class BagReader:
             end_time: log_time bound, nanoseconds (exclusive).
         """
         wanted = None if topics is None else set(topics)
+        if self._progress and sys.stderr is not None and sys.stderr.isatty():
+            total = sum(info.message_count for name, info in self.topics.items()
+                        if wanted is None or name in wanted)
+            with progress_bar(total, f"reading {self.path.name}", True, unit="msg") as bar:
+                for message in self._messages(wanted, start_time, end_time):
+                    bar.update(1)
+                    yield message
+            return
+        yield from self._messages(wanted, start_time, end_time)
+
+    def _messages(self, wanted: set[str] | None, start_time: int | None,
+                  end_time: int | None) -> Iterator[BagMessage]:
         try:
             if self.indexed:
                 if not self._chunk_indexes or any(c.message_index_length == 0

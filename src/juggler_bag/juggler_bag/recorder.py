@@ -40,6 +40,7 @@ from pathlib import Path
 
 from juggler_core.errors import BagError
 
+from .environment import prepare_ros_environment
 from .qos import (
     DURABILITY_TRANSIENT_LOCAL,
     DURABILITY_VOLATILE,
@@ -427,9 +428,11 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                        max_bag_duration=round(options.max_bag_duration * 1e9))
     writer.open()  # an unwritable path fails here, before ROS starts
 
+    notes = prepare_ros_environment()  # before rclpy and ament_index are used
     import rclpy
     from juggler_core.ros.qos import use_large_data_transport
     from juggler_core.ros.shm import remove_stale_files
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
     remove_stale_files()  # a dead run's DDS ports would stall this process's readers
     use_large_data_transport()  # before rclpy.init: room for a burst of images and 1 kHz topics
@@ -444,6 +447,8 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         node = rclpy.create_node(options.node_name, context=context,
                                  start_parameter_services=False)
         logger = node.get_logger()
+        for note in notes:
+            logger.info(note)
         priority = _priority_parameter(node, options.priority)
         if priority > 0:  # middleware threads, this one and the writer thread it starts
             from juggler_core.ros.node_main import raise_process_priority
@@ -455,10 +460,15 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         recorder = Recorder(node, writer, options.selection,
                             discovery_period=options.discovery_period,
                             flush_interval=options.flush_interval,
-                            queue_bytes=options.queue_bytes, priority=priority)
+                            queue_bytes=options.queue_bytes, priority=priority,
+                            poll_period=options.poll_period)
         logger.info(f"recording to {Path(output).resolve()}"
                     + (f" (taking thread SCHED_FIFO {priority})" if priority > 0 else ""))
-        recorder.spin(stop)
+        try:
+            recorder.spin(stop)
+        except Exception as error:  # never lose what was recorded: finish the bag, one line
+            recorder.error = recorder.error or f"recorder failed: {error!r}"
+            logger.error(recorder.error)
         recorder.stop()
         lost = recorder.lost
         lines = [f"{topic}: {count} messages"
@@ -477,9 +487,17 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         if recorder.error is not None:
             raise BagError(recorder.error)
         return 0
+    except rclpy.exceptions.ROSInterruptException:
+        return 0
+    except rclpy.exceptions.InvalidNodeNameException as error:
+        raise BagError(f"invalid node name: {error}") from None
+    except rclpy_implementation.RCLError as error:
+        raise BagError(f"ROS could not start: {str(error).splitlines()[0]}") from None
     finally:
         if recorder is None:
             writer.close()
+        elif not recorder.stopped or not writer.closed:
+            recorder.stop()
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -8,6 +8,7 @@ stderr for bad arguments, an unwritable path or a write error (disk full).
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from collections.abc import Sequence
 
@@ -26,8 +27,8 @@ def _nonnegative_int(text: str) -> int:
 
 def _nonnegative_float(text: str) -> float:
     value = float(text)
-    if not value >= 0:
-        raise argparse.ArgumentTypeError("must be >= 0")
+    if not math.isfinite(value) or value < 0:
+        raise argparse.ArgumentTypeError("must be a finite number >= 0")
     return value
 
 
@@ -74,6 +75,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(remove_ros_args(full)[1:])
     try:
         return record(options_from_args(args), ros_args=full)
+    except KeyboardInterrupt:
+        return 130
     except BagError as error:
         print(f"recorder_node: error: {error}", file=sys.stderr)
         return error.exit_code

@@ -11,6 +11,7 @@ in the real bags. Definitions come from ``share/<pkg>/`` found with ``ament_inde
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import re
@@ -67,8 +68,8 @@ def share_directory(package: str) -> Path | None:
 
         try:
             return Path(get_package_share_directory(package))
-        except (PackageNotFoundError, ValueError, LookupError):
-            pass
+        except (PackageNotFoundError, ValueError, LookupError, OSError):
+            pass  # OSError: AMENT_PREFIX_PATH is not set
     except ImportError:  # pragma: no cover - ament_index_python ships with the wheels
         pass
     fallback = Path(sys.prefix) / "share" / package
@@ -184,17 +185,53 @@ class SchemaLibrary:
     def encoder(self, type_name: str) -> Callable[[Any], bytes]:
         """A function that CDR-encodes a message (dict or object with the fields) exactly.
 
-        Built with ``mcap_ros2``'s dynamic serializer from the installed definition: the result
-        has the exact CDR size and zero padding (unlike ``rclpy.serialization.serialize_message``
-        in these wheels, which appends leftover bytes). Use it for anything the project
-        serializes itself (tests, synthetic bags).
+        Built on mcap_ros2's public writer (``mcap_ros2.writer.Writer.write_message``, its
+        dynamic serializer) from the installed definition: the result has the exact CDR size
+        and zero padding (unlike ``rclpy.serialization.serialize_message`` in these wheels,
+        which appends leftover bytes). Use it for anything the project serializes itself
+        (tests, synthetic bags); it costs tens of microseconds per message.
         """
         if type_name not in self._encoders:
-            from mcap_ros2._dynamic import serialize_dynamic
-
             definition = self.definition(type_name)
             if definition.encoding != "ros2msg":
                 raise BagError(f"cannot encode {type_name}: only .msg definitions are supported")
-            encode = serialize_dynamic(type_name, definition.text)[type_name]
-            self._encoders[type_name] = lambda message: bytes(encode(message))
+            self._encoders[type_name] = _Ros2Encoder(type_name, definition.text)
         return self._encoders[type_name]
+
+
+class _Ros2Encoder:
+    """Encodes with ``mcap_ros2.writer.Writer`` into memory: every message closes a chunk,
+    which mcap's StreamReader reads back; the Message record's data is the CDR."""
+
+    def __init__(self, type_name: str, text: str) -> None:
+        from mcap.writer import CompressionType
+        from mcap_ros2.writer import Writer
+
+        self._buffer = io.BytesIO()
+        self._writer = Writer(self._buffer, chunk_size=1, compression=CompressionType.NONE,
+                              enable_crcs=False)
+        self._schema = self._writer.register_msgdef(type_name, text)
+        self._type_name = type_name
+
+    def __call__(self, message: Any) -> bytes:
+        from mcap.records import Message
+        from mcap.stream_reader import StreamReader
+
+        start = self._buffer.tell()
+        try:
+            self._writer.write_message("/encode", self._schema, message, log_time=0)
+        except Exception as error:  # a field of the wrong type or size: say which message
+            raise BagError(f"cannot encode {self._type_name}: {error}") from None
+        end = self._buffer.tell()
+        self._buffer.seek(start)
+        found = b""
+        try:
+            for record in StreamReader(self._buffer, skip_magic=True).records:
+                if isinstance(record, Message):
+                    found = bytes(record.data)
+                if self._buffer.tell() >= end:
+                    break
+        finally:
+            self._buffer.seek(0)
+            self._buffer.truncate()
+        return found

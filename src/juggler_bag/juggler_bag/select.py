@@ -24,6 +24,21 @@ def compile_pattern(pattern: str | None, what: str) -> re.Pattern[str] | None:
         raise BagError(f"{what} '{pattern}' is not a valid regular expression: {error}") from None
 
 
+def check_topic_name(name: str, what: str, *, relative: bool = False) -> str:
+    """``name`` if it is a valid ROS topic name (fully qualified unless ``relative``); else
+    BagError naming ``what`` and the reason (rclpy's validation rules)."""
+    from rclpy.exceptions import InvalidTopicNameException
+    from rclpy.validate_full_topic_name import validate_full_topic_name
+    from rclpy.validate_topic_name import validate_topic_name
+
+    try:
+        (validate_topic_name if relative else validate_full_topic_name)(name)
+    except InvalidTopicNameException as error:
+        reason = str(error).splitlines()[0].split(": ", 1)[-1]
+        raise BagError(f"{what} '{name}' is not a valid topic name: {reason}") from None
+    return name
+
+
 def is_hidden(topic: str) -> bool:
     """True when a component of the topic name starts with ``_`` (ROS hidden topic)."""
     return any(part.startswith("_") for part in topic.split("/") if part)
@@ -56,6 +71,7 @@ class TopicSelection:
         for name in self.topics:
             if not name.startswith("/"):
                 raise BagError(f"topic '{name}' must be a fully qualified name (start with /)")
+            check_topic_name(name, "topic")
 
     @property
     def empty(self) -> bool:

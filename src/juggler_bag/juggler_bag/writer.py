@@ -218,6 +218,11 @@ class BagWriter:
 
     def _open_file(self) -> None:
         path = self._file_path()
+        if path.is_dir():
+            raise BagError(f"cannot create {path}: it is a directory (give a file name)")
+        blocking = next((parent for parent in path.parents if parent.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            raise BagError(f"cannot create {path}: {blocking} is a file, not a directory")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             sink = _FileSink(path)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 from juggler_bag.reader import BagReader
+from juggler_core.errors import BagError
 
 APEX_MAP_LABEL = {"line": "analytic apex map (9)",
                   "spatial": "closed-form return map (18), over the target"}
@@ -28,12 +29,14 @@ LINE_KEYS = ("gravity", "restitution", "apex_height", "kappa1", "kappa0")
 
 
 def _decoded(bag: BagReader, topic: str) -> Iterable[tuple[int, object]]:
-    from mcap_ros2._dynamic import generate_dynamic
-
-    info = bag.topics[topic]
-    decode = generate_dynamic(info.type, info.schema_text)[info.type]
+    decode = bag.decoder(topic)
     for message in bag.messages([topic]):
-        yield message.log_time, decode(message.data)
+        try:
+            decoded = decode(message.data)
+        except Exception as error:  # damaged bytes inside an intact chunk: name the message
+            raise BagError(f"{bag.path}: a {topic} message at log time {message.log_time} "
+                           f"does not decode: {error}") from None
+        yield message.log_time, decoded
 
 
 def _stamp(msg: object, log_time: int) -> float:
@@ -124,18 +127,31 @@ def _line_apex_map(parameters: dict[str, object]):
     return (lambda apex: line_law.apex_map(config, apex)), None
 
 
-def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike) -> tuple[list[Path], list[str]]:
-    """Write the figures of ``path`` into ``out_dir``; return (files written, notes)."""
+def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike, *, progress: bool = False
+             ) -> tuple[list[Path], list[str]]:
+    """Write the figures of ``path`` into ``out_dir``; return (files written, notes).
+
+    ``progress`` shows a bar on stderr (when it is a terminal) over the messages read. A
+    damaged chunk is skipped with a note naming its byte offset.
+    """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise BagError(f"--out {out} is a file, not a directory")
+    with BagReader(path):  # a missing or unreadable bag fails before anything is created
+        pass
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise BagError(f"cannot create the directory {out}: {error.strerror or error}") \
+            from None
     written: list[Path] = []
     notes: list[str] = []
-    with BagReader(path) as bag:
+    with BagReader(path, progress=progress, on_warning=notes.append) as bag:
         if bag.truncated:
             notes.append(f"the bag is truncated ({bag.problem}); plotting the complete chunks")
         start = None if bag.start_time is None else bag.start_time * 1e-9
