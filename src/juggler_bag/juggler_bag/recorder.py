@@ -97,6 +97,10 @@ DEFAULT_QUEUE_BYTES = 256 * 1024 * 1024
 """Byte budget of the queue between the taking and the writer thread (~7 s of the spatial
 graph's ~36 MB/s)."""
 
+DEFAULT_POLL_PERIOD = 0.01
+"""Seconds the taking thread lets messages accumulate after a wake-up (see :class:`Recorder`)."""
+
+
 class Recorder:
     """Records the selected topics of ``node``'s graph into ``writer``.
 
@@ -114,6 +118,10 @@ class Recorder:
         batch: at most this many messages taken from one subscription per wake-up.
         queue_bytes: byte budget of the queue to the writer thread; a message that does not
             fit is dropped and counted in :attr:`lost`.
+        poll_period: after a wake-up, the taking thread sleeps this long (s) and then drains
+            every subscription, so it wakes once per batch of messages rather than once per
+            message (0: take only what is ready, at once). Bounded by the subscriptions' depth
+            (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's.
         priority: if > 0, the taking thread runs SCHED_FIFO at this priority (from its first
             :meth:`spin_once`). The writer thread keeps the scheduling of the thread that
             built the recorder (:func:`record` puts every thread at ``priority - 1``).
@@ -122,7 +130,8 @@ class Recorder:
     def __init__(self, node: object, writer: BagWriter, selection: TopicSelection, *,
                  discovery_period: float = 0.1, flush_interval: float = 1.0,
                  depth: int = 1000, batch: int = 500,
-                 queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0) -> None:
+                 queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0,
+                 poll_period: float = DEFAULT_POLL_PERIOD) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
@@ -132,6 +141,7 @@ class Recorder:
         self._flush_interval = flush_interval
         self._queue_bytes = queue_bytes
         self._priority = priority
+        self._poll_period = poll_period
         self._priority_applied = False
         self.realtime = False  # True once the taking thread runs SCHED_FIFO
         self._schemas = SchemaLibrary()
@@ -262,9 +272,16 @@ class Recorder:
             wait_set.wait(int(timeout * 1e9))
         ready = set(wait_set.get_ready_entities("subscription"))
         taken = 0
-        for topic, subscription in subscriptions:
-            if subscription.handle.pointer in ready:
+        if ready and self._poll_period > 0 and timeout > 0:
+            # Batch: let the next messages arrive too (DDS keeps them: keep last >= 1000), then
+            # drain every subscription. One wake-up per batch instead of one per message.
+            time.sleep(self._poll_period)
+            for topic, subscription in subscriptions:
                 taken += self._take(topic, subscription)
+        else:
+            for topic, subscription in subscriptions:
+                if subscription.handle.pointer in ready:
+                    taken += self._take(topic, subscription)
         if len(self._lost) and sum(self._lost.values()) != self._lost_reported:
             self._report_loss()
         return taken
@@ -391,6 +408,7 @@ class RecordOptions:
     node_name: str = "juggler_recorder"
     priority: int = 0  # SCHED_FIFO of the taking thread (0: normal); ROS parameter `priority`
     queue_bytes: int = DEFAULT_QUEUE_BYTES
+    poll_period: float = DEFAULT_POLL_PERIOD
 
 
 def _priority_parameter(node: object, default: int) -> int:
