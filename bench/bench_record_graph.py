@@ -16,6 +16,12 @@ the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.laun
   log_time in between (so ±2 at the edges is timing, not loss). Topics with no counter
   (ground truth, markers, detections) are compared with their nominal rate x window.
 
+- **Before/after**: the same graph for ``COMPARE_S`` with the recorder of ``BASELINE_COMMIT``
+  (exported with ``git archive`` and run from ``PYTHONPATH``) and with this tree's, pinned to
+  one core (``taskset -c 0``: the launcher's children inherit the affinity) and on two:
+  recorder CPU seconds per wall second, the whole graph's cores, and the messages lost
+  (counted topics, as above, summed; and the recorder's own queue-full count).
+
 Every process runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, ROS_DOMAIN_ID = the
 session's + 52 (this area's range is +50..+59). ``python bench/bench_record_graph.py``.
 """
@@ -24,6 +30,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 import tempfile
 import time
@@ -36,6 +43,8 @@ from rclpy.serialization import deserialize_message
 from juggler_bringup import launcher
 
 DURATION_S = 30.0
+COMPARE_S = 20.0  # each before/after run of the comparison
+BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
 DOMAIN_OFFSET = 52
 CLOCK_TICK = os.sysconf("SC_CLK_TCK")
@@ -104,15 +113,50 @@ def loss_per_topic(path: Path, window_start_ns: int) -> dict:
     return figures
 
 
-def run(duration: float = DURATION_S) -> dict:
-    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
-    domain_id = 1 + (base + DOMAIN_OFFSET) % 100  # 1..100: never the default domain 0
-    with tempfile.TemporaryDirectory(prefix="bench_record_graph_") as folder:
-        bag_path = Path(folder) / "graph.mcap"
-        plan = launcher.graph_plan("spatial", record=bag_path)
-        log_path = Path(folder) / "launch.log"
+class _BaselineRecorder(launcher.NodeSpec):
+    """The recorder node of the baseline commit, from a source export on ``PYTHONPATH``
+    (set as the attribute ``source`` after construction)."""
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        return ["env", f"PYTHONPATH={self.__dict__['source']}", *super().command(python)]
+
+
+def _baseline_source(folder: Path) -> str | None:
+    """``src/juggler_bringup`` of BASELINE_COMMIT exported into ``folder`` (None without git)."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", BASELINE_COMMIT,
+                                  "src/juggler_bringup"], capture_output=True, check=True,
+                                 timeout=60).stdout
+        subprocess.run(["tar", "-x", "-C", str(folder)], input=archive, check=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return str(folder / "src" / "juggler_bringup")
+
+
+def _graph_run(folder: Path, duration: float, domain_id: int, cpus: set[int] | None = None,
+               baseline: str | None = None, losses: bool = True) -> dict:
+    """One run of the spatial graph with a recorder; CPU shares and (optionally) losses.
+
+    ``cpus``: pin the launcher's children to these CPUs (``taskset``); ``baseline``: the
+    recorder of that source tree instead of this one.
+    """
+    bag_path = folder / "graph.mcap"
+    plan = launcher.graph_plan("spatial", record=bag_path)
+    nodes = list(plan.nodes)
+    if baseline is not None:
+        spec = nodes[0]
+        nodes[0] = _BaselineRecorder(spec.name, "juggler_bringup.bag.recorder_node",
+                                     spec.executable, spec.package, spec.arguments,
+                                     spec.ros_arguments)
+        object.__setattr__(nodes[0], "source", baseline)
+    log_path = folder / "launch.log"
+    affinity = os.sched_getaffinity(0)
+    if cpus is not None:
+        os.sched_setaffinity(0, cpus)  # the nodes inherit it
+    try:
         with log_path.open("w") as log:
-            runner = launcher.Launcher(plan.nodes, launcher.environment(domain_id=domain_id),
+            runner = launcher.Launcher(nodes, launcher.environment(domain_id=domain_id),
                                        out=log, cwd=launcher.REPO_CONFIG.parent)
             try:
                 runner.start()
@@ -126,14 +170,65 @@ def run(duration: float = DURATION_S) -> dict:
                 cpu1 = {name: cpu_seconds(pid) for name, pid in pids.items()}
             finally:
                 outcome = runner.stop()
-        figures: dict = {"ros_domain_id": domain_id, "duration_s": round(wall, 2),
-                         "stop_reason": reason, "failed": outcome.failed,
-                         "load_average_1min": os.getloadavg()[0],
-                         "bag_size_mb": round(bag_path.stat().st_size / 2**20, 1)}
-        for name in pids:
-            share = 100.0 * (cpu1[name] - cpu0[name]) / wall
-            figures[f"{name}_cpu_pct_of_one_core"] = round(share, 1)
+    finally:
+        os.sched_setaffinity(0, affinity)
+    figures: dict = {"ros_domain_id": domain_id, "duration_s": round(wall, 2),
+                     "stop_reason": reason, "failed": outcome.failed,
+                     "load_average_1min": os.getloadavg()[0],
+                     "bag_size_mb": round(bag_path.stat().st_size / 2**20, 1)}
+    for name in pids:
+        share = 100.0 * (cpu1[name] - cpu0[name]) / wall
+        figures[f"{name}_cpu_pct_of_one_core"] = round(share, 1)
+    figures["graph_cpu_cores"] = round(sum(cpu1[n] - cpu0[n] for n in pids) / wall, 3)
+    figures["recorder_mb_per_s"] = round(figures["bag_size_mb"] * 2**20 / 1e6
+                                         / (wall + WARMUP_S), 1)
+    if losses:
         figures.update(loss_per_topic(bag_path, window_start_ns))
+    else:
+        loss = loss_per_topic(bag_path, window_start_ns)
+        figures["lost_total"] = sum(v for k, v in loss.items()
+                                    if k.endswith("_lost") and isinstance(v, int))
+    figures["recorder_queue_full_lost"] = _queue_losses(log_path)
+    bag_path.unlink()
+    return figures
+
+
+def _queue_losses(log_path: Path) -> int:
+    """Messages the recorder says it dropped (its ``lost: N messages`` summary line)."""
+    for line in log_path.read_text(errors="replace").splitlines():
+        if "lost: " in line and "recorder queue full" in line and "messages (" in line:
+            return int(line.split("lost: ", 1)[1].split()[0])
+    return 0
+
+
+def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
+    base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    domain_id = 1 + (base + DOMAIN_OFFSET) % 100  # 1..100: never the default domain 0
+    with tempfile.TemporaryDirectory(prefix="bench_record_graph_") as folder:
+        figures = _graph_run(Path(folder), duration, domain_id)
+        # Before (BASELINE_COMMIT's recorder) and after (this tree's), one core and two, in
+        # the same session: recorder CPU seconds per wall second and what was lost.
+        baseline = _baseline_source(Path(folder))
+        figures["compare_baseline_commit"] = BASELINE_COMMIT if baseline else "unavailable"
+        for cores, cpus in (("1core", {0}), ("2cores", None)):
+            for variant, source in (("before", baseline), ("after", None)):
+                if variant == "before" and baseline is None:
+                    continue
+                result = _graph_run(Path(folder), compare_s, domain_id, cpus, source,
+                                    losses=False)
+                key = f"compare_{cores}_{variant}"
+                figures[f"{key}_recorder_cpu_s_per_s"] = round(
+                    result["recorder_cpu_pct_of_one_core"] / 100.0, 3)
+                figures[f"{key}_graph_cpu_cores"] = result["graph_cpu_cores"]
+                figures[f"{key}_lost_total"] = result["lost_total"]
+                figures[f"{key}_recorder_queue_full_lost"] = result["recorder_queue_full_lost"]
+                figures[f"{key}_mb_per_s"] = result["recorder_mb_per_s"]
+                figures[f"{key}_load_average_1min"] = result["load_average_1min"]
+            if baseline is not None:
+                before = figures[f"compare_{cores}_before_recorder_cpu_s_per_s"]
+                after = figures[f"compare_{cores}_after_recorder_cpu_s_per_s"]
+                figures[f"compare_{cores}_recorder_cpu_after_over_before"] = round(
+                    after / before, 3) if before else float("nan")
     return figures
 
 

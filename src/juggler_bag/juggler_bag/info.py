@@ -30,7 +30,10 @@ def _stamp(ns: int | None) -> str:
     if ns is None:
         return "-"
     sec, nsec = divmod(ns, 1_000_000_000)
-    local = time.strftime("%b %e %Y %H:%M:%S", time.localtime(sec))
+    try:
+        local = time.strftime("%b %e %Y %H:%M:%S", time.localtime(sec))
+    except (OverflowError, OSError, ValueError):  # a damaged time stamp
+        local = "(out of range)"
     return f"{local}.{nsec:09d} ({sec}.{nsec:09d})"
 
 

@@ -193,9 +193,11 @@ class Player:
                 reason = f"message encoding '{info.serialization_format}' is not cdr"
             if reason is None:
                 try:
+                    check_topic_name(name, "recorded topic")
                     msg_class = import_message_type(info.type)
-                except BagError:
-                    reason = f"type {info.type or '(none)'} is not installed"
+                except BagError as error:
+                    reason = str(error) if "topic" in str(error) else \
+                        f"type {info.type or '(none)'} is not installed"
             if reason is not None:
                 self.result.skipped[name] = reason
                 self._log(f"skipping {name}: {reason}")

@@ -128,8 +128,14 @@ def parse_qos_yaml(text: str | None) -> tuple[OfferedQos, ...]:
         return ()
     if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
         raise BagError("offered_qos_profiles is not a YAML list of mappings")
-    return tuple(
-        OfferedQos(
+    try:
+        return tuple(_offered(entry) for entry in entries)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise BagError(f"offered_qos_profiles has a malformed value: {error}") from None
+
+
+def _offered(entry: dict) -> OfferedQos:
+    return OfferedQos(
             history=_policy(entry, "history", HISTORY_UNKNOWN),
             depth=int(entry.get("depth", 0)),
             reliability=_policy(entry, "reliability", RELIABILITY_RELIABLE),
@@ -141,8 +147,6 @@ def parse_qos_yaml(text: str | None) -> tuple[OfferedQos, ...]:
             avoid_ros_namespace_conventions=bool(entry.get("avoid_ros_namespace_conventions",
                                                            False)),
         )
-        for entry in entries
-    )
 
 
 def playback_qos(profiles: Iterable[OfferedQos]) -> OfferedQos:

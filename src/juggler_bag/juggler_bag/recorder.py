@@ -62,7 +62,7 @@ def import_message_type(type_name: str) -> type:
         raise BagError(f"'{type_name}' is not a ROS 2 type name")
     try:
         return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError):
+    except (ImportError, AttributeError, ValueError, TypeError):  # ValueError: a bad name
         raise BagError(f"type {type_name} is not installed") from None
 
 

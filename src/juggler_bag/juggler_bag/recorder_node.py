@@ -18,20 +18,6 @@ from .select import TopicSelection
 from .writer import COMPRESSIONS
 
 
-def _nonnegative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError("must be >= 0")
-    return value
-
-
-def _nonnegative_float(text: str) -> float:
-    value = float(text)
-    if not math.isfinite(value) or value < 0:
-        raise argparse.ArgumentTypeError("must be a finite number >= 0")
-    return value
-
-
 def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``juggler record`` (shared by the command and the node)."""
     parser.add_argument("topics", nargs="*", metavar="TOPIC", help="topics to record")
@@ -46,9 +32,9 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         "with splitting, FILE_0.mcap, FILE_1.mcap, ...")
     parser.add_argument("--compression", choices=sorted(COMPRESSIONS), default="none",
                         help="chunk compression (default none, as rosbag2)")
-    parser.add_argument("--max-bag-size", type=_nonnegative_int, default=0, metavar="BYTES",
+    parser.add_argument("--max-bag-size", type=int, default=0, metavar="BYTES",
                         help="split when a file reaches BYTES (0: never; minimum 1024)")
-    parser.add_argument("--max-bag-duration", type=_nonnegative_float, default=0.0,
+    parser.add_argument("--max-bag-duration", type=float, default=0.0,
                         metavar="S", help="split when a file spans S seconds (0: never)")
 
 
@@ -56,6 +42,11 @@ def options_from_args(args: argparse.Namespace) -> object:
     """argparse namespace -> :class:`~.recorder.RecordOptions`."""
     from .recorder import RecordOptions
 
+    if args.max_bag_size < 0:
+        raise BagError(f"--max-bag-size must be >= 0 (got {args.max_bag_size})")
+    if not math.isfinite(args.max_bag_duration) or args.max_bag_duration < 0:
+        raise BagError(f"--max-bag-duration must be a finite number >= 0 (got "
+                       f"{args.max_bag_duration})")
     return RecordOptions(
         output=args.output,
         selection=TopicSelection(tuple(args.topics), args.all_topics, args.regex, args.exclude),
