@@ -8,7 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 from juggler_bag.info import bag_info
 from juggler_bag.qos import OfferedQos
@@ -130,13 +130,14 @@ def test_bad_plot_and_info_arguments_are_one_line_errors(tmp_path, capsys):
 
 # -- fuzz ------------------------------------------------------------------------------------
 
-_BASES: dict[str, bytes] = {}
+_BASES: dict[str, tuple[bytes, list]] = {}
 
 
-def _base(compression: str, folder: Path) -> bytes:
+def _base(compression: str, folder: Path) -> tuple[bytes, list]:
+    """The undamaged bag of ``compression`` (bytes, chunk indexes), made once per session."""
     if compression not in _BASES:
-        _BASES[compression] = _write(folder / f"base_{compression}.mcap",
-                                     compression).read_bytes()
+        path = _write(folder / f"base_{compression}.mcap", compression)
+        _BASES[compression] = (path.read_bytes(), _chunks(path))
     return _BASES[compression]
 
 
@@ -183,10 +184,9 @@ def test_fuzz_damaged_bags_read_with_a_warning_or_fail_with_one_line(tmp_path, c
     from juggler_core.errors import BagError
 
     compression, kind, cut, flips = case
-    data = _base(compression, tmp_path)
+    data, chunks = _base(compression, tmp_path)
     path = tmp_path / "fuzz.mcap"
-    path.write_bytes(_apply(data, kind, cut, flips, _chunks(tmp_path / f"base_{compression}"
-                                                            ".mcap")))
+    path.write_bytes(_apply(data, kind, cut, flips, chunks))
     try:
         with BagReader(path) as bag:
             read = list(bag.messages())
@@ -196,7 +196,9 @@ def test_fuzz_damaged_bags_read_with_a_warning_or_fail_with_one_line(tmp_path, c
     except BagError as error:
         assert "\n" not in str(error)
     capsys.readouterr()
-    _check(cli.main(["info", str(path)]), capsys.readouterr().err, "info")
+    code = cli.main(["info", str(path)])
+    event(f"{kind}: info exit {code}")
+    _check(code, capsys.readouterr().err, "info")
     _check(cli.main(["info", "--json", str(path)]), capsys.readouterr().err, "info --json")
 
 
@@ -206,10 +208,10 @@ def test_fuzz_damaged_bags_read_with_a_warning_or_fail_with_one_line(tmp_path, c
 @given(case=damage())
 def test_fuzz_damaged_bags_plot_with_a_note_or_fail_with_one_line(tmp_path, capsys, case):
     compression, kind, cut, flips = case
-    data = _base(compression, tmp_path)
+    data, chunks = _base(compression, tmp_path)
     path = tmp_path / "fuzz.mcap"
-    path.write_bytes(_apply(data, kind, cut, flips, _chunks(tmp_path / f"base_{compression}"
-                                                            ".mcap")))
+    path.write_bytes(_apply(data, kind, cut, flips, chunks))
     capsys.readouterr()
-    _check(cli.main(["plot", str(path), "--out", str(tmp_path / "plots")]),
-           capsys.readouterr().err, "plot")
+    code = cli.main(["plot", str(path), "--out", str(tmp_path / "plots")])
+    event(f"{kind}: plot exit {code}")
+    _check(code, capsys.readouterr().err, "plot")

@@ -16,14 +16,11 @@ from juggler_bag.writer import BagWriter, serialized_metadata
 from juggler_core.errors import BagError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from real_bags import REAL, REAL_BAGS, real_bag_params, require_real_bags
 
 from juggler_bag import writer as writer_module
 from juggler_bringup import cli
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "bags" / "rosbag2"
-if not REAL.is_dir():
-    REAL = Path("/work/shared/bags/rosbag2")
-REAL_BAGS = sorted(REAL.glob("*.mcap"))
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
@@ -50,6 +47,7 @@ def _write_bag(path: Path, count: int = 300, **kwargs) -> Path:
 
 @pytest.mark.timeout(30)
 def test_schemas_are_spelled_as_rosbag2_spells_them():
+    require_real_bags()
     library = SchemaLibrary()
     checked = 0
     for bag in REAL_BAGS:
@@ -83,6 +81,7 @@ def test_schemas_are_spelled_as_rosbag2_spells_them():
 
 @pytest.mark.timeout(30)
 def test_qos_and_metadata_text_are_rosbag2s_exactly():
+    require_real_bags()
     _, summary, records = _summary(REAL / "only_topics.mcap")
     for channel in summary.channels.values():
         text = channel.metadata["offered_qos_profiles"]
@@ -110,6 +109,7 @@ def test_qos_and_metadata_text_are_rosbag2s_exactly():
 @pytest.mark.timeout(30)
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
 def test_written_bag_has_rosbag2_structure_and_decodes(tmp_path, compression):
+    require_real_bags()
     path = _write_bag(tmp_path / "run.mcap", compression=compression, chunk_size=4096)
     header, summary, records = _summary(path)
     _, real_summary, real_records = _summary(REAL / "only_topics.mcap")
@@ -254,7 +254,7 @@ def test_full_disk_and_unwritable_path_keep_what_was_written(tmp_path, monkeypat
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.name for b in REAL_BAGS])
+@pytest.mark.parametrize("bag", real_bag_params())
 def test_info_on_every_real_bag(bag, capsys):
     assert cli.main(["info", str(bag)]) == 0
     out = capsys.readouterr().out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import select
 import signal
 import subprocess
@@ -11,6 +12,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from juggler_bag.environment import prepare_ros_environment
 from juggler_bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
 from juggler_bag.reader import BagReader
 from juggler_bag.schemas import MessageDefinition, SchemaLibrary
@@ -18,13 +22,13 @@ from juggler_bag.writer import BagWriter
 from loadgen import expected_index, make_message
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from real_bags import real_bag_params
 
 from juggler_bringup import cli
 
 pytestmark = pytest.mark.ros
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
 LOADGEN = [sys.executable, str(Path(__file__).with_name("loadgen.py"))]
-REAL_BAGS = sorted(Path("/work/shared/bags/rosbag2").glob("*.mcap"))
 TYPES = {"/rt/js": "sensor_msgs/msg/JointState", "/rt/str": "std_msgs/msg/String",
          "/rt/odom": "nav_msgs/msg/Odometry"}
 
@@ -278,7 +282,7 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.name for b in REAL_BAGS])
+@pytest.mark.parametrize("bag", real_bag_params())
 def test_play_every_real_bag(bag, capsys):
     assert cli.main(["play", str(bag), "--rate", "20"]) == 0
     captured = capsys.readouterr()
@@ -289,3 +293,108 @@ def test_play_every_real_bag(bag, capsys):
                 assert "not installed" in captured.out or "hidden" in captured.out
             elif not name.endswith("/_service_event"):
                 assert f"{name}: {info.message_count} messages published" in captured.out
+
+
+@pytest.mark.timeout(120)
+def test_bad_play_and_record_values_are_one_line_errors(tmp_path, capsys):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    (tmp_path / "a_file").write_text("x")
+    cases = [["play", str(bag), "--start-offset", "nan"], ["play", str(bag), "--start-offset",
+                                                          "inf"],
+             ["play", str(bag), "--playback-duration", "inf"], ["play", str(bag), "--delay",
+                                                                "nan"],
+             ["play", str(bag), "--clock", "inf"], ["play", str(bag), "--rate", "-1"],
+             ["play", str(bag), "--remap", "/ball/state:=bad name!"],
+             ["play", str(tmp_path)], ["play", str(tmp_path / "missing.mcap")],
+             ["record", "/a", "--max-bag-duration", "inf"],
+             ["record", "/a", "--max-bag-size", "-5"],
+             ["record", "/a", "-o", str(tmp_path)],
+             ["record", "/a", "-o", str(tmp_path / "a_file" / "x.mcap")],
+             ["record", "/bad topic"], ["record", "--regex", "("]]
+    for argv in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "error:" in err and "Traceback" not in err, (argv, err)
+
+
+@pytest.mark.timeout(90)
+def test_play_reads_past_a_damaged_chunk_and_a_damaged_header(tmp_path, capsys):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    with open(bag, "rb") as stream:
+        chunks = sorted(make_reader(stream).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    data = bytearray(bag.read_bytes())
+    for k in range(16):  # the Header record
+        data[10 + k] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    assert cli.main(["play", str(damaged), "--rate", "50", "--topics", "/p/a"]) == 0
+    captured = capsys.readouterr()
+    assert "damaged Header record at byte 8" in captured.err
+    assert "/p/a: 200 messages published" in captured.out
+    if len(chunks) > 1:  # one chunk of 768 KiB holds the whole bag: damage its CRC field
+        pytest.fail("the test bag was expected to be one chunk")
+    crc_at = chunks[0].chunk_start_offset + 9 + 24
+    data[crc_at] ^= 0x01
+    damaged.write_bytes(bytes(data))
+    assert cli.main(["play", str(damaged), "--rate", "50", "--topics", "/p/a"]) == 2
+    err = capsys.readouterr().err
+    assert f"damaged chunk at byte {chunks[0].chunk_start_offset}" in err
+    assert err.splitlines()[-1].startswith("juggler play: error: nothing readable")
+
+
+@pytest.mark.timeout(90)
+def test_record_works_without_ament_prefix_path(tmp_path, spawn):
+    environment = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    recorder = subprocess.Popen([*JUGGLER, "record", "/na/js", "-o", "na.mcap"], cwd=tmp_path,
+                                env=environment, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_ready(recorder)
+        load = spawn([*LOADGEN, "--topic", "/na/js", "sensor_msgs/msg/JointState", "--count",
+                      "200", "--rate", "400"])
+        load.communicate(timeout=40)
+        assert load.returncode == 0
+        time.sleep(0.3)
+    finally:
+        code, out, err = _stop(recorder)
+    assert code == 0 and "Traceback" not in err, err
+    assert "/na/js: 200 messages" in out  # (the note came before "recording to")
+    with BagReader(tmp_path / "na.mcap") as bag:
+        assert bag.indexed and bag.topics["/na/js"].message_count == 200
+        assert bag.topics["/na/js"].type_hash.startswith("RIHS01_")
+
+
+def test_the_environment_defaults_are_filled_in_and_noted():
+    environment: dict[str, str] = {}
+    notes = prepare_ros_environment(environment)
+    assert environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert environment["AMENT_PREFIX_PATH"] == sys.prefix and len(notes) == 2
+    kept = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "AMENT_PREFIX_PATH": "/opt/ros/jazzy"}
+    assert prepare_ros_environment(kept) == []
+    assert kept == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+                    "AMENT_PREFIX_PATH": f"/opt/ros/jazzy{os.pathsep}{sys.prefix}"}
+
+
+@pytest.mark.timeout(300)
+@settings(max_examples=12, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0.0, 1.0),
+                                                            st.integers(1, 255)), max_size=8))
+def test_fuzz_play_of_damaged_bags_warns_or_fails_with_one_line(tmp_path, capsys, cut, flips):
+    bag = tmp_path / "in.mcap"
+    if not bag.exists():
+        _play_bag(bag)
+    data = bytearray(bag.read_bytes())
+    for where, xor in flips:
+        data[min(len(data) - 1, int(where * len(data)))] ^= xor
+    damaged = tmp_path / "fuzz.mcap"
+    damaged.write_bytes(bytes(data[:max(1, int(cut * len(data)))] if cut < 0.95 else data))
+    capsys.readouterr()
+    code = cli.main(["play", str(damaged), "--rate", "100"])
+    err = capsys.readouterr().err
+    assert code in (0, 2) and "Traceback" not in err, err
+    if code == 2:
+        assert err.splitlines()[-1].startswith("juggler play: error:")

@@ -263,6 +263,8 @@ class Player:
                 self.result.lateness_ns.append(round((time.monotonic() - deadline) * 1e9))
                 self.result.published[message.topic] += 1
             self.result.loops += 1
+            if not any(self.result.published.values()) and reader.warnings:
+                raise BagError(f"nothing readable in {reader.path}: {reader.warnings[-1]}")
             if not options.loop:
                 break
         return self.result

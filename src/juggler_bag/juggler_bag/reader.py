@@ -34,6 +34,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import yaml
+import zstandard
 from juggler_core.errors import BagError
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile, McapError
@@ -66,7 +67,7 @@ MAX_CHUNK_BYTES = 1 << 30
 # What parsing damaged bytes raises (mcap, struct, the decompressors, bad UTF-8, huge sizes).
 _READ_ERRORS = (McapError, CRCValidationError, struct.error, ValueError, EOFError, KeyError,
                 IndexError, UnicodeDecodeError, MemoryError, OverflowError, zlib.error,
-                RuntimeError, TypeError)
+                RuntimeError, TypeError, zstandard.ZstdError)  # lz4 raises RuntimeError
 
 
 @dataclass(frozen=True)
