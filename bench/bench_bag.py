@@ -9,6 +9,8 @@
   its delay (received log_time minus recorded log_time) minus the median delay, i.e. how far
   the received spacing departs from the recorded one (p50/p99 of |error|); also the player's
   own lateness against its deadlines.
+- Reader: the kept lazy index path against mcap's ``iter_messages(log_time_order=True)`` on a
+  100k-message bag (per-message cost, longest pause between two messages; ratio).
 - ``juggler info`` on a ~1 GB bag (64 KiB messages, 768 KiB chunks) made once in a temporary
   directory: median wall time of ``bag_info`` (summary only), and of the CLI process.
 
@@ -164,6 +166,59 @@ def _info_on_large_bag(directory: Path, size: int = 1 << 30) -> dict:
             "info_cli_process_ms": cli * 1e3, "info_bag_generation_s": generate}
 
 
+def _reader_paths(directory: Path, count: int = 100_000) -> dict:
+    """The reader's own lazy index path (kept) against mcap's ``iter_messages(log_time_order=
+    True)``: per-message cost (all topics, and one topic of five) and the longest pause
+    between two messages (a whole chunk parsed at once: a player's timing would show it).
+    Medians of three passes each, same bag, same run."""
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.reader import BagReader
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
+    from mcap.reader import make_reader
+
+    path = directory / "reader.mcap"
+    data = SchemaLibrary().encoder("sensor_msgs/msg/JointState")(
+        {"header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": "w"}, "name": ["j"] * 6,
+         "position": [1.0] * 6, "velocity": [2.0] * 6, "effort": []})
+    with BagWriter(path) as bag:
+        for topic in ("/a", "/b"):
+            bag.add_topic(topic, "sensor_msgs/msg/JointState", [OfferedQos()])
+        for i in range(count):
+            t = 1_700_000_000 * 10**9 + i * 1_000_000
+            bag.write("/b" if i % 5 == 0 else "/a", data, t, t)
+
+    def timed(messages) -> tuple[float, float, int]:
+        started = last = time.perf_counter()
+        pause, n = 0.0, 0
+        for _ in messages:
+            now = time.perf_counter()
+            pause, last, n = max(pause, now - last), now, n + 1
+        return (time.perf_counter() - started) / max(1, n) * 1e6, pause * 1e3, n
+
+    figures = {}
+    for label, topics in (("all", None), ("one_of_five", ["/b"])):
+        ours, theirs = [], []
+        for _ in range(3):
+            with BagReader(path) as bag:
+                ours.append(timed(bag.messages(topics)))
+            with open(path, "rb") as stream:
+                theirs.append(timed(make_reader(stream, validate_crcs=True).iter_messages(
+                    topics=topics, log_time_order=True)))
+        assert ours[0][2] == theirs[0][2]
+        figures[f"reader_{label}_us_per_msg"] = statistics.median(r[0] for r in ours)
+        figures[f"reader_{label}_mcap_iter_messages_us_per_msg"] = statistics.median(
+            r[0] for r in theirs)
+        figures[f"reader_{label}_max_pause_ms"] = statistics.median(r[1] for r in ours)
+        figures[f"reader_{label}_mcap_iter_messages_max_pause_ms"] = statistics.median(
+            r[1] for r in theirs)
+        figures[f"reader_{label}_mcap_over_ours"] = (
+            figures[f"reader_{label}_mcap_iter_messages_us_per_msg"]
+            / figures[f"reader_{label}_us_per_msg"])
+    path.unlink()
+    return figures
+
+
 def run() -> dict:
     """All figures, flat, units in the keys."""
     figures: dict = {"ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]),
@@ -190,6 +245,7 @@ def run() -> dict:
         for key in runs[0]:
             figures[key] = statistics.median(r[key] for r in runs)
         figures.update(_info_on_large_bag(directory))
+        figures.update(_reader_paths(directory))
     # Player timing depends on the scheduler's wake-up latency: read it with the load.
     figures["load_average_1min_at_end"] = os.getloadavg()[0]
     return figures
