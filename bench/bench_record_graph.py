@@ -16,6 +16,10 @@ the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.laun
   log_time in between (so ±2 at the edges is timing, not loss). Topics with no counter
   (ground truth, markers, detections) are compared with their nominal rate x window.
 
+- **Before/after, replayed on one core**: the first run's bag played back (``juggler play``,
+  ``REPLAY_S``) into the recorder of ``BASELINE_COMMIT`` and into this tree's, the player and
+  the recorder pinned to CPU 0: the recorder's own CPU seconds per wall second and the played
+  messages that did not reach the bag.
 - **Before/after**: the same graph for ``COMPARE_S`` with the recorder of ``BASELINE_COMMIT``
   (exported with ``git archive`` and run from ``PYTHONPATH``) and with this tree's, pinned to
   one core (``taskset -c 0``: the launcher's children inherit the affinity) and on two:
@@ -30,6 +34,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -44,6 +49,7 @@ from juggler_bringup import launcher
 
 DURATION_S = 30.0
 COMPARE_S = 20.0  # each before/after run of the comparison
+REPLAY_S = 15.0  # seconds of the recorded graph replayed into each recorder on one core
 BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
 DOMAIN_OFFSET = 52
@@ -135,11 +141,12 @@ def _baseline_source(folder: Path) -> str | None:
 
 
 def _graph_run(folder: Path, duration: float, domain_id: int, cpus: set[int] | None = None,
-               baseline: str | None = None, losses: bool = True) -> dict:
+               baseline: str | None = None, losses: bool = True,
+               keep: Path | None = None) -> dict:
     """One run of the spatial graph with a recorder; CPU shares and (optionally) losses.
 
     ``cpus``: pin the launcher's children to these CPUs (``taskset``); ``baseline``: the
-    recorder of that source tree instead of this one.
+    recorder of that source tree instead of this one; ``keep``: move the bag there.
     """
     bag_path = folder / "graph.mcap"
     plan = launcher.graph_plan("spatial", record=bag_path)
@@ -189,7 +196,10 @@ def _graph_run(folder: Path, duration: float, domain_id: int, cpus: set[int] | N
         figures["lost_total"] = sum(v for k, v in loss.items()
                                     if k.endswith("_lost") and isinstance(v, int))
     figures["recorder_queue_full_lost"] = _queue_losses(log_path)
-    bag_path.unlink()
+    if keep is not None:
+        bag_path.replace(keep)
+    else:
+        bag_path.unlink()
     return figures
 
 
@@ -205,7 +215,8 @@ def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     domain_id = 1 + (base + DOMAIN_OFFSET) % 100  # 1..100: never the default domain 0
     with tempfile.TemporaryDirectory(prefix="bench_record_graph_") as folder:
-        figures = _graph_run(Path(folder), duration, domain_id)
+        recorded = Path(folder) / "full_graph.mcap"
+        figures = _graph_run(Path(folder), duration, domain_id, keep=recorded)
         # Before (BASELINE_COMMIT's recorder) and after (this tree's), one core and two, in
         # the same session: recorder CPU seconds per wall second and what was lost.
         baseline = _baseline_source(Path(folder))
@@ -229,7 +240,93 @@ def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
                 after = figures[f"compare_{cores}_after_recorder_cpu_s_per_s"]
                 figures[f"compare_{cores}_recorder_cpu_after_over_before"] = round(
                     after / before, 3) if before else float("nan")
+        # The graph's own traffic, replayed by `juggler play` into a recorder, both pinned to
+        # one core (SCHED_OTHER): the recorder's cost alone, without the servo loops' FIFO
+        # threads that starve anything below them when the whole graph shares one core.
+        for variant, source in (("before", baseline), ("after", None)):
+            if variant == "before" and baseline is None:
+                continue
+            result = _replay_run(Path(folder), recorded, domain_id, source)
+            for key, value in result.items():
+                figures[f"compare_replay_1core_{variant}_{key}"] = value
+        if baseline is not None:
+            before = figures["compare_replay_1core_before_recorder_cpu_s_per_s"]
+            after = figures["compare_replay_1core_after_recorder_cpu_s_per_s"]
+            figures["compare_replay_1core_recorder_cpu_after_over_before"] = round(
+                after / before, 3) if before else float("nan")
     return figures
+
+
+def _replay_run(folder: Path, source_bag: Path, domain_id: int, baseline: str | None,
+                seconds: float = REPLAY_S) -> dict:
+    """Play ``seconds`` of ``source_bag`` into a recorder (``--all``), both on CPU 0; the
+    recorder's CPU seconds per wall second while the player publishes, and the messages of
+    the played topics that did not reach the bag."""
+    out = folder / "replayed.mcap"
+    environment = launcher.environment(domain_id=domain_id)
+    pin = ["taskset", "-c", "0"]
+    module = "juggler_bringup.bag.recorder_node" if baseline else "juggler_bag.recorder_node"
+    if baseline:
+        environment = {**environment, "PYTHONPATH": baseline}
+    recorder = subprocess.Popen([*pin, sys.executable, "-m", module, "--all", "-o", str(out)],
+                                env=environment, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+    player_env = {k: v for k, v in environment.items() if k != "PYTHONPATH"}
+    delay = 3.0
+    try:
+        player = subprocess.Popen(
+            [*pin, sys.executable, "-m", "juggler_bringup.cli", "play", str(source_bag),
+             "--delay", str(delay), "--playback-duration", str(seconds),
+             "--exclude", "^/(rosout|parameter_events)$"], env=player_env,
+            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+        time.sleep(delay + 1.0)  # discovery done, messages flowing
+        cpu0, wall0 = cpu_seconds(recorder.pid), time.monotonic()
+        while player.poll() is None and time.monotonic() - wall0 < seconds - 1.5:
+            time.sleep(0.05)
+        cpu1, wall1 = cpu_seconds(recorder.pid), time.monotonic()
+        played, _ = player.communicate(timeout=seconds + 60)
+    finally:
+        time.sleep(0.5)
+        for process in (recorder,):
+            if process.poll() is None:
+                process.send_signal(signal.SIGINT)
+                try:
+                    process.wait(60)
+                except subprocess.TimeoutExpired:
+                    process.kill()
+                    process.wait()
+    published = {}
+    for line in played.splitlines():  # "/topic: N messages published"
+        if line.endswith(" messages published") and ": " in line:
+            topic, count = line.rsplit(": ", 1)
+            published[topic] = int(count.split()[0])
+    # Messages missed before the recorder's subscription matched (discovery under load) are
+    # not the recorder's loss: count, per topic, what is missing after the first message
+    # that arrived (matched by content: the player publishes the stored bytes).
+    with BagReader(source_bag) as bag:
+        sent: dict[str, list[int]] = {t: [] for t in published}
+        for message in bag.messages(sorted(published)):
+            if len(sent[message.topic]) < published[message.topic]:
+                sent[message.topic].append(hash(message.data))
+    with BagReader(out) as bag:
+        got: dict[str, list[int]] = {t: [] for t in published}
+        for message in bag.messages(sorted(set(published) & set(bag.topics))):
+            got[message.topic].append(hash(message.data))
+        size = bag.size_bytes
+    out.unlink()
+    lost, unmatched = {}, 0
+    for topic, sequence in sent.items():
+        first = sequence.index(got[topic][0]) if got[topic] and got[topic][0] in sequence \
+            else len(sequence)
+        unmatched += first
+        lost[topic] = len(sequence) - first - len(got[topic])
+    return {"recorder_cpu_s_per_s": round((cpu1 - cpu0) / (wall1 - wall0), 3),
+            "published": sum(published.values()),
+            "missed_before_subscription_matched": unmatched,
+            "lost_total": sum(lost.values()),
+            "lost_by_topic": ", ".join(f"{t} {n}" for t, n in sorted(lost.items()) if n),
+            "msgs_per_s": round(sum(published.values()) / seconds),
+            "mb_per_s": round(size / 1e6 / seconds, 1)}
 
 
 if __name__ == "__main__":
