@@ -398,3 +398,57 @@ def test_fuzz_play_of_damaged_bags_warns_or_fails_with_one_line(tmp_path, capsys
     assert code in (0, 2) and "Traceback" not in err, err
     if code == 2:
         assert err.splitlines()[-1].startswith("juggler play: error:")
+
+
+@pytest.mark.timeout(120)
+def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, spawn):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "paused.mcap"], cwd=tmp_path)
+    _wait_ready(recorder)
+    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--start-paused",
+                    "--delay", "2", "--rate", "4"])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("pause_test_client", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def call(name: str) -> object:
+            client = node.create_client(Trigger, f"/juggler_player/{name}")
+            assert client.wait_for_service(timeout_sec=30), name
+            future = client.call_async(Trigger.Request())
+            executor.spin_until_future_complete(future, timeout_sec=10)
+            node.destroy_client(client)
+            return future.result()
+
+        assert call("is_paused").success
+        time.sleep(3.0)  # past the delay: still paused, nothing published
+        assert _count(tmp_path / "paused.mcap", "/p/a") == 0
+        for _ in range(3):
+            assert call("play_next").success
+        assert call("is_paused").success
+        time.sleep(1.5)  # the recorder flushes its open chunk every second
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and _count(tmp_path / "paused.mcap", "/p/a") < 3:
+            time.sleep(0.2)
+        assert call("resume").success and not call("is_paused").success
+        out, err = player.communicate(timeout=30)
+        assert player.returncode == 0, err
+        assert "/p/a: 200 messages published" in out
+    finally:
+        context.try_shutdown()
+    time.sleep(0.3)
+    assert _stop(recorder)[0] == 0
+    decoded = _decoded(tmp_path / "paused.mcap")
+    indices = [int(ros.data.split()[1]) for _, ros in decoded["/p/a"]]
+    assert indices == list(range(200))
+    times = [message.log_time for message, _ in decoded["/p/a"]]
+    assert times[3] - times[2] > 0.5e9  # the three steps, then a pause until resume
+    spacing_ms = (times[-1] - times[4]) / (len(times) - 5) / 1e6
+    assert 1.5 < spacing_ms < 4.0  # 10 ms in the bag, played at rate 4 after the resume

@@ -36,7 +36,8 @@ class PlayOptions:
     """What ``juggler play`` takes (times in seconds, rates in Hz).
 
     ``topics`` empty plays every topic (service-event topics only when named); ``remap`` maps
-    recorded topic names to published ones.
+    recorded topic names to published ones; ``start_paused`` waits for ``~/resume`` or
+    ``~/play_next`` before the first message.
     """
 
     rate: float = 1.0
@@ -49,6 +50,7 @@ class PlayOptions:
     clock_hz: float | None = None
     remap: dict[str, str] = field(default_factory=dict)
     node_name: str = "juggler_player"
+    start_paused: bool = False
 
     def check(self) -> None:
         """Raise BagError for values a user got wrong (non-finite ones included)."""
@@ -146,11 +148,15 @@ def to_rclpy_qos(qos: OfferedQos) -> object:
         avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
-def _wait_until(deadline: float, stop: threading.Event) -> bool:
-    """Wait for monotonic time ``deadline`` (s); False when ``stop`` was set meanwhile."""
+def _wait_until(deadline: float, stop: threading.Event,
+                interrupt: threading.Event | None = None) -> bool:
+    """Wait for monotonic time ``deadline`` (s); False when ``stop`` was set meanwhile; True
+    early when ``interrupt`` is set (the caller checks it)."""
     while True:
         if stop.is_set():  # first: a player that is behind its deadlines still stops
             return False
+        if interrupt is not None and interrupt.is_set():
+            return True
         remaining = deadline - time.monotonic()
         if remaining <= 0:
             return True
@@ -206,6 +212,12 @@ class Player:
             self._publishers[name] = node.create_publisher(
                 msg_class, options.remap.get(name, name), qos)
             self.result.published[name] = 0
+        self._paused = threading.Event()
+        if options.start_paused:
+            self._paused.set()
+        self._wake = threading.Event()
+        self._steps = 0
+        self._services: list[object] = []
         self._clock = None
         if options.clock_hz:
             from juggler_core.ros.qos import CLOCK
@@ -219,6 +231,9 @@ class Player:
         for publisher in self._publishers.values():
             self._node.destroy_publisher(publisher)
         self._publishers = {}
+        for service in self._services:
+            self._node.destroy_service(service)
+        self._services = []
         if self._clock is not None:
             self._node.destroy_publisher(self._clock)
             self._clock = None
@@ -248,26 +263,119 @@ class Player:
         topics = sorted(self._publishers)
         clock_period = 1.0 / options.clock_hz if options.clock_hz else None
         while not stop.is_set():
-            wall0 = time.monotonic()
-            next_clock = wall0
+            wall0 = next_clock = origin = None
             for message in reader.messages(topics, begin, end):
-                deadline = wall0 + (message.log_time - begin) * 1e-9 / options.rate
-                while clock_period is not None and next_clock <= deadline:
-                    if not _wait_until(next_clock, stop):
+                if origin is None:  # the first message goes out at once (a damaged start
+                    origin = message.log_time  # time in the statistics cannot stall it)
+                    wall0 = next_clock = time.monotonic()
+                while True:
+                    if self._paused.is_set():
+                        outcome = self._wait_while_paused(stop)
+                        if outcome == "stop":
+                            return self.result
+                        # Re-anchor: this message goes out now, the rest keep their spacing.
+                        wall0 = next_clock = time.monotonic() - \
+                            (message.log_time - origin) * 1e-9 / options.rate
+                        if outcome == "step":
+                            self._publish(message, time.monotonic())
+                            break
+                    deadline = wall0 + (message.log_time - origin) * 1e-9 / options.rate
+                    while clock_period is not None and next_clock <= deadline \
+                            and not self._paused.is_set():
+                        if not _wait_until(next_clock, stop, self._paused):
+                            return self.result
+                        if self._paused.is_set():
+                            break
+                        self._publish_clock(origin + round((next_clock - wall0) * 1e9
+                                                           * options.rate))
+                        next_clock += clock_period
+                    if self._paused.is_set():
+                        continue
+                    if not _wait_until(deadline, stop, self._paused):
                         return self.result
-                    self._publish_clock(begin + round((next_clock - wall0) * 1e9 * options.rate))
-                    next_clock += clock_period
-                if not _wait_until(deadline, stop):
-                    return self.result
-                self._publishers[message.topic].publish(message.data)
-                self.result.lateness_ns.append(round((time.monotonic() - deadline) * 1e9))
-                self.result.published[message.topic] += 1
+                    if self._paused.is_set():
+                        continue  # paused while waiting: this message waits for resume/step
+                    self._publish(message, deadline)
+                    break
             self.result.loops += 1
             if not any(self.result.published.values()) and reader.warnings:
                 raise BagError(f"nothing readable in {reader.path}: {reader.warnings[-1]}")
             if not options.loop:
                 break
         return self.result
+
+    def _publish(self, message: object, deadline: float) -> None:
+        self._publishers[message.topic].publish(message.data)
+        self.result.lateness_ns.append(round((time.monotonic() - deadline) * 1e9))
+        self.result.published[message.topic] += 1
+
+    # -- pause / resume / step (rosbag2's player services) -----------------------------------
+    @property
+    def paused(self) -> bool:
+        """True while playback is paused."""
+        return self._paused.is_set()
+
+    def pause(self) -> None:
+        """Pause before the next message (idempotent)."""
+        self._paused.set()
+
+    def resume(self) -> None:
+        """Resume: the next message goes out now, the following ones at their spacing."""
+        self._paused.clear()
+        self._wake.set()
+
+    def toggle_paused(self) -> bool:
+        """Pause or resume; return whether playback is now paused."""
+        if self._paused.is_set():
+            self.resume()
+        else:
+            self.pause()
+        return self._paused.is_set()
+
+    def play_next(self) -> bool:
+        """While paused, publish the next message at once; False when not paused."""
+        if not self._paused.is_set():
+            return False
+        self._steps += 1
+        self._wake.set()
+        return True
+
+    def _wait_while_paused(self, stop: threading.Event) -> str:
+        """Block until stop ("stop"), resume ("resume") or a step request ("step")."""
+        while not stop.is_set():
+            if self._steps:
+                self._steps -= 1
+                return "step"
+            if not self._paused.is_set():
+                return "resume"
+            self._wake.wait(0.05)
+            self._wake.clear()
+        return "stop"
+
+    def create_services(self) -> list[object]:
+        """``~/pause``, ``~/resume``, ``~/toggle_paused``, ``~/play_next``, ``~/is_paused``
+        (std_srvs/Trigger; rosbag2's player names, its own rosbag2_interfaces types are not
+        available). They need an executor spinning the node (:func:`play` runs one)."""
+        from std_srvs.srv import Trigger
+
+        def answer(action: Callable[[], tuple[bool, str]]) -> Callable:
+            def callback(_request: object, response: object) -> object:
+                response.success, response.message = action()
+                return response
+            return callback
+
+        actions = {
+            "pause": lambda: (self.pause() or True, "paused"),
+            "resume": lambda: (self.resume() or True, "playing"),
+            "toggle_paused": lambda: (True, "paused" if self.toggle_paused() else "playing"),
+            "play_next": lambda: (self.play_next(), "stepped" if self.paused
+                                  else "not paused: nothing to step"),
+            "is_paused": lambda: (self.paused, "paused" if self.paused else "playing"),
+        }
+        services = [self._node.create_service(Trigger, f"~/{name}", answer(action))
+                    for name, action in actions.items()]
+        self._services.extend(services)
+        return services
 
 
 def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = None,
@@ -277,6 +385,7 @@ def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = No
     BagReader(path).close()  # a missing or corrupt file fails before ROS starts
     notes = prepare_ros_environment()  # before rclpy
     import rclpy
+    import rclpy.executors
 
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set())
@@ -290,9 +399,27 @@ def play(path: str | Path, options: PlayOptions, ros_args: list[str] | None = No
         for note in notes:
             node.get_logger().info(note)
         player = Player(node, path, options, log)
+        player.create_services()
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        spinning = threading.Event()
+        spinning.set()
+
+        def serve() -> None:  # the services' callbacks; publishing stays on this thread
+            while spinning.is_set() and context.ok():
+                executor.spin_once(timeout_sec=0.05)
+
+        server = threading.Thread(target=serve, name="player_services", daemon=True)
+        server.start()
+        if options.start_paused:
+            node.get_logger().info(f"paused: call ~/resume or ~/play_next "
+                                   f"({node.get_fully_qualified_name()}/resume)")
         try:
             return player.play(stop)
         finally:
+            spinning.clear()
+            server.join(5.0)
+            executor.shutdown(0.5)
             player.close()
             node.destroy_node()
     finally:

@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="HZ", help="publish /clock with the bag time at HZ (default 40)")
     parser.add_argument("--remap", nargs="+", action="extend", default=[], metavar="FROM:=TO",
                         help="publish topic FROM as TO")
+    parser.add_argument("--start-paused", "-p", action="store_true",
+                        help="wait for the ~/resume or ~/play_next service (std_srvs/Trigger) "
+                        "before the first message; ~/pause, ~/toggle_paused, ~/is_paused too")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -37,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     options = PlayOptions(rate=args.rate, loop=args.loop, topics=tuple(args.topics),
                           exclude=args.exclude, start_offset=args.start_offset,
                           playback_duration=args.playback_duration, delay=args.delay,
-                          clock_hz=args.clock, remap=parse_remaps(args.remap))
+                          clock_hz=args.clock, remap=parse_remaps(args.remap),
+                          start_paused=args.start_paused)
     result = play(args.file, options, log=lambda line: print(line, file=sys.stderr))
     for topic, count in sorted(result.published.items()):
         target = options.remap.get(topic, topic)
