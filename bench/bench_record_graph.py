@@ -35,6 +35,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -49,6 +50,7 @@ from juggler_bringup import launcher
 
 DURATION_S = 30.0
 COMPARE_S = 20.0  # each before/after run of the comparison
+COMPARE_REPEATS = 2  # before/after pairs per core count (medians)
 REPLAY_S = 15.0  # seconds of the recorded graph replayed into each recorder on one core
 BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
@@ -222,19 +224,31 @@ def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
         baseline = _baseline_source(Path(folder))
         figures["compare_baseline_commit"] = BASELINE_COMMIT if baseline else "unavailable"
         for cores, cpus in (("1core", {0}), ("2cores", None)):
-            for variant, source in (("before", baseline), ("after", None)):
-                if variant == "before" and baseline is None:
+            runs: dict[str, list[dict]] = {"before": [], "after": []}
+            for _ in range(COMPARE_REPEATS):  # interleaved, so the machine's load hits both
+                for variant, source in (("before", baseline), ("after", None)):
+                    if variant == "before" and baseline is None:
+                        continue
+                    runs[variant].append(_graph_run(Path(folder), compare_s, domain_id, cpus,
+                                                    source, losses=False))
+            for variant, results in runs.items():
+                if not results:
                     continue
-                result = _graph_run(Path(folder), compare_s, domain_id, cpus, source,
-                                    losses=False)
                 key = f"compare_{cores}_{variant}"
+
+                def median(name: str, results: list[dict] = results) -> float:
+                    return statistics.median(r[name] for r in results)
+
                 figures[f"{key}_recorder_cpu_s_per_s"] = round(
-                    result["recorder_cpu_pct_of_one_core"] / 100.0, 3)
-                figures[f"{key}_graph_cpu_cores"] = result["graph_cpu_cores"]
-                figures[f"{key}_lost_total"] = result["lost_total"]
-                figures[f"{key}_recorder_queue_full_lost"] = result["recorder_queue_full_lost"]
-                figures[f"{key}_mb_per_s"] = result["recorder_mb_per_s"]
-                figures[f"{key}_load_average_1min"] = result["load_average_1min"]
+                    median("recorder_cpu_pct_of_one_core") / 100.0, 3)
+                figures[f"{key}_recorder_cpu_s_per_s_runs"] = [
+                    round(r["recorder_cpu_pct_of_one_core"] / 100.0, 3) for r in results]
+                figures[f"{key}_graph_cpu_cores"] = median("graph_cpu_cores")
+                figures[f"{key}_lost_total_runs"] = [r["lost_total"] for r in results]
+                figures[f"{key}_recorder_queue_full_lost"] = max(
+                    r["recorder_queue_full_lost"] for r in results)
+                figures[f"{key}_mb_per_s"] = median("recorder_mb_per_s")
+                figures[f"{key}_load_average_1min"] = median("load_average_1min")
             if baseline is not None:
                 before = figures[f"compare_{cores}_before_recorder_cpu_s_per_s"]
                 after = figures[f"compare_{cores}_after_recorder_cpu_s_per_s"]

@@ -452,3 +452,39 @@ def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, s
     assert times[3] - times[2] > 0.5e9  # the three steps, then a pause until resume
     spacing_ms = (times[-1] - times[4]) / (len(times) - 5) / 1e6
     assert 1.5 < spacing_ms < 4.0  # 10 ms in the bag, played at rate 4 after the resume
+
+
+@pytest.mark.timeout(120)
+def test_qos_profile_overrides_for_record_and_play(tmp_path, spawn, capsys):
+    from juggler_bag.qos import parse_qos_overrides
+    from juggler_core.errors import BagError
+
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/p/a:\n  reliability: best_effort\n  history: keep_last\n"
+                         "  depth: 5\n  deadline:\n    sec: 2\n    nsec: 0\n")
+    parsed = parse_qos_overrides(overrides.read_text())["/p/a"]
+    assert (parsed.reliability, parsed.depth, parsed.deadline_ns) == (2, 5, 2 * 10**9)
+    for bad in ("/p/a: [1, 2]", "/p/a:\n  reliability: sometimes", "/p/a:\n  colour: red",
+                "/p/a:\n  depth: many", ": ["):
+        with pytest.raises(BagError):
+            parse_qos_overrides(bad)
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "qos.mcap",
+                      "--qos-profile-overrides-path", str(overrides)], cwd=tmp_path)
+    _wait_ready(recorder)
+    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--delay", "2", "--rate",
+                    "4", "--qos-profile-overrides-path", str(overrides)])
+    _out, err = player.communicate(timeout=40)
+    assert player.returncode == 0, err
+    time.sleep(0.3)
+    code, _, err = _stop(recorder)
+    assert code == 0
+    assert "subscribed to /p/a (std_msgs/msg/String, keep last 5)" in err
+    with BagReader(tmp_path / "qos.mcap") as played:
+        offered = played.topics["/p/a"].offered_qos[0]
+        assert offered.reliability == RELIABILITY_BEST_EFFORT and offered.deadline_ns == 2e9
+        assert played.topics["/p/a"].message_count >= 150  # best effort, depth 5: may drop
+    assert cli.main(["play", str(bag), "--qos-profile-overrides-path",
+                     str(tmp_path / "none.yaml")]) == 2
+    assert "cannot read the QoS overrides" in capsys.readouterr().err

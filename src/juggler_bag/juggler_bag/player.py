@@ -22,9 +22,9 @@ from pathlib import Path
 from juggler_core.errors import BagError
 
 from .environment import prepare_ros_environment
-from .qos import INFINITE_NS, OfferedQos, playback_qos
+from .qos import OfferedQos, playback_qos
 from .reader import BagReader
-from .recorder import import_message_type
+from .recorder import import_message_type, to_rclpy_qos
 from .select import check_topic_name, compile_pattern, is_hidden
 
 _SPIN_WINDOW = 0.0003  # s: sleep until this close to a deadline, then busy-wait
@@ -37,7 +37,8 @@ class PlayOptions:
 
     ``topics`` empty plays every topic (service-event topics only when named); ``remap`` maps
     recorded topic names to published ones; ``start_paused`` waits for ``~/resume`` or
-    ``~/play_next`` before the first message.
+    ``~/play_next`` before the first message; ``qos_overrides`` (recorded topic name -> QoS)
+    replace the offer chosen from the recorded ones.
     """
 
     rate: float = 1.0
@@ -51,6 +52,7 @@ class PlayOptions:
     remap: dict[str, str] = field(default_factory=dict)
     node_name: str = "juggler_player"
     start_paused: bool = False
+    qos_overrides: dict[str, OfferedQos] = field(default_factory=dict)
 
     def check(self) -> None:
         """Raise BagError for values a user got wrong (non-finite ones included)."""
@@ -115,39 +117,6 @@ def parse_remaps(items: list[str] | tuple[str, ...]) -> dict[str, str]:
     return remaps
 
 
-def to_rclpy_qos(qos: OfferedQos) -> object:
-    """:class:`OfferedQos` -> rclpy ``QoSProfile`` (unknown policies -> defaults)."""
-    from rclpy.duration import Duration
-    from rclpy.qos import (
-        DurabilityPolicy,
-        HistoryPolicy,
-        LivelinessPolicy,
-        QoSProfile,
-        ReliabilityPolicy,
-    )
-
-    def duration(ns: int) -> Duration:
-        return Duration() if ns >= INFINITE_NS or ns <= 0 else Duration(nanoseconds=ns)
-
-    def policy(kind: type, value: int, default: object) -> object:
-        try:
-            return kind(value)
-        except ValueError:
-            return default
-
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_LAST, depth=max(1, qos.depth),
-        reliability=policy(ReliabilityPolicy, qos.reliability if qos.reliability in (1, 2) else 1,
-                           ReliabilityPolicy.RELIABLE),
-        durability=policy(DurabilityPolicy, qos.durability if qos.durability in (1, 2) else 2,
-                          DurabilityPolicy.VOLATILE),
-        deadline=duration(qos.deadline_ns), lifespan=duration(qos.lifespan_ns),
-        liveliness=policy(LivelinessPolicy, qos.liveliness if qos.liveliness in (1, 3) else 0,
-                          LivelinessPolicy.SYSTEM_DEFAULT),
-        liveliness_lease_duration=duration(qos.liveliness_lease_duration_ns),
-        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
-
-
 def _wait_until(deadline: float, stop: threading.Event,
                 interrupt: threading.Event | None = None) -> bool:
     """Wait for monotonic time ``deadline`` (s); False when ``stop`` was set meanwhile; True
@@ -208,7 +177,8 @@ class Player:
                 self.result.skipped[name] = reason
                 self._log(f"skipping {name}: {reason}")
                 continue
-            qos = to_rclpy_qos(playback_qos(info.offered_qos))
+            qos = to_rclpy_qos(options.qos_overrides.get(name)
+                               or playback_qos(info.offered_qos))
             self._publishers[name] = node.create_publisher(
                 msg_class, options.remap.get(name, name), qos)
             self.result.published[name] = 0

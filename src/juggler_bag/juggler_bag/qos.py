@@ -172,3 +172,49 @@ def playback_qos(profiles: Iterable[OfferedQos]) -> OfferedQos:
                           first.liveliness_lease_duration_ns,
                           first.avoid_ros_namespace_conventions)
     return default
+
+
+def parse_qos_overrides(text: str, source: str = "QoS overrides") -> dict[str, OfferedQos]:
+    """A rosbag2 ``--qos-profile-overrides-path`` file: ``{topic: {history, depth,
+    reliability, durability, deadline, lifespan, liveliness, liveliness_lease_duration,
+    avoid_ros_namespace_conventions}}`` (policy names or RMW integers, durations as
+    ``{sec, nsec}``). Unset keys: keep last 10, reliable, volatile, infinite durations.
+    BagError naming ``source`` on malformed text."""
+    try:
+        entries = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise BagError(f"{source} is not valid YAML: {error}") from None
+    if entries is None:
+        return {}
+    if not isinstance(entries, dict) or not all(isinstance(v, dict) for v in entries.values()):
+        raise BagError(f"{source}: expected a mapping of topic names to QoS mappings")
+    known = {"history", "depth", "reliability", "durability", "deadline", "lifespan",
+             "liveliness", "liveliness_lease_duration", "avoid_ros_namespace_conventions"}
+    overrides = {}
+    for topic, entry in entries.items():
+        unknown = sorted(set(entry) - known)
+        if unknown:
+            raise BagError(f"{source}: {topic}: unknown QoS keys {', '.join(unknown)}")
+        try:
+            qos = _offered({"history": "keep_last", "depth": 10, **entry})
+        except (TypeError, ValueError, OverflowError) as error:
+            raise BagError(f"{source}: {topic}: {error}") from None
+        except BagError as error:
+            raise BagError(f"{source}: {topic}: {error}") from None
+        if qos.history == 1 and qos.depth < 1:
+            raise BagError(f"{source}: {topic}: keep_last needs a depth >= 1")
+        overrides[str(topic)] = qos
+    return overrides
+
+
+def read_qos_overrides(path: str | None) -> dict[str, OfferedQos]:
+    """:func:`parse_qos_overrides` of a file (``{}`` for None); BagError when unreadable."""
+    if not path:
+        return {}
+    try:
+        with open(path, encoding="utf-8") as stream:
+            text = stream.read()
+    except (OSError, UnicodeDecodeError) as error:
+        raise BagError(f"cannot read the QoS overrides {path}: "
+                       f"{getattr(error, 'strerror', None) or error}") from None
+    return parse_qos_overrides(text, path)

@@ -44,6 +44,7 @@ from .environment import prepare_ros_environment
 from .qos import (
     DURABILITY_TRANSIENT_LOCAL,
     DURABILITY_VOLATILE,
+    INFINITE_NS,
     RELIABILITY_BEST_EFFORT,
     RELIABILITY_RELIABLE,
     OfferedQos,
@@ -74,6 +75,41 @@ def offered_from_endpoint(qos: object) -> OfferedQos:
         lifespan_ns=int(qos.lifespan.nanoseconds), liveliness=int(qos.liveliness),
         liveliness_lease_duration_ns=int(qos.liveliness_lease_duration.nanoseconds),
         avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
+
+
+def to_rclpy_qos(qos: OfferedQos) -> object:
+    """:class:`OfferedQos` -> rclpy ``QoSProfile`` (unknown policies -> defaults)."""
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    def duration(ns: int) -> Duration:
+        return Duration() if ns >= INFINITE_NS or ns <= 0 else Duration(nanoseconds=ns)
+
+    def policy(kind: type, value: int, default: object) -> object:
+        try:
+            return kind(value)
+        except ValueError:
+            return default
+
+    keep_all = qos.history == int(HistoryPolicy.KEEP_ALL)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=max(1, qos.depth),
+        reliability=policy(ReliabilityPolicy, qos.reliability if qos.reliability in (1, 2) else 1,
+                           ReliabilityPolicy.RELIABLE),
+        durability=policy(DurabilityPolicy, qos.durability if qos.durability in (1, 2) else 2,
+                          DurabilityPolicy.VOLATILE),
+        deadline=duration(qos.deadline_ns), lifespan=duration(qos.lifespan_ns),
+        liveliness=policy(LivelinessPolicy, qos.liveliness if qos.liveliness in (1, 3) else 0,
+                          LivelinessPolicy.SYSTEM_DEFAULT),
+        liveliness_lease_duration=duration(qos.liveliness_lease_duration_ns),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
 def request_qos(offers: tuple[OfferedQos, ...], depth: int) -> object:
@@ -122,6 +158,8 @@ class Recorder:
             every subscription, so it wakes once per batch of messages rather than once per
             message (0: take only what is ready, at once). Bounded by the subscriptions' depth
             (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's.
+        qos_overrides: topic -> the subscription QoS to use instead of the one adapted to the
+            offers (``--qos-profile-overrides-path``).
         priority: if > 0, the taking thread runs SCHED_FIFO at this priority (from its first
             :meth:`spin_once`). The writer thread keeps the scheduling of the thread that
             built the recorder (:func:`record` puts every thread at ``priority - 1``).
@@ -131,7 +169,8 @@ class Recorder:
                  discovery_period: float = 0.1, flush_interval: float = 1.0,
                  depth: int = 1000, batch: int = 500,
                  queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0,
-                 poll_period: float = DEFAULT_POLL_PERIOD) -> None:
+                 poll_period: float = DEFAULT_POLL_PERIOD,
+                 qos_overrides: dict[str, OfferedQos] | None = None) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
@@ -142,6 +181,7 @@ class Recorder:
         self._queue_bytes = queue_bytes
         self._priority = priority
         self._poll_period = poll_period
+        self._qos_overrides = dict(qos_overrides or {})
         self._priority_applied = False
         self.realtime = False  # True once the taking thread runs SCHED_FIFO
         self._schemas = SchemaLibrary()
@@ -223,7 +263,8 @@ class Recorder:
             # The writer thread declares the topic before it meets the topic's first message.
             self._queue.append((None, self._add_topic, (name, type_name, offers, type_hash,
                                                         definition)))
-            qos = request_qos(offers, self._depth)
+            override = self._qos_overrides.get(name)
+            qos = to_rclpy_qos(override) if override else request_qos(offers, self._depth)
             self._subscriptions[name] = node.create_subscription(
                 msg_class, name, lambda _msg: None, qos, raw=True)
             self._wait_set = None
@@ -409,6 +450,7 @@ class RecordOptions:
     priority: int = 0  # SCHED_FIFO of the taking thread (0: normal); ROS parameter `priority`
     queue_bytes: int = DEFAULT_QUEUE_BYTES
     poll_period: float = DEFAULT_POLL_PERIOD
+    qos_overrides: dict[str, OfferedQos] = field(default_factory=dict)
 
 
 def _priority_parameter(node: object, default: int) -> int:
@@ -479,7 +521,8 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                             discovery_period=options.discovery_period,
                             flush_interval=options.flush_interval,
                             queue_bytes=options.queue_bytes, priority=priority,
-                            poll_period=options.poll_period)
+                            poll_period=options.poll_period,
+                            qos_overrides=options.qos_overrides)
         logger.info(f"recording to {Path(output).resolve()}"
                     + (f" (taking thread SCHED_FIFO {priority})" if priority > 0 else ""))
         try:

@@ -34,12 +34,16 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
                         help="chunk compression (default none, as rosbag2)")
     parser.add_argument("--max-bag-size", type=int, default=0, metavar="BYTES",
                         help="split when a file reaches BYTES (0: never; minimum 1024)")
+    parser.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
+                        help="YAML {topic: {history, depth, reliability, durability, ...}}: "
+                        "subscribe with these QoS instead of the ones adapted to the offers")
     parser.add_argument("--max-bag-duration", type=float, default=0.0,
                         metavar="S", help="split when a file spans S seconds (0: never)")
 
 
 def options_from_args(args: argparse.Namespace) -> object:
     """argparse namespace -> :class:`~.recorder.RecordOptions`."""
+    from .qos import read_qos_overrides
     from .recorder import RecordOptions
 
     if args.max_bag_size < 0:
@@ -51,7 +55,8 @@ def options_from_args(args: argparse.Namespace) -> object:
         output=args.output,
         selection=TopicSelection(tuple(args.topics), args.all_topics, args.regex, args.exclude),
         compression=args.compression, max_bag_size=args.max_bag_size,
-        max_bag_duration=args.max_bag_duration)
+        max_bag_duration=args.max_bag_duration,
+        qos_overrides=read_qos_overrides(args.qos_profile_overrides_path))
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -29,6 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         metavar="HZ", help="publish /clock with the bag time at HZ (default 40)")
     parser.add_argument("--remap", nargs="+", action="extend", default=[], metavar="FROM:=TO",
                         help="publish topic FROM as TO")
+    parser.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
+                        help="YAML {topic: {reliability, durability, depth, ...}}: offer these "
+                        "QoS instead of the ones chosen from the recorded offers")
     parser.add_argument("--start-paused", "-p", action="store_true",
                         help="wait for the ~/resume or ~/play_next service (std_srvs/Trigger) "
                         "before the first message; ~/pause, ~/toggle_paused, ~/is_paused too")
@@ -36,12 +39,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from juggler_bag.player import play
+    from juggler_bag.qos import read_qos_overrides
 
     options = PlayOptions(rate=args.rate, loop=args.loop, topics=tuple(args.topics),
                           exclude=args.exclude, start_offset=args.start_offset,
                           playback_duration=args.playback_duration, delay=args.delay,
                           clock_hz=args.clock, remap=parse_remaps(args.remap),
-                          start_paused=args.start_paused)
+                          start_paused=args.start_paused,
+                          qos_overrides=read_qos_overrides(args.qos_profile_overrides_path))
     result = play(args.file, options, log=lambda line: print(line, file=sys.stderr))
     for topic, count in sorted(result.published.items()):
         target = options.remap.get(topic, topic)
