@@ -488,3 +488,49 @@ def test_qos_profile_overrides_for_record_and_play(tmp_path, spawn, capsys):
     assert cli.main(["play", str(bag), "--qos-profile-overrides-path",
                      str(tmp_path / "none.yaml")]) == 2
     assert "cannot read the QoS overrides" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_snapshot_mode_writes_the_buffer_only_when_asked(tmp_path, spawn):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    recorder = spawn([*JUGGLER, "record", "/s/js", "-o", "snap.mcap", "--snapshot-mode",
+                      "--max-cache-size", "20000"], cwd=tmp_path)
+    _wait_ready(recorder)
+
+    def publish(count: int) -> None:
+        load = spawn([*LOADGEN, "--topic", "/s/js", "sensor_msgs/msg/JointState", "--count",
+                      str(count), "--rate", "500"])
+        load.communicate(timeout=40)
+        assert load.returncode == 0
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("snapshot_test_client", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = node.create_client(Trigger, "/juggler_recorder/snapshot")
+        assert client.wait_for_service(timeout_sec=30)
+        publish(400)  # ~100 bytes each: the 20 kB cache keeps the newest ~170
+        time.sleep(0.5)
+        assert _count(tmp_path / "snap.mcap", "/s/js") == 0  # nothing written yet
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=15)
+        answer = future.result()
+        assert answer.success, answer.message
+        written = int(answer.message.split()[0])
+        assert 100 < written < 400
+        publish(100)  # after the snapshot: buffered, never written
+    finally:
+        context.try_shutdown()
+    code, out, err = _stop(recorder)
+    assert code == 0, err
+    assert "snapshots: 1" in out
+    with BagReader(tmp_path / "snap.mcap") as bag:
+        assert bag.indexed and bag.topics["/s/js"].message_count == written
+    decoded = _decoded(tmp_path / "snap.mcap")["/s/js"]
+    indices = [expected_index("sensor_msgs/msg/JointState", ros) for _, ros in decoded]
+    assert indices == list(range(400 - written, 400))  # the newest, gap-free

@@ -160,6 +160,9 @@ class Recorder:
             (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's.
         qos_overrides: topic -> the subscription QoS to use instead of the one adapted to the
             offers (``--qos-profile-overrides-path``).
+        snapshot_bytes: if > 0, snapshot mode (rosbag2 ``--snapshot-mode``): the newest
+            messages, at most this many bytes, are kept in memory and written only when
+            :meth:`snapshot` is called (the ``~/snapshot`` service of :func:`record`).
         priority: if > 0, the taking thread runs SCHED_FIFO at this priority (from its first
             :meth:`spin_once`). The writer thread keeps the scheduling of the thread that
             built the recorder (:func:`record` puts every thread at ``priority - 1``).
@@ -170,7 +173,8 @@ class Recorder:
                  depth: int = 1000, batch: int = 500,
                  queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0,
                  poll_period: float = DEFAULT_POLL_PERIOD,
-                 qos_overrides: dict[str, OfferedQos] | None = None) -> None:
+                 qos_overrides: dict[str, OfferedQos] | None = None,
+                 snapshot_bytes: int = 0) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
@@ -182,6 +186,12 @@ class Recorder:
         self._priority = priority
         self._poll_period = poll_period
         self._qos_overrides = dict(qos_overrides or {})
+        self._snapshot_bytes = snapshot_bytes
+        self._ring: deque = deque()  # writer thread only
+        self._ring_bytes = 0
+        self._snapshot_requested = threading.Event()
+        self._snapshot_done = threading.Event()
+        self.snapshots: list[int] = []  # messages written per snapshot
         self._priority_applied = False
         self.realtime = False  # True once the taking thread runs SCHED_FIFO
         self._schemas = SchemaLibrary()
@@ -265,8 +275,13 @@ class Recorder:
                                                         definition)))
             override = self._qos_overrides.get(name)
             qos = to_rclpy_qos(override) if override else request_qos(offers, self._depth)
+            # A group no executor runs: an executor spinning this node for its services (the
+            # snapshot service) must never take the recorder's messages.
+            from juggler_core.ros.polled import NeverExecutedGroup
+
             self._subscriptions[name] = node.create_subscription(
-                msg_class, name, lambda _msg: None, qos, raw=True)
+                msg_class, name, lambda _msg: None, qos, raw=True,
+                callback_group=NeverExecutedGroup())
             self._wait_set = None
             node.get_logger().info(f"subscribed to {name} ({type_name}, keep last {qos.depth})")
 
@@ -372,6 +387,7 @@ class Recorder:
         write = self._writer.write
         interval = self._flush_interval
         next_flush = time.monotonic() + interval
+        snapshot = self._snapshot_bytes > 0
         try:
             while True:
                 try:
@@ -379,7 +395,9 @@ class Recorder:
                 except IndexError:
                     if self._closing.is_set():
                         return  # closing is set after the last take: the queue is drained
-                    if interval > 0 and time.monotonic() >= next_flush:
+                    if snapshot and self._snapshot_requested.is_set():
+                        self._write_snapshot()
+                    if interval > 0 and time.monotonic() >= next_flush and not snapshot:
                         next_flush = time.monotonic() + interval
                         self._writer.flush()
                     time.sleep(0.005)
@@ -388,6 +406,9 @@ class Recorder:
                     data(*info)
                     continue
                 self._bytes_out += len(data)
+                if snapshot:
+                    self._keep(topic, data, info)
+                    continue
                 received = info.get("received_timestamp") or time.time_ns()
                 write(topic, data, received, info.get("source_timestamp") or received)
                 if interval > 0 and time.monotonic() >= next_flush:
@@ -399,6 +420,45 @@ class Recorder:
             self._fail(f"bag writer thread failed: {error!r}")
         self.unwritten = sum(1 for item in self._queue if item[0] is not None)
         self._queue.clear()
+
+    # -- snapshot mode -----------------------------------------------------------------------
+    def _keep(self, topic: str, data: bytes, info: dict) -> None:
+        """Snapshot mode: the newest messages, at most ``snapshot_bytes``, in memory."""
+        self._ring.append((topic, data, info))
+        self._ring_bytes += len(data)
+        while self._ring_bytes > self._snapshot_bytes and self._ring:
+            self._ring_bytes -= len(self._ring.popleft()[1])
+        if self._snapshot_requested.is_set():
+            self._write_snapshot()
+
+    def _write_snapshot(self) -> None:
+        written = len(self._ring)
+        write = self._writer.write
+        while self._ring:
+            topic, data, info = self._ring.popleft()
+            received = info.get("received_timestamp") or time.time_ns()
+            write(topic, data, received, info.get("source_timestamp") or received)
+        self._ring_bytes = 0
+        self._writer.flush()  # complete: the snapshot survives a SIGKILL from here on
+        self.snapshots.append(written)
+        self._snapshot_requested.clear()
+        self._snapshot_done.set()
+
+    def snapshot(self, timeout: float = 10.0) -> int | None:
+        """Snapshot mode: write the buffered messages to the bag; how many (None when not in
+        snapshot mode or when the writer did not answer within ``timeout`` s)."""
+        if self._snapshot_bytes <= 0 or self._stopped:
+            return None
+        self._snapshot_done.clear()
+        self._snapshot_requested.set()
+        if not self._snapshot_done.wait(timeout):
+            return None
+        return self.snapshots[-1]
+
+    @property
+    def snapshot_buffered(self) -> tuple[int, int]:
+        """Snapshot mode: (messages, bytes) held in memory now."""
+        return len(self._ring), self._ring_bytes
 
     def _fail(self, message: str) -> None:
         if self.error is None:
@@ -451,6 +511,7 @@ class RecordOptions:
     queue_bytes: int = DEFAULT_QUEUE_BYTES
     poll_period: float = DEFAULT_POLL_PERIOD
     qos_overrides: dict[str, OfferedQos] = field(default_factory=dict)
+    snapshot_bytes: int = 0  # > 0: snapshot mode with this cache size
 
 
 def _priority_parameter(node: object, default: int) -> int:
@@ -466,6 +527,34 @@ def _priority_parameter(node: object, default: int) -> int:
     except Exception as error:  # a value out of range or of the wrong type
         raise BagError(f"parameter priority: {error}") from None
     return int(value)
+
+
+def _serve_snapshots(node: object, recorder: Recorder, context: object) -> threading.Event:
+    """The ``~/snapshot`` service (std_srvs/Trigger) on an executor thread of its own; clear
+    the returned event to stop it."""
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    def callback(_request: object, response: object) -> object:
+        written = recorder.snapshot()
+        response.success = written is not None
+        response.message = f"{written} messages written" if written is not None else \
+            "no snapshot (recorder stopping or writer busy)"
+        return response
+
+    node.create_service(Trigger, "~/snapshot", callback)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    serving = threading.Event()
+    serving.set()
+
+    def serve() -> None:
+        while serving.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown(0.5)
+
+    threading.Thread(target=serve, name="snapshot_service", daemon=True).start()
+    return serving
 
 
 def default_output() -> str:
@@ -501,6 +590,7 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     recorder = None
+    serving: threading.Event | None = None
     try:
         rclpy.init(args=ros_args, context=context,
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
@@ -522,14 +612,22 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                             flush_interval=options.flush_interval,
                             queue_bytes=options.queue_bytes, priority=priority,
                             poll_period=options.poll_period,
-                            qos_overrides=options.qos_overrides)
+                            qos_overrides=options.qos_overrides,
+                            snapshot_bytes=options.snapshot_bytes)
         logger.info(f"recording to {Path(output).resolve()}"
                     + (f" (taking thread SCHED_FIFO {priority})" if priority > 0 else ""))
+        if options.snapshot_bytes > 0:
+            serving = _serve_snapshots(node, recorder, context)
+            logger.info(f"snapshot mode: keeping the newest {options.snapshot_bytes} bytes; "
+                        f"call {node.get_fully_qualified_name()}/snapshot (std_srvs/Trigger) "
+                        "to write them")
         try:
             recorder.spin(stop)
         except Exception as error:  # never lose what was recorded: finish the bag, one line
             recorder.error = recorder.error or f"recorder failed: {error!r}"
             logger.error(recorder.error)
+        if serving is not None:
+            serving.clear()
         recorder.stop()
         lost = recorder.lost
         lines = [f"{topic}: {count} messages"
@@ -539,6 +637,10 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
             lines.append(f"lost: {sum(lost.values())} messages (recorder queue full, "
                          f"{options.queue_bytes} bytes)")
         lines += [f"{topic}: skipped ({why})" for topic, why in sorted(recorder.skipped.items())]
+        if options.snapshot_bytes > 0:
+            held = recorder.snapshot_buffered[0]
+            lines.append(f"snapshots: {len(recorder.snapshots)} ({sum(recorder.snapshots)} "
+                         f"messages written); {held} buffered messages not snapshotted")
         lines.append("bag: " + ", ".join(str(p) for p in writer.paths))
         for line in lines:
             logger.info(line)

@@ -37,6 +37,11 @@ def add_record_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--qos-profile-overrides-path", default=None, metavar="FILE",
                         help="YAML {topic: {history, depth, reliability, durability, ...}}: "
                         "subscribe with these QoS instead of the ones adapted to the offers")
+    parser.add_argument("--snapshot-mode", action="store_true",
+                        help="keep the newest messages (--max-cache-size) in memory and write "
+                        "them only when the ~/snapshot service (std_srvs/Trigger) is called")
+    parser.add_argument("--max-cache-size", type=int, default=100 * 1024 * 1024,
+                        metavar="BYTES", help="snapshot mode: bytes kept (default 100 MiB)")
     parser.add_argument("--max-bag-duration", type=float, default=0.0,
                         metavar="S", help="split when a file spans S seconds (0: never)")
 
@@ -51,12 +56,16 @@ def options_from_args(args: argparse.Namespace) -> object:
     if not math.isfinite(args.max_bag_duration) or args.max_bag_duration < 0:
         raise BagError(f"--max-bag-duration must be a finite number >= 0 (got "
                        f"{args.max_bag_duration})")
+    if args.snapshot_mode and args.max_cache_size <= 0:
+        raise BagError(f"--max-cache-size must be > 0 in snapshot mode (got "
+                       f"{args.max_cache_size})")
     return RecordOptions(
         output=args.output,
         selection=TopicSelection(tuple(args.topics), args.all_topics, args.regex, args.exclude),
         compression=args.compression, max_bag_size=args.max_bag_size,
         max_bag_duration=args.max_bag_duration,
-        qos_overrides=read_qos_overrides(args.qos_profile_overrides_path))
+        qos_overrides=read_qos_overrides(args.qos_profile_overrides_path),
+        snapshot_bytes=args.max_cache_size if args.snapshot_mode else 0)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
