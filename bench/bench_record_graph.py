@@ -50,8 +50,9 @@ from juggler_bringup import launcher
 
 DURATION_S = 30.0
 COMPARE_S = 20.0  # each before/after run of the comparison
-COMPARE_REPEATS = 2  # before/after pairs per core count (medians)
+COMPARE_REPEATS = 3  # before/after pairs per core count (medians)
 REPLAY_S = 15.0  # seconds of the recorded graph replayed into each recorder on one core
+REPLAY_REPEATS = 2
 BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
 DOMAIN_OFFSET = 52
@@ -248,6 +249,12 @@ def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
                 figures[f"{key}_recorder_queue_full_lost"] = max(
                     r["recorder_queue_full_lost"] for r in results)
                 figures[f"{key}_mb_per_s"] = median("recorder_mb_per_s")
+                figures[f"{key}_mb_per_s_runs"] = [r["recorder_mb_per_s"] for r in results]
+                # CPU per recorded megabyte: robust to a run whose graph produced less.
+                figures[f"{key}_recorder_cpu_ms_per_mb"] = round(statistics.median(
+                    10.0 * r["recorder_cpu_pct_of_one_core"] / r["recorder_mb_per_s"]
+                    for r in results if r["recorder_mb_per_s"] > 0), 2) \
+                    if any(r["recorder_mb_per_s"] > 0 for r in results) else float("nan")
                 figures[f"{key}_load_average_1min"] = median("load_average_1min")
             if baseline is not None:
                 before = figures[f"compare_{cores}_before_recorder_cpu_s_per_s"]
@@ -257,12 +264,22 @@ def run(duration: float = DURATION_S, compare_s: float = COMPARE_S) -> dict:
         # The graph's own traffic, replayed by `juggler play` into a recorder, both pinned to
         # one core (SCHED_OTHER): the recorder's cost alone, without the servo loops' FIFO
         # threads that starve anything below them when the whole graph shares one core.
-        for variant, source in (("before", baseline), ("after", None)):
-            if variant == "before" and baseline is None:
-                continue
-            result = _replay_run(Path(folder), recorded, domain_id, source)
-            for key, value in result.items():
-                figures[f"compare_replay_1core_{variant}_{key}"] = value
+        replays: dict[str, list[dict]] = {"before": [], "after": []}
+        for _ in range(REPLAY_REPEATS):
+            for variant, source in (("before", baseline), ("after", None)):
+                if variant == "before" and baseline is None:
+                    continue
+                replays[variant].append(_replay_run(Path(folder), recorded, domain_id, source))
+        for variant, results in replays.items():
+            for key in ("recorder_cpu_s_per_s", "lost_total", "msgs_per_s", "mb_per_s"):
+                if results:
+                    figures[f"compare_replay_1core_{variant}_{key}"] = statistics.median(
+                        r[key] for r in results)
+                    figures[f"compare_replay_1core_{variant}_{key}_runs"] = [r[key] for r in
+                                                                             results]
+            if results:
+                figures[f"compare_replay_1core_{variant}_lost_by_topic"] = \
+                    results[-1]["lost_by_topic"]
         if baseline is not None:
             before = figures["compare_replay_1core_before_recorder_cpu_s_per_s"]
             after = figures["compare_replay_1core_after_recorder_cpu_s_per_s"]

@@ -534,3 +534,30 @@ def test_snapshot_mode_writes_the_buffer_only_when_asked(tmp_path, spawn):
     decoded = _decoded(tmp_path / "snap.mcap")["/s/js"]
     indices = [expected_index("sensor_msgs/msg/JointState", ros) for _, ros in decoded]
     assert indices == list(range(400 - written, 400))  # the newest, gap-free
+
+
+@pytest.mark.timeout(90)
+def test_a_recorder_that_fails_still_finishes_a_valid_bag(tmp_path, spawn, monkeypatch):
+    from juggler_bag.recorder import RecordOptions, record
+    from juggler_bag.select import TopicSelection
+    from juggler_core.errors import BagError
+
+    from juggler_bag import recorder as recorder_module
+
+    spawn([*LOADGEN, "--topic", "/f/js", "sensor_msgs/msg/JointState", "--count", "5000",
+           "--rate", "500", "--wait", "40"])
+
+    def failing_spin(self, stop, timeout=0.05):  # an unexpected error after 300 messages
+        taken, deadline = 0, time.monotonic() + 40
+        while taken < 300 and time.monotonic() < deadline:
+            taken += self.spin_once(timeout)
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(recorder_module.Recorder, "spin", failing_spin)
+    with pytest.raises(BagError, match=r"recorder failed: RuntimeError\('boom'\)"):
+        record(RecordOptions(output=str(tmp_path / "f.mcap"),
+                             selection=TopicSelection(("/f/js",))))
+    with BagReader(tmp_path / "f.mcap") as bag:  # complete: summary, index, every message
+        assert bag.indexed and not bag.truncated
+        assert bag.topics["/f/js"].message_count >= 300
+        assert len(list(bag.messages())) == bag.message_count
