@@ -4,6 +4,8 @@
   keep last 1000) at a stepped rate for 2 s; a ``juggler record`` process records it; the
   figure is the highest rate whose messages were all recorded (loss is reported per rate).
   The recorder's CPU share is its utime+stime over the wall time of the 10 kHz step.
+  The same steps are run with the recorder of ``BASELINE_COMMIT`` (``before_*``, exported
+  with ``git archive``) in the same run.
 - Player timing: a synthetic bag (1 kHz /bench/fast + 200 Hz /bench/slow, 4 s) is played by
   ``juggler play`` while ``juggler record`` records the playback; the error of a message is
   its delay (received log_time minus recorded log_time) minus the median delay, i.e. how far
@@ -39,6 +41,7 @@ os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
 LOADGEN = [sys.executable, str(Path(__file__).resolve().parents[1] / "test" / "loadgen.py")]
 TICK = os.sysconf("SC_CLK_TCK")
+BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 
 
 def _end(process: subprocess.Popen, timeout: float = 10.0) -> None:
@@ -56,13 +59,29 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICK
 
 
-def _record_step(directory: Path, rate: int) -> tuple[int, int, float, float]:
+def _baseline_cli(directory: Path) -> list[str] | None:
+    """``juggler`` of BASELINE_COMMIT (its recorder), exported with git archive; None without
+    git."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", BASELINE_COMMIT,
+                                  "src/juggler_bringup"], capture_output=True, check=True,
+                                 timeout=60).stdout
+        subprocess.run(["tar", "-x", "-C", str(directory)], input=archive, check=True,
+                       timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return ["env", f"PYTHONPATH={directory / 'src' / 'juggler_bringup'}", *JUGGLER]
+
+
+def _record_step(directory: Path, rate: int, juggler: list[str] = JUGGLER
+                 ) -> tuple[int, int, float, float]:
     """(published, recorded, recorder CPU share, achieved publish rate [msg/s]) of one 2 s
-    flood at ``rate`` msg/s."""
+    flood at ``rate`` msg/s, recorded by ``juggler record``."""
     from juggler_bag.reader import BagReader
 
     out = directory / f"cap_{rate}.mcap"
-    recorder = subprocess.Popen([*JUGGLER, "record", "/bench/js", "-o", str(out)],
+    recorder = subprocess.Popen([*juggler, "record", "/bench/js", "-o", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     load = None
     try:
@@ -238,6 +257,22 @@ def run() -> dict:
                 break
         # The highest step without loss (a lower bound: the publisher may saturate first).
         figures["recorder_zero_loss_capacity_msg_s"] = capacity
+        # The same steps with BASELINE_COMMIT's recorder, in the same run.
+        baseline = _baseline_cli(directory)
+        if baseline is not None:
+            capacity = 0
+            for rate in (5000, 10000, 15000, 20000, 25000, 30000, 40000):
+                (directory / "before").mkdir(exist_ok=True)
+                published, recorded, share, _ = _record_step(directory / "before", rate,
+                                                             baseline)
+                figures[f"before_recorder_loss_at_{rate}_msgs"] = published - recorded
+                if rate == 10000:
+                    figures["before_recorder_cpu_share_at_10k_msg_s_percent"] = 100.0 * share
+                if published and recorded == published:
+                    capacity = rate
+                else:
+                    break
+            figures["before_recorder_zero_loss_capacity_msg_s"] = capacity
         runs = []
         for i in range(3):  # medians of three runs
             (directory / f"play{i}").mkdir()

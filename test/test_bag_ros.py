@@ -561,3 +561,19 @@ def test_a_recorder_that_fails_still_finishes_a_valid_bag(tmp_path, spawn, monke
         assert bag.indexed and not bag.truncated
         assert bag.topics["/f/js"].message_count >= 300
         assert len(list(bag.messages())) == bag.message_count
+
+
+@pytest.mark.timeout(60)
+def test_player_node_console_script_plays_and_refuses_bad_values(tmp_path):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    node = [sys.executable, "-m", "juggler_bag.player_node"]
+    done = subprocess.run([*node, str(bag), "--rate", "20", "--topics", "/p/a", "--ros-args",
+                           "-r", "__node:=bag_player"], capture_output=True, text=True,
+                          timeout=40)
+    assert done.returncode == 0, done.stderr
+    assert "/p/a: 200 messages published" in done.stdout
+    done = subprocess.run([*node, str(bag), "--delay", "nan"], capture_output=True, text=True,
+                          timeout=40)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("player_node: error: --delay must be a finite number")

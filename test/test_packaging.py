@@ -32,7 +32,7 @@ def console_scripts(package: str) -> list[str]:
 def test_every_package_declares_its_executables():
     assert "juggler" in console_scripts("juggler_bringup")
     assert "sim_node" in console_scripts("juggler_sim")
-    assert "recorder_node" in console_scripts("juggler_bag")
+    assert {"recorder_node", "player_node"} <= set(console_scripts("juggler_bag"))
 
 
 @pytest.mark.timeout(600)

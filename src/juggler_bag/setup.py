@@ -19,6 +19,7 @@ setup(
     entry_points={
         "console_scripts": [
             "recorder_node = juggler_bag.recorder_node:main",
+            "player_node = juggler_bag.player_node:main",
         ],
     },
 )

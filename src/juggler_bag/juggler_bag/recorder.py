@@ -133,8 +133,11 @@ DEFAULT_QUEUE_BYTES = 256 * 1024 * 1024
 """Byte budget of the queue between the taking and the writer thread (~7 s of the spatial
 graph's ~36 MB/s)."""
 
-DEFAULT_POLL_PERIOD = 0.01
+DEFAULT_POLL_PERIOD = 0.005
 """Seconds the taking thread lets messages accumulate after a wake-up (see :class:`Recorder`)."""
+FLOOD_BATCH = 50
+"""A drain that took this many messages from one subscription means a flood: take again at
+once, without the poll-period sleep (50 per 5 ms = 10 kHz on one topic)."""
 
 
 class Recorder:
@@ -157,7 +160,8 @@ class Recorder:
         poll_period: after a wake-up, the taking thread sleeps this long (s) and then drains
             every subscription, so it wakes once per batch of messages rather than once per
             message (0: take only what is ready, at once). Bounded by the subscriptions' depth
-            (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's.
+            (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's. Skipped
+            while a topic floods (``FLOOD_BATCH`` messages in one drain).
         qos_overrides: topic -> the subscription QoS to use instead of the one adapted to the
             offers (``--qos-profile-overrides-path``).
         snapshot_bytes: if > 0, snapshot mode (rosbag2 ``--snapshot-mode``): the newest
@@ -185,6 +189,7 @@ class Recorder:
         self._queue_bytes = queue_bytes
         self._priority = priority
         self._poll_period = poll_period
+        self._largest_take = 0  # most messages taken from one subscription in the last drain
         self._qos_overrides = dict(qos_overrides or {})
         self._snapshot_bytes = snapshot_bytes
         self._ring: deque = deque()  # writer thread only
@@ -331,9 +336,16 @@ class Recorder:
         if ready and self._poll_period > 0 and timeout > 0:
             # Batch: let the next messages arrive too (DDS keeps them: keep last >= 1000), then
             # drain every subscription. One wake-up per batch instead of one per message.
-            time.sleep(self._poll_period)
+            # Under a flood (the last drain took a large batch from one topic) no sleep: a
+            # late wake-up must not let a history overflow.
+            if self._largest_take < FLOOD_BATCH:
+                time.sleep(self._poll_period)
+            largest = 0
             for topic, subscription in subscriptions:
-                taken += self._take(topic, subscription)
+                count = self._take(topic, subscription)
+                taken += count
+                largest = max(largest, count)
+            self._largest_take = largest
         else:
             for topic, subscription in subscriptions:
                 if subscription.handle.pointer in ready:
