@@ -59,15 +59,16 @@ def spawn():
         _end(process)
 
 
-def _wait_ready(process: subprocess.Popen, timeout: float = 30.0) -> None:
-    """Block until a recorder logs that it is recording (its node is up)."""
+def _wait_ready(process: subprocess.Popen, timeout: float = 30.0,
+                text: str = "recording to") -> None:
+    """Block until a recorder logs ``text`` (default: that it is recording, its node is up)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         ready, _, _ = select.select([process.stderr], [], [], 0.2)
-        if ready and "recording to" in process.stderr.readline():
+        if ready and text in process.stderr.readline():
             return
         assert process.poll() is None, "the recorder exited"
-    raise AssertionError("the recorder did not start")
+    raise AssertionError(f"the recorder did not log '{text}'")
 
 
 def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
@@ -428,7 +429,8 @@ def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, s
             return future.result()
 
         assert call("is_paused").success
-        time.sleep(3.0)  # past the delay: still paused, nothing published
+        _wait_ready(recorder, text="subscribed to /p/a")  # the recorder found the player
+        time.sleep(3.0)  # matched, past the delay: still paused, nothing published
         assert _count(tmp_path / "paused.mcap", "/p/a") == 0
         for _ in range(3):
             assert call("play_next").success
