@@ -112,7 +112,7 @@ def loss_per_topic(path: Path, window_start_ns: int) -> dict:
         figures[f"{name}_recorded"] = recorded
         figures[f"{name}_lost"] = published - recorded
         figures[f"{name}_lost_pct"] = round(100.0 * (published - recorded) / max(1, published), 3)
-    end = max(max(times) for times in log_times.values() if times)
+    end = max((max(times) for times in log_times.values() if times), default=window_start_ns)
     for topic, rate in NOMINAL_HZ.items():
         recorded = sum(1 for t in log_times.get(topic, []) if t > window_start_ns)
         name = topic.strip("/").replace("/", "_")
