@@ -315,7 +315,15 @@ def _replay_run(folder: Path, source_bag: Path, domain_id: int, baseline: str | 
         while player.poll() is None and time.monotonic() - wall0 < seconds - 1.5:
             time.sleep(0.05)
         cpu1, wall1 = cpu_seconds(recorder.pid), time.monotonic()
-        played, _ = player.communicate(timeout=seconds + 60)
+        try:
+            played, _ = player.communicate(timeout=seconds + 60)
+        except subprocess.TimeoutExpired:  # a player slowed down by the machine's load: stop
+            player.send_signal(signal.SIGINT)  # it; it still reports what it published
+            try:
+                played, _ = player.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                player.kill()
+                played, _ = player.communicate()
     finally:
         time.sleep(0.5)
         for process in (recorder,):
