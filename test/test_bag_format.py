@@ -8,22 +8,19 @@ from pathlib import Path
 
 import pytest
 import yaml
-from juggler_bringup.bag import writer as writer_module
-from juggler_bringup.bag.info import bag_info
-from juggler_bringup.bag.qos import INFINITE_NS, OfferedQos, parse_qos_yaml, qos_yaml
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.schemas import SEPARATOR, SchemaLibrary, share_directory
-from juggler_bringup.bag.writer import BagWriter, serialized_metadata
+from juggler_bag.info import bag_info
+from juggler_bag.qos import INFINITE_NS, OfferedQos, parse_qos_yaml, qos_yaml
+from juggler_bag.reader import BagReader
+from juggler_bag.schemas import SEPARATOR, SchemaLibrary, share_directory
+from juggler_bag.writer import BagWriter, serialized_metadata
 from juggler_core.errors import BagError
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from real_bags import REAL, REAL_BAGS, real_bag_params, require_real_bags
 
+from juggler_bag import writer as writer_module
 from juggler_bringup import cli
 
-REAL = Path(__file__).resolve().parents[2] / "shared" / "bags" / "rosbag2"
-if not REAL.is_dir():
-    REAL = Path("/work/shared/bags/rosbag2")
-REAL_BAGS = sorted(REAL.glob("*.mcap"))
 JOINT_STATE = "sensor_msgs/msg/JointState"
 
 
@@ -50,6 +47,7 @@ def _write_bag(path: Path, count: int = 300, **kwargs) -> Path:
 
 @pytest.mark.timeout(30)
 def test_schemas_are_spelled_as_rosbag2_spells_them():
+    require_real_bags()
     library = SchemaLibrary()
     checked = 0
     for bag in REAL_BAGS:
@@ -83,6 +81,7 @@ def test_schemas_are_spelled_as_rosbag2_spells_them():
 
 @pytest.mark.timeout(30)
 def test_qos_and_metadata_text_are_rosbag2s_exactly():
+    require_real_bags()
     _, summary, records = _summary(REAL / "only_topics.mcap")
     for channel in summary.channels.values():
         text = channel.metadata["offered_qos_profiles"]
@@ -110,6 +109,7 @@ def test_qos_and_metadata_text_are_rosbag2s_exactly():
 @pytest.mark.timeout(30)
 @pytest.mark.parametrize("compression", ["none", "zstd", "lz4"])
 def test_written_bag_has_rosbag2_structure_and_decodes(tmp_path, compression):
+    require_real_bags()
     path = _write_bag(tmp_path / "run.mcap", compression=compression, chunk_size=4096)
     header, summary, records = _summary(path)
     _, real_summary, real_records = _summary(REAL / "only_topics.mcap")
@@ -198,8 +198,14 @@ def test_corrupt_and_missing_files_are_clear_errors(tmp_path, capsys):
     bad.write_bytes(bytes(data))
     with BagReader(bad) as bag:  # opening reads only the summary ...
         assert bag.message_count == 300
-        with pytest.raises(BagError, match="corrupt"):  # ... reading finds the damage
-            list(bag.messages())
+        read = list(bag.messages())  # ... reading finds the damage, skips it, reads the rest
+        assert bag.damaged_chunks == [chunk.chunk_start_offset]
+        assert len(bag.warnings) == 1
+        assert f"damaged chunk at byte {chunk.chunk_start_offset}" in bag.warnings[0]
+    with open(path, "rb") as stream:
+        in_chunk = sum(1 for _, _, m in make_reader(stream).iter_messages()
+                       if chunk.message_start_time <= m.log_time <= chunk.message_end_time)
+    assert in_chunk > 0 and len(read) == 300 - in_chunk
     (tmp_path / "text.mcap").write_text("not a bag at all")
     (tmp_path / "empty.mcap").write_bytes(b"")
     for name, pattern in (("text.mcap", "bad magic"), ("empty.mcap", "empty file"),
@@ -248,7 +254,7 @@ def test_full_disk_and_unwritable_path_keep_what_was_written(tmp_path, monkeypat
 
 
 @pytest.mark.timeout(60)
-@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.name for b in REAL_BAGS])
+@pytest.mark.parametrize("bag", real_bag_params())
 def test_info_on_every_real_bag(bag, capsys):
     assert cli.main(["info", str(bag)]) == 0
     out = capsys.readouterr().out

@@ -12,7 +12,7 @@ import pytest
 from conftest import REPO_ROOT
 
 COLCON = Path(sys.executable).with_name("colcon")
-PACKAGES = ("juggler_core", "juggler_sim", "juggler_control", "juggler_vision",
+PACKAGES = ("juggler_core", "juggler_sim", "juggler_control", "juggler_vision", "juggler_bag",
             "juggler_bringup", "juggler_foxglove")
 
 
@@ -33,6 +33,7 @@ def test_every_package_declares_its_executables():
     assert "juggler" in console_scripts("juggler_bringup")
     assert "sim_node" in console_scripts("juggler_sim")
     assert "foxglove_bridge" in console_scripts("juggler_foxglove")
+    assert {"recorder_node", "player_node"} <= set(console_scripts("juggler_bag"))
 
 
 @pytest.mark.timeout(600)
