@@ -1,0 +1,733 @@
+"""The spatial juggler's return map Φ (18) on many starts (and gains) at once, in ideal tracking.
+
+Two vectorised maps over apex states s = (b̄_x, b̄_y, b̄_z, ḃ̄_x, ḃ̄_y) of shape ``(n, 5)``
+(docs/spatial_juggler.md §4 and §4a):
+
+- :func:`closed_form_step`: the modified law's Φ written out component by component (no root
+  finding, a handful of square roots and one sine/cosine per start);
+- :func:`numerical_step`: either law (the original law (13) has the transcendental impact
+  condition (1 + k) ε_b = l1(t), like (14)), every start stepped together: the condition
+  sampled on each flight, the first descending sign change bracketed and refined by
+  Chandrupatla's method (``scipy.optimize.elementwise.find_root``) to round-off.
+
+Both reproduce what the world (``juggler_sim.spatial``, exact ideal tracking) does from the
+same start, including how a start is lost, and say so per start in a status code (the
+``STATUS_*`` constants): a start the batch cannot decide exactly (the paddle's plane above
+the apex, a joint bound too close to its limit, k(w) outside (-1, 1) ...) is marked
+``UNDECIDED`` and the caller runs the single simulation for it. :func:`iterate` runs many
+impacts, dropping starts as they are lost.
+
+Gains may be arrays: ``gains={"kappa1": array (n,)}`` overrides a configured gain per start
+(for bifurcation diagrams and sweeps over gains), names as in ``SpatialLawConfig``.
+
+Pure numpy/scipy; juggler_control never imports juggler_sim, so the world's loss thresholds
+(``min_apex_height``, ``workspace_height``) come in as :class:`Limits`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import elementwise
+
+from juggler_control.spatial_law import SpatialLawConfig
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+#: Status of a start after a step (``BatchStep.status``).
+STATUS_OK = 0
+STATUS_UNDECIDED = 1
+STATUS_MISSED = 2
+STATUS_LIMIT = 3
+STATUS_FLOOR = 4
+STATUS_DRIVEN_DOWN = 5
+STATUS_REST = 6
+STATUS_LOW_APEX = 7
+STATUS_WORKSPACE = 8
+STATUS_REFUSED = 9
+#: The world's words for each loss (``SpatialWorld.reason`` starts with these).
+STATUS_NAMES: dict[int, str] = {
+    STATUS_OK: "juggled", STATUS_UNDECIDED: "undecided", STATUS_MISSED: "ball missed the paddle",
+    STATUS_LIMIT: "robot hit a limit", STATUS_FLOOR: "ball fell to the floor",
+    STATUS_DRIVEN_DOWN: "ball driven down", STATUS_REST: "ball came to rest on the paddle",
+    STATUS_LOW_APEX: "apex below min_apex_height", STATUS_WORKSPACE: "ball left the workspace",
+    STATUS_REFUSED: "start refused"}
+
+#: The world's smallest separation speed of an impact [m/s] (below it: came to rest).
+MIN_SEPARATION_SPEED = 1e-2
+#: The world checks joint limits on samples up to one past the impact, at most this far [s];
+#: the closed form bounds the joints over the flight extended by it.
+LIMIT_OVERSHOOT = 5e-3
+#: Samples of the original law's impact condition along a flight, at most this far apart [s].
+SAMPLE_SPACING = 16e-3
+#: A joint bound this close to its limit [rad] is left to the simulation.
+LIMIT_MARGIN = 1e-3
+
+GAIN_NAMES = ("kappa0", "kappa1", "radial_gain", "radial_rate_gain", "lateral_gain",
+              "lateral_rate_gain")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The world's loss thresholds: ``min_apex_height`` and ``workspace_height`` [m] (world z)."""
+
+    min_apex_height: float = 0.0
+    workspace_height: float = math.inf
+
+
+class Gains(NamedTuple):
+    """Per-start gains, each a float (the same for every start) or shape ``(n,)``: κ0 [-],
+    κ1 [s²/m²], κ_r, κ_l [rad/m], κ_ṙ, κ_l̇ [rad·s/m]."""
+
+    kappa0: FloatArray
+    kappa1: FloatArray
+    radial_gain: FloatArray
+    radial_rate_gain: FloatArray
+    lateral_gain: FloatArray
+    lateral_rate_gain: FloatArray
+
+    def take(self, rows: ArrayLike) -> Gains:
+        """The gains of the starts ``rows``."""
+        return Gains(*(g[rows] if np.ndim(g) else g for g in self))
+
+
+def gains_for(config: SpatialLawConfig, count: int,
+              gains: Mapping[str, ArrayLike] | None = None) -> Gains:
+    """The configured gains (floats), or with ``gains`` overriding some: arrays ``(count,)``."""
+    given = dict(gains or {})
+    unknown = set(given) - set(GAIN_NAMES)
+    if unknown:
+        raise ValueError(f"not gains: {', '.join(sorted(unknown))}")
+    if not given:
+        return Gains(*(float(getattr(config, name)) for name in GAIN_NAMES))
+    return Gains(*(np.broadcast_to(np.asarray(given.get(name, getattr(config, name)),
+                                              dtype=float), (count,)).copy()
+                   for name in GAIN_NAMES))
+
+
+class BatchStep(NamedTuple):
+    """One application of Φ to ``n`` starts.
+
+    Attributes:
+        apex: the next apex states ``(n, 5)`` (NaN where not ``STATUS_OK``).
+        fall_time: τ from the apex to the impact [s], ``(n,)``; rise_time: t_a after it.
+        contact: the ball at the impact ``(n, 3)`` [m]; velocity_out: just after it [m/s].
+        status: ``(n,)`` ``STATUS_*`` codes.
+    """
+
+    apex: FloatArray
+    fall_time: FloatArray
+    rise_time: FloatArray
+    contact: FloatArray
+    velocity_out: FloatArray
+    status: IntArray
+
+
+# --- shared pieces --------------------------------------------------------------------------
+
+
+def _target_frame(config: SpatialLawConfig, x: FloatArray, y: FloatArray, u: FloatArray,
+                  v: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(x̄, ȳ, ẋ, ẏ): offsets from the target and rates along e_r and e_t."""
+    cos, sin = math.cos(config.apex_azimuth), math.sin(config.apex_azimuth)
+    return (x * cos + y * sin - config.apex_radius, y * cos - x * sin, u * cos + v * sin,
+            v * cos - u * sin)
+
+
+def _after_impact(config: SpatialLawConfig, limits: Limits, status: IntArray,
+                  contact: tuple[FloatArray, FloatArray, FloatArray],
+                  out: tuple[FloatArray, FloatArray, FloatArray], separation: FloatArray,
+                  distance: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The world's checks of an impact, in its order (on ``status`` in place); returns
+    (next apex states ``(n, 5)``, rise time t_a [s])."""
+    arm = config.arm
+    gravity = config.gravity
+    cx, cy, cz = contact
+    ox, oy, oz = out
+    rise = oz / gravity
+    # (17): up to the next apex
+    apex = np.stack([cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy], axis=-1)
+    ok = status == STATUS_OK
+    checks = (
+        ((distance < arm.paddle_inner_radius) | (distance > arm.paddle_outer_radius),
+         STATUS_MISSED),
+        (separation < MIN_SEPARATION_SPEED, STATUS_REST),
+        (oz <= 0.0, STATUS_DRIVEN_DOWN),
+        (apex[:, 2] < limits.min_apex_height, STATUS_LOW_APEX),
+        (apex[:, 2] > limits.workspace_height, STATUS_WORKSPACE),
+    )
+    for failed, code in checks:
+        hit = ok & failed
+        status[hit] = code
+        ok &= ~failed
+    return apex, rise
+
+
+def _yaw_ok(config: SpatialLawConfig, ax: FloatArray, ay: FloatArray, bx: FloatArray,
+            by: FloatArray) -> NDArray[np.bool_]:
+    """Whether the yaw (φ_b kept continuous about φ*) stays inside its limits along a → b."""
+    lower, upper = config.arm.lower[0], config.arm.upper[0]
+    centre = config.apex_azimuth
+    if lower <= centre - math.pi and upper >= centre + math.pi:
+        return np.ones(np.shape(ax), dtype=bool)
+    start = centre + np.mod(np.arctan2(ay, ax) - centre + math.pi, 2 * math.pi) - math.pi
+    end = centre + np.mod(np.arctan2(by, bx) - centre + math.pi, 2 * math.pi) - math.pi
+    sweep = np.arctan2(ax * by - ay * bx, ax * bx + ay * by)
+    return ((np.abs(end - start - sweep) < 1e-9) & (np.minimum(start, end) > lower + LIMIT_MARGIN)
+            & (np.maximum(start, end) < upper - LIMIT_MARGIN))
+
+
+# --- the modified law in closed form --------------------------------------------------------
+
+
+def closed_form_step(config: SpatialLawConfig, states: ArrayLike, gains: Gains | None = None,
+                     limits: Limits = Limits(), flight_start: ArrayLike | None = None
+                     ) -> BatchStep:
+    """Φ (18) of the modified law in closed form for apex states ``(n, 5)``.
+
+    ``flight_start`` ``(n, 3)`` is where each flight to these apexes began (the previous
+    contact; default: at the apex itself, a ball released there); it only bounds the joints
+    over the whole flight, as the world checks them. Steps (docs/spatial_juggler.md §4):
+    k, h = ρ* l1(w̄)/(1 + k), ψ = l2(w̄); τ = √(2 (H̄ - h)/γ) (16); the contact on the arm's
+    axis at height h above S; the law's joint rates there; (4); the rise to the next apex (17).
+    """
+    s = np.atleast_2d(np.asarray(states, dtype=float))
+    n = len(s)
+    g = gains_for(config, n) if gains is None else gains
+    start = s[:, :3] if flight_start is None else np.atleast_2d(np.asarray(flight_start, float))
+    starts = tuple(np.ascontiguousarray(start[:, i]) for i in range(3))
+    apex, fall, rise, contact, out, status = _closed_form(config, np.ascontiguousarray(s.T), g,
+                                                          limits, starts)
+    return _result(apex.T, fall, rise, contact, out, status)
+
+
+def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: Limits,
+                 start: tuple[FloatArray, ...]) -> tuple:
+    """:func:`closed_form_step` on the states as rows (x, y, z, u, v) of ``(5, n)`` and the
+    flight starts (x, y, z), each ``(n,)``: returns (apex ``(5, n)``, τ, t_a, contact (3),
+    velocity out (3), status).
+
+    Written for speed (about 150 array operations per call, one sine per start): no arc
+    tangent (the shoulder's cosine and sine are ρ_h/ρ and h/ρ at the contact), the joints
+    bounded with a cheap sufficient condition, the loss reasons worked out only for the starts
+    that fail a check.
+    """
+    c = config
+    arm = c.arm
+    x, y, z, u, v = state
+    gravity, height_s = c.gravity, c.arm.shoulder_height
+    cos_t, sin_t = math.cos(c.apex_azimuth), math.sin(c.apex_azimuth)
+    radius = c.apex_radius
+    # (5) at the apex, η = γ H̄ with H̄ = z - S_z: k = κ0 + κ1 (η* - γ H̄), affine in z.
+    # The modified law's apex terms, h = ρ* l1(w̄)/(1 + k) with l1 = κ_r x̄ + κ_ṙ ẋ and
+    # ψ = l2(w̄) = κ_l ȳ + κ_l̇ ẏ, x̄ = (b - b*)·e_r, ȳ = b·e_t: affine in the state too.
+    radial, rate = radius * g.radial_gain, radius * g.radial_rate_gain
+    lateral, lateral_rate = g.lateral_gain, g.lateral_rate_gain
+    k_offset = g.kappa0 + g.kappa1 * (c.target_energy + gravity * height_s)
+    k = k_offset - (g.kappa1 * gravity) * z
+    numerator = ((radial * cos_t) * x + (radial * sin_t) * y + (rate * cos_t) * u
+                 + (rate * sin_t) * v - radial * radius)
+    roll = ((lateral * cos_t) * y - (lateral * sin_t) * x + (lateral_rate * cos_t) * v
+            - (lateral_rate * sin_t) * u)
+    height = numerator / (1.0 + k)
+    above = z - height_s  # H̄
+    drop = above - height
+    with np.errstate(invalid="ignore", divide="ignore"):
+        # (16) from the apex: p_z(τ) = h
+        fall = np.sqrt(drop * (2.0 / gravity))
+        px, py = x + u * fall, y + v * fall
+        vz = fall * -gravity
+        horizontal_sq = px * px + py * py
+        horizontal = np.sqrt(horizontal_sq)
+        distance = np.sqrt(horizontal_sq + height * height)
+        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
+        c0, s0 = px * inverse_h, py * inverse_h
+        azimuth_rate = (px * v - py * u) * (inverse_h * inverse_h)
+        # shoulder = -k ε_b + (1 + k) atan2(h, ρ_h): q̇1 = (-k ρ_h ḃ_z - h ρ̇_h)/ρ² at ε_b = q1
+        shoulder_rate = (-k * horizontal * vz - height * (px * u + py * v) * inverse_h) * (
+            inverse_d * inverse_d)
+        # the paddle's frame at q = (φ_b, atan2(h, ρ_h), ψ): cos q1 = ρ_h/ρ, sin q1 = h/ρ
+        c1, s1 = horizontal * inverse_d, height * inverse_d
+        s2 = np.sin(roll)
+        c2 = np.sqrt(1.0 - s2 * s2)  # |ψ| < π/2 where decided
+        out, separation = _bounce(c.restitution, (u, v, vz), (c0, s0, c1, s1, c2, s2),
+                                  distance, azimuth_rate, shoulder_rate)
+        rise = out[2] * (1.0 / gravity)
+        # (17): up to the next apex
+        apex = np.empty_like(state)
+        np.add(px, out[0] * rise, out=apex[0])
+        np.add(py, out[1] * rise, out=apex[1])
+        np.add(height_s + height, (0.5 * gravity) * rise * rise, out=apex[2])
+        apex[3], apex[4] = out[0], out[1]
+        # The joints over the flight (start → contact + overshoot): the roll is constant; the
+        # yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k) atan(|h|/ρ_min).
+        reach = min(arm.upper[1], -arm.lower[1]) - LIMIT_MARGIN
+        spare = float(np.max(np.abs(k), initial=0.0))  # the worst |k| of the batch
+        top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
+        slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
+        # A fast, conservative filter (NaN fails it): every margin positive. The starts that
+        # fail it get their exact status from _reasons.
+        inner, outer = arm.paddle_inner_radius, arm.paddle_outer_radius
+        margin = np.minimum(drop, height + height_s)
+        margin = np.minimum(margin, 1.0 - np.abs(k))
+        margin = np.minimum(margin, _near_bound(start, px, py, u, v, horizontal) * slope
+                            - np.abs(height))
+        margin = np.minimum(margin, min(arm.upper[2], -arm.lower[2]) - np.abs(roll))
+        margin = np.minimum(margin, 0.5 * (outer - inner) - np.abs(distance - 0.5 * (outer
+                                                                                  + inner)))
+        margin = np.minimum(margin, separation - MIN_SEPARATION_SPEED)
+        margin = np.minimum(margin, out[2])
+        margin = np.minimum(margin, apex[2] - limits.min_apex_height)
+        fine = np.minimum(margin, limits.workspace_height - apex[2]) > 0.0
+    status = np.zeros(len(x), dtype=np.int64)
+    if not _yaw_covers(c):
+        fine &= _yaw_ok(c, start[0], start[1], px, py)
+    bad = np.flatnonzero(~fine)
+    if len(bad):
+        near = _segment_near(start[0][bad], start[1][bad], px[bad] + u[bad] * LIMIT_OVERSHOOT,
+                             py[bad] + v[bad] * LIMIT_OVERSHOOT)
+        status[bad] = _reasons(c, limits, bad, drop, height, k, roll, near, slope, distance,
+                               separation, out[2], apex[2])
+        if not _yaw_covers(c):
+            status[bad[~_yaw_ok(c, start[0][bad], start[1][bad], px[bad], py[bad])
+                       & (status[bad] != STATUS_LIMIT)]] = STATUS_UNDECIDED
+    return apex, fall, rise, (px, py, height_s + height), out, status
+
+
+def _reasons(config: SpatialLawConfig, limits: Limits, rows: IntArray, drop, height, k, roll,
+             near, slope, distance, separation, out_z, apex_z) -> IntArray:
+    """The status of the starts ``rows`` that failed a check, in the world's order."""
+    arm = config.arm
+    status = np.zeros(len(rows), dtype=np.int64)
+    todo = np.ones(len(rows), dtype=bool)
+    with np.errstate(invalid="ignore"):
+        checks = (
+            (~((drop[rows] > 0.0) & (height[rows] > -arm.shoulder_height) & (k[rows] > -1.0)
+               & (k[rows] < 1.0) & (np.abs(roll[rows]) < 0.5 * math.pi)), STATUS_UNDECIDED),
+            ((roll[rows] < arm.lower[2]) | (roll[rows] > arm.upper[2]), STATUS_LIMIT),
+            (~(np.abs(height[rows]) < near * slope), STATUS_UNDECIDED),
+            ((distance[rows] < arm.paddle_inner_radius)
+             | (distance[rows] > arm.paddle_outer_radius), STATUS_MISSED),
+            (separation[rows] < MIN_SEPARATION_SPEED, STATUS_REST),
+            (out_z[rows] <= 0.0, STATUS_DRIVEN_DOWN),
+            (apex_z[rows] < limits.min_apex_height, STATUS_LOW_APEX),
+            (apex_z[rows] > limits.workspace_height, STATUS_WORKSPACE),
+        )
+    for failed, code in checks:
+        hit = todo & failed
+        status[hit] = code
+        todo &= ~failed
+    return status
+
+
+def _bounce(restitution: float, incoming: tuple[FloatArray, ...], frame: tuple[FloatArray, ...],
+            distance: FloatArray, azimuth_rate: FloatArray, shoulder_rate: FloatArray
+            ) -> tuple[tuple[FloatArray, FloatArray, FloatArray], FloatArray]:
+    """(4) at a contact on the arm's axis (yaw = φ_b), from the cosines and sines
+    (c0, s0, c1, s1, c2, s2) of the joints: ((ḃ⁺_x, ḃ⁺_y, ḃ⁺_z), separation (ḃ⁺ - v)·n).
+
+    p = b - S = ρ u(q), so the paddle's point there moves with v = ρ (q̇0 cos q1 e + q̇1 n0)
+    (the roll turns about u: no velocity on the axis), and n = cos q2 n0 - sin q2 e.
+    """
+    c0, s0, c1, s1, c2, s2 = frame
+    nx = s2 * s0 - c2 * s1 * c0
+    ny = -c2 * s1 * s0 - s2 * c0
+    nz = c2 * c1
+    bx, by, bz = incoming
+    approach = bx * nx + by * ny + bz * nz - distance * (shoulder_rate * c2
+                                                         - azimuth_rate * c1 * s2)
+    # (4) along n: (ḃ⁺ - v)·n = -α (ḃ⁻ - v)·n, tangential part kept
+    impulse = (1.0 + restitution) * approach
+    return (bx - impulse * nx, by - impulse * ny, bz - impulse * nz), -restitution * approach
+
+
+def _near_bound(start: tuple[FloatArray, ...], px: FloatArray, py: FloatArray, u: FloatArray,
+                v: FloatArray, horizontal: FloatArray) -> FloatArray:
+    """A cheap lower bound of the least distance from the base axis along the flight's
+    horizontal segment (start → contact + overshoot): the contact's distance less the
+    segment's length, or the start's less it [m] (:func:`_segment_near` is exact)."""
+    dx, dy = px - start[0], py - start[1]
+    length = np.sqrt(dx * dx + dy * dy) + np.sqrt(u * u + v * v) * LIMIT_OVERSHOOT
+    return horizontal - length
+
+
+def _segment_near(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
+    """Least distance from the base axis along the horizontal segment a → b [m]."""
+    dx, dy = bx - ax, by - ay
+    length_sq = dx * dx + dy * dy + 1e-300
+    t = np.minimum(np.maximum((ax * dx + ay * dy) / -length_sq, 0.0), 1.0)
+    cx, cy = ax + t * dx, ay + t * dy
+    return np.sqrt(cx * cx + cy * cy)
+
+
+def _yaw_covers(config: SpatialLawConfig) -> bool:
+    """Whether the yaw's limits hold every azimuth kept within π of the target's."""
+    lower, upper = config.arm.lower[0], config.arm.upper[0]
+    return bool(lower <= config.apex_azimuth - math.pi and upper >= config.apex_azimuth + math.pi)
+
+
+def _result(apex: FloatArray, fall: FloatArray, rise: FloatArray,
+            contact: tuple[FloatArray, ...], out: tuple[FloatArray, ...],
+            status: IntArray) -> BatchStep:
+    ok = status == STATUS_OK
+    nan = np.where(ok, 1.0, np.nan)
+    return BatchStep(apex * nan[:, None], fall * nan, rise * nan,
+                     np.stack(contact, axis=-1) * nan[:, None],
+                     np.stack(out, axis=-1) * nan[:, None], status)
+
+
+# --- either law, numerically ----------------------------------------------------------------
+
+
+class _Flight(NamedTuple):
+    """Per-start constants of a flight from (p0, v0) (shapes ``(n,)``), and its law's terms."""
+
+    p: tuple[FloatArray, FloatArray, FloatArray]  # b - S at the flight's start [m]
+    w: tuple[FloatArray, FloatArray, FloatArray]  # ḃ at the flight's start [m/s]
+    k: FloatArray
+    shoulder_terms: tuple[FloatArray, FloatArray]  # original: (l1 at t = 0, l̇1); modified: (h, 0)
+    roll_terms: tuple[FloatArray, FloatArray]      # (l2 at t = 0, l̇2) (modified: (ψ, 0))
+
+
+def _flight(config: SpatialLawConfig, law: str, position: FloatArray, velocity: FloatArray,
+            g: Gains) -> _Flight:
+    c = config
+    gravity, height_s = c.gravity, c.arm.shoulder_height
+    p = (position[:, 0], position[:, 1], position[:, 2] - height_s)
+    w = (velocity[:, 0], velocity[:, 1], velocity[:, 2])
+    # (5): η = ½ ḃ_z² + γ p_z, constant along the flight
+    k = g.kappa0 + g.kappa1 * (c.target_energy - 0.5 * w[2] ** 2 - gravity * p[2])
+    radial, lateral, radial_rate, lateral_rate = _target_frame(c, p[0], p[1], w[0], w[1])
+    if law == "original":
+        # (13): l1 = κ_r x + κ_ṙ ẋ, l2 = κ_l y + κ_l̇ ẏ, with x, y linear in time
+        shoulder_terms = (g.radial_gain * radial + g.radial_rate_gain * radial_rate,
+                          g.radial_gain * radial_rate)
+        roll_terms = (g.lateral_gain * lateral + g.lateral_rate_gain * lateral_rate,
+                      g.lateral_gain * lateral_rate)
+    else:
+        to_apex = w[2] / gravity
+        # (17): the PD terms at the apex w̄ of this flight
+        height = c.apex_radius * (g.radial_gain * (radial + radial_rate * to_apex)
+                                  + g.radial_rate_gain * radial_rate) / (1.0 + k)
+        roll = (g.lateral_gain * (lateral + lateral_rate * to_apex)
+                + g.lateral_rate_gain * lateral_rate)
+        zero = np.zeros_like(k)
+        shoulder_terms, roll_terms = (height, zero), (roll, zero)
+    return _Flight(p, w, k, shoulder_terms, roll_terms)
+
+
+def _joints_along(law: str, gravity: float, f: _Flight, t: FloatArray, index: tuple = ()
+                  ) -> tuple[FloatArray, ...]:
+    """(b - S (3), elevation ε_b, shoulder, roll) at times ``t`` of the flights ``f``."""
+    def at(a: FloatArray) -> FloatArray:
+        return a[index] if index else a
+
+    px = at(f.p[0]) + at(f.w[0]) * t
+    py = at(f.p[1]) + at(f.w[1]) * t
+    pz = at(f.p[2]) + at(f.w[2]) * t - 0.5 * gravity * t * t
+    horizontal = np.hypot(px, py)
+    elevation = np.arctan2(pz, horizontal)
+    k = at(f.k)
+    first, rate = at(f.shoulder_terms[0]), at(f.shoulder_terms[1])
+    if law == "original":
+        shoulder = -k * elevation + first + rate * t
+    else:
+        shoulder = -k * elevation + (1.0 + k) * np.arctan2(first, horizontal)
+    roll = at(f.roll_terms[0]) + at(f.roll_terms[1]) * t
+    return px, py, pz, elevation, shoulder, roll
+
+
+def _sampled_crossings(law: str, gravity: float, f: _Flight, times: FloatArray
+                       ) -> NDArray[np.bool_]:
+    """Where ε_b - shoulder changes sign from + to - between samples ``(n, m)``: ``(n, m-1)``.
+
+    ε_b - shoulder = (1 + k)(ε_b - θ) with θ = l1(t)/(1 + k) (original) or atan2(h, ρ_h)
+    (modified), and ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ has its sign (|ε_b - θ| < π):
+    no arc tangent per sample (the modified law's sign is that of p_z - h).
+    """
+    def at(a: FloatArray) -> FloatArray:
+        return np.asarray(a)[:, None] if np.ndim(a) else a
+
+    pz = at(f.p[2]) + at(f.w[2]) * times - 0.5 * gravity * times * times
+    if law == "original":
+        px = at(f.p[0]) + at(f.w[0]) * times
+        py = at(f.p[1]) + at(f.w[1]) * times
+        one_k = 1.0 + f.k
+        # θ_j = θ_0 + j δ on the row's uniform samples: cos θ_j, sin θ_j by rotating by δ
+        first = np.broadcast_to(f.shoulder_terms[0] / one_k, (len(times),))
+        step = np.broadcast_to(f.shoulder_terms[1] / one_k, (len(times),)) * (
+            times[:, 1] - times[:, 0])
+        cos, sin = np.empty_like(times), np.empty_like(times)
+        cos[:, 0], sin[:, 0] = np.cos(first), np.sin(first)
+        turn_cos, turn_sin = np.cos(step), np.sin(step)
+        for j in range(1, times.shape[1]):
+            cos[:, j] = cos[:, j - 1] * turn_cos - sin[:, j - 1] * turn_sin
+            sin[:, j] = sin[:, j - 1] * turn_cos + cos[:, j - 1] * turn_sin
+        sign = pz * cos - np.sqrt(px * px + py * py) * sin
+    else:
+        sign = pz - at(f.shoulder_terms[0])
+    return (sign[:, :-1] > 0.0) & (sign[:, 1:] <= 0.0)
+
+
+def _mirror_bound(law: str, f: _Flight, duration: FloatArray) -> FloatArray:
+    """max |θ(t)| over the flight [rad] (θ of :func:`_sampled_crossings`), or a bound of it."""
+    if law == "original":
+        one_k = 1.0 + f.k
+        start = f.shoulder_terms[0]
+        return np.maximum(np.abs(start), np.abs(start + f.shoulder_terms[1] * duration)) / one_k
+    near = _segment_near(f.p[0], f.p[1], f.p[0] + f.w[0] * duration, f.p[1] + f.w[1] * duration)
+    return np.abs(f.shoulder_terms[0]) / near
+
+
+def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velocity: ArrayLike,
+                   gains: Gains | None = None, limits: Limits = Limits()) -> BatchStep:
+    """From flight starts (b, ḃ) ``(n, 3)`` each (an apex, or a contact with the velocity
+    after it) through the next impact of ``law`` to the apex after it, all starts together.
+
+    The impact is the first descending zero of ε_b(t) - shoulder(t) (where the paddle's plane
+    crosses the ball, the yaw being on the ball's azimuth), sampled at most SAMPLE_SPACING
+    apart from the flight's start to the floor and refined by Chandrupatla's method; joint
+    limits are checked on the same samples up to the impact (a sample near a limit, or a limit
+    only just after the impact, is left to the simulation).
+    """
+    c = config
+    b = np.atleast_2d(np.asarray(position, dtype=float))
+    w = np.atleast_2d(np.asarray(velocity, dtype=float))
+    n = len(b)
+    g = gains_for(c, n) if gains is None else gains
+    gravity, arm = c.gravity, c.arm
+    f = _flight(c, law, b, w, g)
+    status = np.zeros(n, dtype=np.int64)
+    floor = (w[:, 2] + np.sqrt(np.maximum(w[:, 2] ** 2 + 2.0 * gravity * b[:, 2], 0.0))) / gravity
+    count = max(2, math.ceil(float(np.max(floor, initial=0.0)) / SAMPLE_SPACING) + 1)
+    times = floor[:, None] * np.linspace(0.0, 1.0, count)[None, :]
+    k = np.broadcast_to(f.k, (n,))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        crossing = _sampled_crossings(law, gravity, f, times)
+        found = crossing.any(axis=1)
+        first = np.argmax(crossing, axis=1)
+        # The shoulder, -k ε_b + (1 + k) θ(t), θ = l1/(1 + k) (original) or atan2(h, ρ_h):
+        # |shoulder| ≤ |k| π/2 + (1 + k) max |θ|; rows where that is not clear of the limits
+        # are checked on the samples themselves.
+        theta = _mirror_bound(law, f, floor)
+        reach = min(arm.upper[1], -arm.lower[1]) - LIMIT_MARGIN
+        clear = np.abs(k) * 0.5 * math.pi + (1.0 + k) * theta < reach
+    status[~found | ~(np.abs(k) < 1.0)] = STATUS_UNDECIDED
+    check = np.flatnonzero(found & ~clear)
+    if len(check):
+        with np.errstate(invalid="ignore", divide="ignore"):
+            *_, shoulder, _ = _joints_along(law, gravity, f, times[check],
+                                            (check[:, None],))
+        samples = np.arange(count)[None, :]
+        upto = samples <= first[check, None]
+        hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=1)
+        near = np.any(((shoulder < arm.lower[1] + LIMIT_MARGIN)
+                       | (shoulder > arm.upper[1] - LIMIT_MARGIN))
+                      & (samples <= first[check, None] + 1), axis=1)
+        status[check[hard]] = STATUS_LIMIT
+        status[check[near & ~hard]] = STATUS_UNDECIDED
+    yaw_ok = _yaw_ok(c, b[:, 0], b[:, 1], b[:, 0] + w[:, 0] * floor, b[:, 1] + w[:, 1] * floor)
+    status[(status == STATUS_OK) & ~yaw_ok] = STATUS_UNDECIDED
+    rows = np.flatnonzero(found)
+    fall = np.full(n, np.nan)
+    if len(rows):
+        low = times[rows, first[rows]]
+        high = times[rows, first[rows] + 1]
+
+        def gap(t: FloatArray, index: IntArray) -> FloatArray:
+            *_, e, q1, _ = _joints_along(law, gravity, f, t, (index.astype(np.int64),))
+            return e - q1
+
+        root = elementwise.find_root(gap, (low, high), args=(rows.astype(float),))
+        fall[rows] = np.where(root.success, root.x, np.nan)
+        status[rows[~root.success]] = STATUS_UNDECIDED  # a sign change the sampling misread
+    with np.errstate(invalid="ignore", divide="ignore"):
+        index = np.arange(n)
+        t = np.where(np.isfinite(fall), fall, 0.0)
+        px, py, pz, _, shoulder, roll = _joints_along(law, gravity, f, t, (index,))
+        # The roll is linear in time (constant for the modified law): limits at the ends.
+        first_roll = _joints_along(law, gravity, f, np.zeros(n), (index,))[-1]
+        late_roll = _joints_along(law, gravity, f, t + LIMIT_OVERSHOOT, (index,))[-1]
+
+        def outside(q: FloatArray, margin: float = 0.0) -> NDArray[np.bool_]:
+            return ~((q > arm.lower[2] + margin) & (q < arm.upper[2] - margin))
+
+        hit = (status == STATUS_OK) & (outside(first_roll) | outside(roll))
+        status[hit] = STATUS_LIMIT
+        status[(status == STATUS_OK) & (outside(late_roll) | (np.abs(roll) >= 0.5 * math.pi)
+                                        | ~(np.abs(shoulder) < 0.5 * math.pi))
+               ] = STATUS_UNDECIDED
+        horizontal_sq = px * px + py * py
+        horizontal = np.sqrt(horizontal_sq)
+        vx, vy = f.w[0], f.w[1]
+        vz = f.w[2] - gravity * t
+        azimuth_rate = (px * vy - py * vx) / horizontal_sq
+        horizontal_rate = (px * vx + py * vy) / horizontal
+        distance_sq = horizontal_sq + pz * pz
+        elevation_rate = (horizontal * vz - pz * horizontal_rate) / distance_sq
+        if law == "original":
+            shoulder_rate = -f.k * elevation_rate + f.shoulder_terms[1]
+        else:
+            height = f.shoulder_terms[0]
+            shoulder_rate = (-f.k * elevation_rate - (1.0 + f.k) * height * horizontal_rate
+                             / (horizontal_sq + height * height))
+        distance = np.sqrt(distance_sq)
+        frame = (px / horizontal, py / horizontal, np.cos(shoulder), np.sin(shoulder),
+                 np.cos(roll), np.sin(roll))
+        out, separation = _bounce(c.restitution, (vx, vy, vz), frame, distance, azimuth_rate,
+                                  shoulder_rate)
+        contact = (px, py, pz + arm.shoulder_height)
+        apex, rise = _after_impact(c, limits, status, contact, out, separation, distance)
+    return _result(apex, fall, rise, contact, out, status)
+
+
+# --- many impacts ---------------------------------------------------------------------------
+
+
+def start_status(config: SpatialLawConfig, states: ArrayLike, law: str,
+                 gains: Gains | None = None) -> IntArray:
+    """``STATUS_REFUSED`` for apex starts the world refuses (k(w0) outside (-1, 1), a ball on
+    the base axis, a ball on or below the law's paddle), else ``STATUS_OK``; ``(n,)``."""
+    c = config
+    s = np.atleast_2d(np.asarray(states, dtype=float))
+    g = gains_for(c, len(s)) if gains is None else gains
+    k = g.kappa0 + g.kappa1 * (c.target_energy - c.gravity * (s[:, 2] - c.arm.shoulder_height))
+    velocity = np.column_stack([s[:, 3], s[:, 4], np.zeros(len(s))])
+    f = _flight(c, law, s[:, :3], velocity, g)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        *_, elevation, shoulder, roll = _joints_along(law, c.gravity, f, np.zeros(len(s)))
+        gap = np.cos(roll) * np.sin(elevation - shoulder)
+    refused = (~((k > -1.0) & (k < 1.0)) | (np.hypot(s[:, 0], s[:, 1]) < 1e-3) | ~(gap > 0.0))
+    return np.where(refused, STATUS_REFUSED, STATUS_OK).astype(np.int64)
+
+
+@dataclass
+class BatchRun:
+    """What :func:`iterate` found for ``n`` starts.
+
+    Attributes:
+        status: ``(n,)`` ``STATUS_*``: OK (juggled every impact), a loss, or UNDECIDED (the
+            batch stopped there: run the simulation for it).
+        impacts: ``(n,)`` impacts juggled (a loss at an impact counts it, as the world does).
+        final: ``(n, 5)`` the last apex reached.
+        settled_after: ``(n,)`` when ``target`` was given: the number of impacts after which
+            every apex position up to the last is within ``tolerance`` of it (-1: the last
+            one is not, or the start was lost or undecided).
+        final_error: ``(n,)`` distance of the last apex position from ``target`` [m].
+        tail: ``(kept, n, 5)`` the last ``kept`` apexes (NaN where fewer).
+    """
+
+    status: IntArray
+    impacts: IntArray
+    final: FloatArray
+    settled_after: IntArray
+    final_error: FloatArray
+    tail: FloatArray
+
+
+#: Starts stepped together per sub-batch (their temporaries stay in the processor's cache).
+CHUNK = 4096
+
+
+def iterate(config: SpatialLawConfig, law: str, states: ArrayLike, impacts: int,
+            gains: Mapping[str, ArrayLike] | None = None, limits: Limits = Limits(),
+            target: ArrayLike | None = None, tolerance: float = 1e-3, kept: int = 0,
+            closed_form: bool = True,
+            progress: Callable[[int], object] | None = None) -> BatchRun:
+    """``impacts`` applications of Φ to apex starts ``(n, 5)``, as the world juggles them.
+
+    The modified law uses :func:`closed_form_step` (``closed_form=False``: the numerical
+    one), the original :func:`numerical_step`. Starts stop at a loss or where the batch
+    cannot decide them (``STATUS_UNDECIDED``). ``target`` ``(3,)`` (an apex position) and
+    ``tolerance`` [m]: track when each start's apexes settle within it; ``kept``: keep the
+    last apexes. ``progress(m)`` is called after each impact of a sub-batch with the number of
+    starts it stepped. The starts are stepped CHUNK at a time (their temporaries then stay in
+    the processor's cache; the result is the same for any split).
+    """
+    s = np.atleast_2d(np.asarray(states, dtype=float))
+    n = len(s)
+    every = gains_for(config, n, gains)
+
+    def chunk(i: int) -> BatchRun:
+        return _iterate_chunk(config, law, s[i:i + CHUNK], impacts,
+                              every.take(slice(i, i + CHUNK)), limits, target, tolerance, kept,
+                              closed_form, progress)
+
+    runs = [chunk(i) for i in range(0, max(n, 1), CHUNK)]
+    return BatchRun(np.concatenate([r.status for r in runs]),
+                    np.concatenate([r.impacts for r in runs]),
+                    np.concatenate([r.final for r in runs]),
+                    np.concatenate([r.settled_after for r in runs]),
+                    np.concatenate([r.final_error for r in runs]),
+                    np.concatenate([r.tail for r in runs], axis=1))
+
+
+def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: int,
+                   every: Gains, limits: Limits, target: ArrayLike | None, tolerance: float,
+                   kept: int, closed_form: bool,
+                   progress: Callable[[int], object] | None) -> BatchRun:
+    """:func:`iterate` on one sub-batch of starts ``(m, 5)``."""
+    c = config
+    n = len(s)
+    fast = closed_form and law == "modified"
+    status = start_status(c, s, law, every)
+    juggled = np.zeros(n, dtype=np.int64)
+    final = s.copy()
+    point = None if target is None else np.asarray(target, dtype=float)
+    error = np.full(n, np.nan)
+    last_outside = np.zeros(n, dtype=np.int64)  # impacts done when last seen outside
+    if point is not None:
+        error = np.linalg.norm(s[:, :3] - point, axis=1)
+    tail = np.full((kept, n, 5), np.nan)
+    alive = np.flatnonzero(status == STATUS_OK)
+    state = np.ascontiguousarray(s[alive].T)
+    start = tuple(state[:3])
+    velocity = (state[3], state[4], np.zeros(len(alive)))
+    g = every.take(alive)
+    done = 0
+    for step in range(impacts):
+        if not len(alive):
+            break
+        if fast:
+            apex, _, _, contact, out, code = _closed_form(c, state, g, limits, start)
+        else:
+            result = numerical_step(c, law, np.stack(start, axis=-1),
+                                    np.stack(velocity, axis=-1), g, limits)
+            apex, contact = np.ascontiguousarray(result.apex.T), tuple(result.contact.T)
+            out, code = tuple(result.velocity_out.T), result.status
+        stepped = len(alive)
+        ok = code == STATUS_OK
+        if not ok.all():
+            lost = np.flatnonzero(~ok)
+            counted = ~np.isin(code[lost], (STATUS_UNDECIDED, STATUS_LIMIT, STATUS_MISSED))
+            juggled[alive[lost]] = step + counted
+            status[alive[lost]] = code[lost]
+            alive = alive[ok]
+            g = g.take(ok)
+            apex = apex[:, ok]
+            contact = tuple(a[ok] for a in contact)
+            out = tuple(a[ok] for a in out)
+        state, start, velocity = apex, contact, out
+        done = step + 1
+        if point is not None or kept or step == impacts - 1:
+            stacked = state.T
+            final[alive] = stacked
+            if point is not None:
+                distance = np.linalg.norm(stacked[:, :3] - point, axis=1)
+                error[alive] = distance
+                last_outside[alive[distance > tolerance]] = step + 1
+            if kept:
+                tail = np.roll(tail, -1, axis=0)
+                tail[-1] = np.nan
+                tail[-1, alive] = stacked
+        if progress is not None:
+            progress(stepped)
+    juggled[alive] = done
+    settled = np.where((status == STATUS_OK) & (error <= tolerance), last_outside, -1)
+    return BatchRun(status, juggled, final, settled.astype(np.int64), error, tail)
