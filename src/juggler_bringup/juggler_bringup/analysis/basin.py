@@ -54,8 +54,9 @@ STATUS_NAMES = {LOST: "lost", JUGGLING: "juggling, not converged", CONVERGED: "c
 #: Kinds of loss, in the legend's order (``loss`` grid: the index, -1 when not lost).
 LOSS_KINDS = ("missed the paddle (bar)", "joint limit", "fell below", "driven down or came to rest",
               "left the workspace", "start refused", "other")
-#: Coarse probe of :func:`find_box`: points per axis, impacts, and the wanted fractions.
-PROBE_GRID, PROBE_IMPACTS, PROBE_SHARE, PROBE_ROUNDS, PROBE_FACTOR = 11, 30, 0.12, 8, 1.5
+#: Coarse probe of :func:`find_box`: points per axis, the wanted share of converging and of
+#: lost starts, the most rounds, the factor the box grows or shrinks by per round.
+PROBE_GRID, PROBE_SHARE, PROBE_ROUNDS, PROBE_FACTOR = 11, 0.15, 8, 1.5
 
 #: The start's components per system: name -> (label, unit).
 COMPONENTS: dict[str, dict[str, tuple[str, str]]] = {
@@ -398,25 +399,25 @@ def _grid(system: str, values: Mapping[str, Any], law: str, axes: tuple[str, str
 
 def _probe(system: str, values: Mapping[str, Any], law: str, axes: tuple[str, str],
            box: Sequence[tuple[float, float]]) -> tuple[float, float]:
-    """(fraction converged, fraction not) of a coarse ideal-tracking grid, batch maps only
-    (a start they cannot decide counts as not converged)."""
+    """(fraction converged, fraction lost) of a coarse ideal-tracking grid, batch maps only
+    (a start they cannot decide counts as lost)."""
     _, _, states = _grid(system, values, law, axes, box, PROBE_GRID)
-    probe = {**values, "basin_impacts": PROBE_IMPACTS}
+    impacts = int(values["basin_impacts"])
     if system == "spatial":
-        run, _ = _spatial_batch(probe, law, states, PROBE_IMPACTS, None)
+        run, _ = _spatial_batch(values, law, states, impacts, None)
         good = ((run.status == sb.STATUS_OK) & (run.settled_after >= 0)
-                & (run.settled_after <= PROBE_IMPACTS - SETTLED))
+                & (run.settled_after <= impacts - SETTLED))
+        lost = run.status != sb.STATUS_OK
     else:
-        status, _, _, decided = _planar_batch(probe, law, states, PROBE_IMPACTS,
-                                              law == "modified")
+        status, _, _, decided = _planar_batch(values, law, states, impacts, law == "modified")
         good = decided & (status == CONVERGED)
-    share = float(np.mean(good))
-    return share, 1.0 - share
+        lost = ~decided
+    return float(np.mean(good)), float(np.mean(lost))
 
 
 def find_box(system: str, values: Mapping[str, Any], law: str, axes: tuple[str, str]
              ) -> tuple[list[tuple[float, float]], list[dict[str, Any]]]:
-    """A box whose coarse probe has at least PROBE_SHARE of converging and of failing starts:
+    """A box whose coarse probe has at least PROBE_SHARE of converging and of lost starts:
     the default box grown (or shrunk) about the target by PROBE_FACTOR up to PROBE_ROUNDS
     times. Returns the box and the probes' record."""
     box = [default_range(system, values, a) for a in axes]
@@ -465,6 +466,7 @@ def basin(system: str, values: Mapping[str, Any], law: str, grid: int, tracking:
         raise ParameterError("law", f"'{law}' is not one of {', '.join(module.LAWS)}")
     if grid < 2:
         raise ParameterError("grid", "must be at least 2")
+    sweeps.check(workers, scheduler)
     chosen = check_axes(system, axes or default_axes(system, values))
     fixed = fixed_apex(system, values, law)  # validates the law's parameters
     search: list[dict[str, Any]] = []

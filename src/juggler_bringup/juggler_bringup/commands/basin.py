@@ -1,14 +1,11 @@
-"""``juggler basin SYSTEM``: which starts on a grid of initial conditions the juggle converges from.
+"""``juggler basin SYSTEM``: which starts on a grid of initial conditions the juggle settles from,
+and after how many impacts (:mod:`juggler_bringup.analysis.basin`).
 
-Calls ``system.basin(values, law, grid, tracking, seed) -> dict``. The dict this command draws:
-
-- ``x_name``, ``y_name``: axis labels; ``x`` [nx], ``y`` [ny]: the grid's coordinates;
-- ``converged``: [[bool] * nx] * ny, whether the start at (x[j], y[i]) converged;
-- ``final_error`` (optional): [[float] * nx] * ny, distance of the last apex from the target
-  [m], -1 where the ball was lost;
-- ``fraction``: the fraction of starts that converged; ``point`` (optional): [x, y] of the
-  target, marked on the plot; ``summary`` (optional): flat ``name: number`` figures, printed;
-- anything else (``losses``, ``params`` ...) is kept in the JSON.
+The picture: converged starts coloured by the impacts needed to stay within the tolerance of
+the fixed point; starts still juggling but not there in their own colour; lost starts grey,
+hatched by the kind of loss (legend); the target apex (star) and the fixed point (cross).
+The JSON carries the same grids (``settle``, ``status``, ``loss`` with ``loss_kinds``) and
+the box searched (``box_search``).
 """
 
 from __future__ import annotations
@@ -20,8 +17,12 @@ from typing import Any
 from juggler_core.errors import ParameterError
 
 from juggler_bringup import options
+from juggler_bringup.analysis import basin as analysis
+from juggler_bringup.analysis import progress
 
 HELP = "basin of attraction of a juggler over a grid of initial conditions (PNG)"
+#: Hatching of each kind of loss (analysis.LOSS_KINDS order).
+HATCHES = ("////", "xxxx", "....", "\\\\\\\\", "++++", "oo", "--")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,59 +31,127 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grid", type=int, default=21, help="grid points per axis")
     parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
                         help="ideal: the robot exactly on the law; servo: PD + FF servo")
+    parser.add_argument("--axes", default=None, metavar="A,B",
+                        help="the start's components on x and y: planar offset, height, "
+                        "velocity (default from basin_axes); spatial radial, lateral, height, "
+                        "radial_velocity, lateral_velocity (default radial,lateral)")
+    parser.add_argument("--range", dest="box", default=None, metavar="A0:A1,B0:B1",
+                        help="the box of starts (default: grown until both converging and "
+                        "failing starts show)")
+    add_sweep_options(parser)
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the basin plot")
     options.add_run_options(parser)
 
 
+def add_sweep_options(parser: argparse.ArgumentParser) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (the work that has no closed form)."""
+    parser.add_argument("--workers", type=int, default=1,
+                        help="local worker processes for the simulated starts (default 1)")
+    parser.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                        help="send the simulated starts to the Dask scheduler at ADDRESS "
+                        "(tcp://host:8786)")
+
+
+def parse_box(text: str | None) -> list[tuple[float, float]] | None:
+    """``A0:A1,B0:B1`` as two intervals; a clear error for anything else."""
+    if text is None:
+        return None
+    try:
+        box = [tuple(float(v) for v in part.split(":")) for part in text.split(",")]
+    except ValueError:
+        box = []
+    if len(box) != 2 or any(len(b) != 2 or not b[0] < b[1] for b in box):
+        raise ParameterError("range", f"'{text}' is not two intervals A0:A1,B0:B1 with A0 < A1")
+    return [(b[0], b[1]) for b in box]
+
+
 def plot(result: dict[str, Any], path: str | Path) -> None:
-    """Converged starts in colour by their final error, lost ones grey, the target starred."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """Impacts to settle in colour, not converged apart, losses hatched by kind, target and
+    fixed point marked."""
     import numpy as np
+    from matplotlib import colors
+    from matplotlib.patches import Patch
 
+    plt = options.pyplot()
     x, y = np.array(result["x"], dtype=float), np.array(result["y"], dtype=float)
-    converged = np.array(result["converged"], dtype=bool)
-    figure, ax = plt.subplots(figsize=(6.0, 5.0), dpi=110)
-    ax.pcolormesh(x, y, np.where(converged, np.nan, 0.0), shading="auto", cmap="Greys",
-                  vmin=-1.0, vmax=1.0)
-    if "final_error" in result:
-        error = np.array(result["final_error"], dtype=float)
-        shown = np.where(converged & (error > 0.0), error, np.nan)
-        if np.any(np.isfinite(shown)):
-            mesh = ax.pcolormesh(x, y, np.log10(shown), shading="auto", cmap="viridis")
-            figure.colorbar(mesh, ax=ax, label="log10 final apex error [m] (grey: not converged)")
-        else:
-            ax.pcolormesh(x, y, np.where(converged, 1.0, np.nan), shading="auto",
-                          cmap="summer", vmin=0.0, vmax=2.0)
-    else:
-        ax.pcolormesh(x, y, np.where(converged, 1.0, np.nan), shading="auto", cmap="summer",
-                      vmin=0.0, vmax=2.0)
-    if "point" in result:
-        ax.plot(*result["point"], "r*", markersize=12, label="target")
-        ax.legend(fontsize=8, loc="upper right")
+    status = np.array(result["status"], dtype=int)
+    settle = np.array(result["settle"], dtype=float)
+    loss = np.array(result["loss"], dtype=int)
+    figure, ax = plt.subplots(figsize=(7.4, 6.2), dpi=120)
+    handles = []
+    lost = status == analysis.LOST
+    ax.pcolormesh(x, y, np.where(lost, 1.0, np.nan), shading="nearest", cmap="Greys",
+                  vmin=0.0, vmax=4.0)
+    juggling = status == analysis.JUGGLING
+    if juggling.any():
+        ax.pcolormesh(x, y, np.where(juggling, 1.0, np.nan), shading="nearest",
+                      cmap=colors.ListedColormap(["#f4a259"]))
+        handles.append(Patch(facecolor="#f4a259", label="juggling, not converged"))
+    converged = status == analysis.CONVERGED
+    if converged.any():
+        shown = np.where(converged, settle, np.nan)
+        low, top = int(np.nanmin(shown)), int(np.nanmax(shown))
+        top = max(top, low + 1)
+        norm = colors.BoundaryNorm(np.arange(low - 0.5, top + 1.5), plt.get_cmap("viridis").N)
+        mesh = ax.pcolormesh(x, y, shown, shading="nearest", cmap="viridis", norm=norm)
+        ticks = np.unique(np.linspace(low, top, min(top - low + 1, 9)).round().astype(int))
+        figure.colorbar(mesh, ax=ax, ticks=ticks,
+                        label=f"impacts until every apex stays within "
+                        f"{1e3 * result['summary']['tolerance_m']:g} mm of the fixed point")
+    kinds = result.get("loss_kinds", list(analysis.LOSS_KINDS))
+    for index, name in enumerate(kinds):
+        mask = lost & (loss == index)
+        if not mask.any():
+            continue
+        hatch = HATCHES[index % len(HATCHES)]
+        if len(x) > 1 and len(y) > 1:
+            ax.contourf(x, y, mask.astype(float), levels=[0.5, 1.5], colors="none",
+                        hatches=[hatch])
+        count = int(mask.sum())
+        handles.append(Patch(facecolor="#d9d9d9", edgecolor="black", hatch=hatch,
+                             label=f"lost: {name} ({count})"))
+    ax.plot(*result["fixed_point"], marker="o", markerfacecolor="none", markeredgecolor="black",
+            markersize=13, markeredgewidth=1.6, linestyle="none", label="fixed point")
+    ax.plot(*result["target"], marker="*", color="red", markersize=11, linestyle="none",
+            markeredgecolor="white", label="target apex")
+    point_handles, _ = ax.get_legend_handles_labels()
+    ax.legend(handles=point_handles + handles, fontsize=7, loc="upper center",
+              bbox_to_anchor=(0.5, -0.12), ncol=3, frameon=False)
     ax.set_xlabel(result.get("x_name", "x"))
     ax.set_ylabel(result.get("y_name", "y"))
-    ax.set_title(f"{result.get('system', '')} juggler, {result.get('law', '')} law, "
-                 f"{result.get('tracking', '')} tracking: {100 * result['fraction']:.1f} % "
-                 "converge", fontsize=10)
+    summary = result["summary"]
+    ax.set_title(f"{result['system']} juggler, {result['law']} law, {result['tracking']} "
+                 f"tracking: {100 * summary['fraction_converged']:.1f} % converge, "
+                 f"{100 * summary['fraction_lost']:.1f} % lost\n"
+                 f"{summary['starts']} starts at rest at their apex, "
+                 f"{summary['impacts_per_start']} impacts each", fontsize=9)
     options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = options.load_analysis(args.system, "basin")
+    from juggler_bringup import systems
+
+    system = systems.load(args.system)
     law = options.resolve_law(system, args.law)
-    if not 2 <= args.grid <= 400:
-        raise ParameterError("grid", "must be between 2 and 400")
+    if not 2 <= args.grid <= 1000:
+        raise ParameterError("grid", "must be between 2 and 1000")
+    box = parse_box(args.box)
+    axes = None if args.axes is None else [a.strip() for a in args.axes.split(",")]
     values = options.resolve_values(system.PARAMS, args)
-    result = analysis(values, law, args.grid, args.tracking, args.seed)
+    with progress.bar(args.grid * args.grid, f"basin {args.system}", "start",
+                      args.json) as bar:
+        result = analysis.basin(args.system, values, law, args.grid, args.tracking, args.seed,
+                                axes=axes, box=box, workers=args.workers,
+                                scheduler=args.scheduler, progress=bar.callback)
     plot(result, args.out)
     if args.json:
         options.write_json(result)
         return 0
-    print(f"{result.get('system', args.system)} juggler, {law} law, {args.tracking} tracking: "
-          f"{100 * result['fraction']:.1f} % of {args.grid}×{args.grid} starts converge; "
-          f"wrote {args.out}")
+    print(f"{result['system']} juggler, {law} law, {args.tracking} tracking: "
+          f"{100 * result['fraction']:.1f} % of {args.grid}×{args.grid} starts converge "
+          f"(box {result['box'][0][0]:.3g}..{result['box'][0][1]:.3g} × "
+          f"{result['box'][1][0]:.3g}..{result['box'][1][1]:.3g}); wrote {args.out}")
     options.print_figures(result.get("summary", {}))
+    for reason, count in result.get("losses", {}).items():
+        print(f"  lost: {reason:<38} {count}")
     return 0

@@ -1,8 +1,10 @@
 """``juggler experiment SYSTEM``: the paper's section 4.3, original vs modified mirror law.
 
-Calls ``system.experiment(values, impacts, seed) -> dict`` with ``laws: {law: {figure: value}}``
-and ``series: {law: {"apex_x": [...], "apex_z": [...]}}``, ``kicks: {impact: [dvx, dvz]}`` and
-``target: [x, z]``; writes ``DIR/experiment.json`` and ``DIR/experiment.png`` and prints the table.
+Calls :func:`juggler_bringup.analysis.experiment.experiment` (``--seeds N``: a Monte-Carlo run
+over N seeds, ``--workers``/``--scheduler`` to run them in parallel) -> dict with
+``laws: {law: {figure: value}}``, ``series: {law: {"apex_x": [...], "apex_z": [...]}}``,
+``kicks: {impact: [dvx, dvz]}`` and ``target: [x, z]``; writes ``DIR/experiment.json`` and
+``DIR/experiment.png`` and prints the table.
 """
 
 from __future__ import annotations
@@ -15,6 +17,9 @@ from typing import Any
 from juggler_core.errors import ParameterError
 
 from juggler_bringup import options
+from juggler_bringup.analysis import experiment as analysis
+from juggler_bringup.analysis import progress
+from juggler_bringup.commands.basin import add_sweep_options
 
 HELP = "compare the original and the modified mirror law under the same noise and kicks"
 
@@ -36,6 +41,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
     parser.add_argument("--out", required=True, metavar="DIR", help="where to write the results")
     parser.add_argument("--impacts", type=int, default=200, help="impacts per law")
+    parser.add_argument("--seeds", type=int, default=1,
+                        help="Monte-Carlo: run the seeds --seed .. --seed + N - 1 and report "
+                        "the spread of every figure")
+    add_sweep_options(parser)
     options.add_run_options(parser)
 
 
@@ -77,11 +86,15 @@ def plot(result: dict[str, Any], path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = options.load_analysis(args.system, "experiment", "experiment")
+    from juggler_bringup import systems
+
+    system = systems.load(args.system)
     if args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
     values = options.resolve_values(system.PARAMS, args)
-    result = analysis(values, args.impacts, args.seed)
+    with progress.bar(args.seeds, f"experiment {args.system}", "seed", args.json) as bar:
+        result = analysis.experiment(args.system, values, args.impacts, args.seed, args.seeds,
+                                     args.workers, args.scheduler, progress=bar.callback)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "experiment.json").write_text(json.dumps(result, indent=1) + "\n")
@@ -90,5 +103,26 @@ def run(args: argparse.Namespace) -> int:
         options.write_json(result)
         return 0
     print(table(result))
+    if "monte_carlo" in result:
+        print(spread_table(result))
     print(f"wrote {out / 'experiment.json'} and {out / 'experiment.png'}")
     return 0
+
+
+def spread_table(result: dict[str, Any]) -> str:
+    """Mean ± std over the seeds of every row of :data:`ROWS`."""
+    laws = list(result["monte_carlo"])
+    seeds = result["seeds"]
+    lines = [f"over {len(seeds)} seeds ({seeds[0]}..{seeds[-1]}), mean ± std:",
+             f"{'':<44}" + "".join(f"{law:>22}" for law in laws)]
+    for key, label, scale in ROWS:
+        cells = []
+        for law in laws:
+            figure = result["monte_carlo"][law].get(key)
+            cells.append(f"{'-':>22}" if figure is None else
+                         f"{figure['mean'] * scale:>12.4g} ± {figure['std'] * scale:<7.2g}")
+        lines.append(f"{label:<44}" + "".join(cells))
+    lost = ", ".join(f"{law} {100 * result['monte_carlo'][law]['dropped']['mean']:.0f} %"
+                     for law in laws)
+    lines.append(f"ball lost in: {lost} of the seeds")
+    return "\n".join(lines)

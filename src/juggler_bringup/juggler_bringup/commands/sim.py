@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import inspect
 
 from juggler_core.errors import ParameterError
 
 from juggler_bringup import options, systems
+from juggler_bringup.analysis import progress
 
 HELP = "simulate a juggler in-process (no ROS) and report its impacts"
 
@@ -32,7 +34,13 @@ def run(args: argparse.Namespace) -> int:
         raise ParameterError("duration", "must be positive")
     impacts = args.impacts if args.impacts is not None or args.duration is not None else 50
     values = options.resolve_values(system.PARAMS, args)
-    result = system.simulate(values, args.tracking, law, impacts, args.duration, args.seed)
+    # Progress (impacts) for long runs, when the system's simulate reports it (``progress``).
+    hook = "progress" in inspect.signature(system.simulate).parameters
+    with progress.bar(impacts if hook else None, f"sim {args.system}", "impact",
+                      args.json or not hook) as bar:
+        extra = {"progress": bar.callback} if hook else {}
+        result = system.simulate(values, args.tracking, law, impacts, args.duration, args.seed,
+                                 **extra)
     if args.json:
         options.write_json(result.to_json())
         return 0

@@ -1,6 +1,6 @@
 """``juggler stability SYSTEM``: the fixed point, its Jacobian, and where the gains make it stable.
 
-Calls ``system.stability(values, law, grid, seed) -> dict``. The dict this command draws:
+Calls :func:`juggler_bringup.analysis.stability.stability`. The dict this command draws:
 
 - ``panels``: a list of slices, each ``{"title", "x_name", "y_name", "x": [nx], "y": [ny],
   "spectral_radius": [[nx] * ny] (-1 where there is no fixed point), "point": [x, y] (the
@@ -19,6 +19,8 @@ from typing import Any
 from juggler_core.errors import ParameterError
 
 from juggler_bringup import options
+from juggler_bringup.analysis import progress
+from juggler_bringup.analysis import stability as analysis
 
 HELP = "stability of a juggler's fixed point over its gains, from its return map (PNG)"
 
@@ -38,38 +40,47 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
     plt = options.pyplot()
 
     panels = result["panels"]
-    figure, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.6), dpi=110,
+    figure, axes = plt.subplots(1, len(panels), figsize=(5.4 * len(panels), 5.4), dpi=110,
                                 squeeze=False)
     for ax, panel in zip(axes[0], panels, strict=True):
         x, y = np.array(panel["x"]), np.array(panel["y"])
         radius = np.array(panel["spectral_radius"], dtype=float)
         radius = np.where(radius < 0, np.nan, radius)
-        mesh = ax.pcolormesh(x, y, np.minimum(radius, 2.0), shading="auto", cmap="viridis_r",
+        mesh = ax.pcolormesh(x, y, np.minimum(radius, 2.0), shading="auto", cmap="RdYlBu_r",
                              vmin=0.0, vmax=2.0)
         if np.nanmin(radius) < 1.0 < np.nanmax(radius):
-            ax.contour(x, y, radius, levels=[1.0], colors="white", linewidths=1.5)
+            ax.contour(x, y, radius, levels=[1.0], colors="black", linewidths=1.6)
         for line in panel.get("boundaries", []):
-            ax.plot(line["x"], line["y"], "--", linewidth=1, label=line["label"])
-        ax.plot(*panel["point"], "r*", markersize=11, label="configured gains")
+            ax.plot(line["x"], line["y"], "--", linewidth=1.4,
+                    label=f"analytic: {line['label']}")
+        ax.plot(*panel["point"], marker="*", color="gold", markeredgecolor="black",
+                markersize=13, linestyle="none", label="configured gains")
         ax.set_xlim(x[0], x[-1])
         ax.set_ylim(y[0], y[-1])
         ax.set_xlabel(panel["x_name"])
         ax.set_ylabel(panel["y_name"])
-        ax.set_title(panel["title"], fontsize=10)
-        ax.legend(fontsize=7, loc="upper right")
-        figure.colorbar(mesh, ax=ax, label="spectral radius of DΦ (white: = 1)")
+        ax.set_title(panel["title"], fontsize=9)
+        ax.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2,
+                  frameon=False)
+        figure.colorbar(mesh, ax=ax, label="spectral radius of DΦ at the fixed point "
+                        "(black: = 1)")
     figure.suptitle(f"{result['system']} juggler, {result['law']} law: stable where the "
                     "spectral radius < 1")
     options.save_figure(figure, path)
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = options.load_analysis(args.system, "stability")
+    from juggler_bringup import systems
+
+    system = systems.load(args.system)
     law = options.resolve_law(system, args.law)
     if not 3 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 3 and 400")
     values = options.resolve_values(system.PARAMS, args)
-    result = analysis(values, law, args.grid, args.seed)
+    total = analysis.PANELS.get(args.system)
+    with progress.bar(total, f"stability {args.system}", "slice", args.json) as bar:
+        result = analysis.stability(args.system, values, law, args.grid, args.seed,
+                                    progress=bar.callback)
     plot(result, args.out)
     if args.json:
         options.write_json(result)

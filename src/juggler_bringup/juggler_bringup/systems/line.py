@@ -7,7 +7,7 @@ union of both modules' tables: ``juggler sim line --set NAME=VALUE`` takes any o
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -91,11 +91,13 @@ def thresholds(law_config: line_law.LineConfig) -> dict[str, float]:
 
 
 def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float, steps: int,
-                tracking: str, law: str, seed: int) -> dict[str, Any]:
+                tracking: str, law: str, seed: int,
+                progress: Callable[[float], object] | None = None) -> dict[str, Any]:
     """Apex heights after transients against one parameter, from the simulation.
 
     Ideal tracking over ``kappa1`` runs all values at once (:func:`line_law.ideal_batch`);
-    anything else runs one simulation per value. Returns a JSON-able mapping.
+    anything else runs one simulation per value. ``progress(m)`` counts values done.
+    Returns a JSON-able mapping.
     """
     _check(tracking, law)
     grid, spec = sweep_grid(PARAMS, NAME, param, start, stop, steps,
@@ -112,6 +114,8 @@ def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float
             (batch.apex[-kept:, i], bool(batch.lost_at[i] >= 0),
              line_law.DROP_REASONS[batch.reason[i]], int(batch.lost_at[i]))
             for i in range(steps)]
+        if progress is not None:
+            progress(steps)
     else:
         columns = []
         for value in grid:
@@ -120,6 +124,8 @@ def bifurcation(values: Mapping[str, Any], param: str, start: float, stop: float
             columns.append((apex[-kept:] if not outcome.dropped else np.array([]),
                             outcome.dropped, outcome.reason,
                             len(outcome.impacts) - 1 if outcome.dropped else -1))
+            if progress is not None:
+                progress(1)
     points, periods = [], []
     for apex, dropped, _, _ in columns:
         tail = apex[np.isfinite(apex)] if not dropped else np.array([])

@@ -2,9 +2,9 @@
 
 Plant: :mod:`juggler_sim.spatial` (ball in 3-D, three-joint arm with a paddle, servo).
 Laws: :mod:`juggler_control.spatial_law` (``original`` (13), ``modified`` solvable form).
-Analyses: :mod:`juggler_control.spatial_return_map` (closed forms), :func:`stability` and
-:func:`basin` here. Parameters are the union of the core modules' tables plus this module's
-run parameters.
+Analyses: :mod:`juggler_control.spatial_return_map` (closed forms),
+:mod:`juggler_control.spatial_batch` (vectorised maps), :mod:`juggler_bringup.analysis`.
+Parameters are the union of the core modules' tables plus this module's run parameters.
 
 What the controller sees (``observation_rate``, ``position_noise``, ``velocity_noise``): with
 the rate 0 the true ball state at every servo tick (plus per-tick noise if any); with a rate
@@ -21,7 +21,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, check_choice, spec_table
 from juggler_core.records import Impact, RunResult
 from juggler_core.spatial_arm import ARM_PARAMS, SPATIAL_PHYSICS_PARAMS
@@ -269,135 +268,3 @@ def simulated_return_map(values: Mapping[str, Any], controller: spatial_law.Spat
         return np.array([*impact.apex, impact.velocity_out[0], impact.velocity_out[1]])
 
     return step_map
-
-
-def _boundaries(law: str, coefficient: float, half: float, top: float) -> list[dict[str, Any]]:
-    """The analytic edges of a plane block's stable region in (gain, rate gain)."""
-    rates = np.linspace(0.0, top, 50)
-    edge = 2.0 / coefficient
-    lines = [{"label": "d = c κ_d = 2", "x": [0.0, 10.0], "y": [edge, edge]}]
-    if law == "original":
-        # a < 2 - d: κ_p < (2 - c κ_d)/(c T½)
-        gains = (2.0 - coefficient * rates) / (coefficient * half)
-        lines.append({"label": "a = 2 - d", "x": gains.tolist(), "y": rates.tolist()})
-    else:
-        # a < d: κ_p < κ_d / T½
-        lines.append({"label": "a = d", "x": (rates / half).tolist(), "y": rates.tolist()})
-    return lines
-
-
-def stability(values: Mapping[str, Any], law: str, grid: int, seed: int) -> dict[str, Any]:
-    """Fixed point, Jacobian (closed form and finite differences of the simulation), and the
-    stable region over the vertical, radial and lateral gains (closed form). JSON-able."""
-    _check("ideal", law)
-    if grid < 3:
-        raise ParameterError("grid", "must be at least 3")
-    controller = make_controller(values, law)
-    c = controller.config
-    height = rm.fixed_apex_height(c)
-    if not math.isfinite(height):
-        raise ParameterError("kappa1", "no fixed point (kappa1 = 0 with kappa0 off nominal)")
-    point = rm.fixed_point(c)
-    lin = rm.linearisation(c)
-    simulated = rm.finite_difference_jacobian(simulated_return_map(values, controller), point)
-    closed = rm.closed_form_eigenvalues(c)
-    measured = rm.sort_eigenvalues(np.linalg.eigvals(simulated))
-    speed = math.sqrt(2.0 * c.gravity * height)
-    half = speed / c.gravity
-    coefficients = {"radial": (1.0 + c.restitution) * speed, "lateral": 2.0 * speed}
-    panels = []
-    for plane, gain, rate_gain in (("radial", c.radial_gain, c.radial_rate_gain),
-                                   ("lateral", c.lateral_gain, c.lateral_rate_gain)):
-        coefficient = coefficients[plane]
-        gains = np.linspace(0.0, 3.0 / (coefficient * half), grid)
-        rates = np.linspace(0.0, 2.5 / coefficient, grid)
-        block = rm.spectral_radius_grid(c, plane, gains, rates)
-        others = max(abs(lin.vertical), float(np.max(np.abs(np.linalg.eigvals(
-            lin.lateral if plane == "radial" else lin.radial)))))
-        panels.append({
-            "title": f"{plane} gains (other blocks at the configured gains)",
-            "x_name": f"{plane}_gain [rad/m]", "y_name": f"{plane}_rate_gain [rad·s/m]",
-            "x": gains.tolist(), "y": rates.tolist(),
-            "spectral_radius": np.maximum(block, others).tolist(), "point": [gain, rate_gain],
-            "boundaries": _boundaries(law, coefficient, half, float(rates[-1]))})
-    _, high = rm.vertical_stability_interval(c)
-    kappa1s = np.linspace(0.0, 1.25 * high, grid)
-    radial_gains = np.linspace(0.0, 3.0 / (coefficients["radial"] * half), grid)
-    radius = np.zeros((grid, grid))
-    for i, gain in enumerate(radial_gains):
-        for j, kappa1 in enumerate(kappa1s):
-            radius[i, j] = float(np.max(np.abs(np.linalg.eigvals(rm.linearisation(
-                c, kappa1=float(kappa1), radial=(float(gain), c.radial_rate_gain)).jacobian))))
-    panels.append({
-        "title": "energy gain × radial gain", "x_name": "kappa1 [s²/m²]",
-        "y_name": "radial_gain [rad/m]", "x": kappa1s.tolist(), "y": radial_gains.tolist(),
-        "spectral_radius": radius.tolist(), "point": [c.kappa1, c.radial_gain],
-        "boundaries": [{"label": "κ1 = 1/((1+α) γ H_f)", "x": [high, high],
-                        "y": [0.0, float(radial_gains[-1])]}]})
-    spectral = float(np.max(np.abs(closed)))
-    return {
-        "system": NAME, "law": law, "stable": bool(spectral < 1.0),
-        "fixed_point": {"apex": point[:3].tolist(), "velocity": [0.0, 0.0, 0.0]},
-        "jacobian": {"closed_form": lin.jacobian.tolist(), "finite_difference": simulated.tolist()},
-        "eigenvalues": {"closed_form": [[v.real, v.imag] for v in closed],
-                        "finite_difference": [[v.real, v.imag] for v in measured]},
-        "panels": panels,
-        "summary": {
-            "fixed_apex_height_m": float(point[2]),
-            "vertical_eigenvalue": lin.vertical,
-            "radial_spectral_radius": float(np.max(np.abs(np.linalg.eigvals(lin.radial)))),
-            "lateral_spectral_radius": float(np.max(np.abs(np.linalg.eigvals(lin.lateral)))),
-            "spectral_radius": spectral,
-            "max_eigenvalue_difference": float(np.max(np.abs(closed - measured))),
-            "max_jacobian_difference": float(np.max(np.abs(lin.jacobian - simulated))),
-            "kappa1_stable_below": high,
-        },
-        "params": resolved_params(values, controller),
-    }
-
-
-def basin(values: Mapping[str, Any], law: str, grid: int, tracking: str,
-          seed: int) -> dict[str, Any]:
-    """Basin of attraction: balls dropped from rest at the apex height on a ``grid`` × ``grid``
-    square of radial × lateral offsets (±``basin_span``) from the target; a start converged when
-    after ``basin_impacts`` impacts the ball is still juggled and its apex is within
-    ``basin_tolerance`` of the target apex. JSON-able."""
-    _check(tracking, law)
-    if grid < 2:
-        raise ParameterError("grid", "must be at least 2")
-    controller = make_controller(values, law)
-    c = controller.config
-    span = float(values["basin_span"])
-    count, tolerance = int(values["basin_impacts"]), float(values["basin_tolerance"])
-    offsets = np.linspace(-span, span, grid)
-    target = rm.fixed_point(c)[:3]
-    converged = np.zeros((grid, grid), dtype=bool)
-    error = np.full((grid, grid), -1.0)
-    reasons: dict[str, int] = {}
-    for i, lateral in enumerate(offsets):
-        for j, radial in enumerate(offsets):
-            start = (c.target_apex + radial * c.radial_direction + lateral * c.lateral_direction)
-            trial = {**values, "initial_position": tuple(float(x) for x in start),
-                     "initial_velocity": (0.0, 0.0, 0.0)}
-            try:
-                outcome, _ = run(trial, tracking, law, count, None, seed)
-            except ParameterError as refused:
-                reasons[refused.reason] = reasons.get(refused.reason, 0) + 1
-                continue
-            if outcome.dropped or not outcome.impacts:
-                kind = outcome.reason.split(" (")[0]
-                reasons[kind] = reasons.get(kind, 0) + 1
-                continue
-            error[i, j] = float(np.linalg.norm(np.array(outcome.impacts[-1].apex) - target))
-            converged[i, j] = error[i, j] <= tolerance
-    return {
-        "system": NAME, "law": law, "tracking": tracking,
-        "x_name": "radial offset of the drop [m]", "y_name": "lateral offset of the drop [m]",
-        "x": offsets.tolist(), "y": offsets.tolist(),
-        "converged": converged.tolist(), "final_error": error.tolist(),
-        "fraction": float(converged.mean()), "point": [0.0, 0.0],
-        "summary": {"fraction_converged": float(converged.mean()), "starts": grid * grid,
-                    "impacts_per_start": count, "tolerance_m": tolerance},
-        "losses": reasons,
-        "params": resolved_params(values, controller),
-    }
