@@ -8,6 +8,7 @@ import sys
 
 import numpy as np
 import pytest
+from juggler_bringup.analysis import bifurcation, stability
 from juggler_bringup.systems import planar as system
 from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
@@ -22,7 +23,7 @@ def values():
 
 @pytest.mark.parametrize("law", system.LAWS)
 def test_stability_reports_agreeing_jacobians_and_a_region(values, law):
-    result = system.stability(values, law, 9, 0)
+    result = stability.stability("planar", values, law, 9, 0)
     assert result["stable"] and result["jacobian"]["max_difference"] < 1e-5
     analytic = np.array(result["jacobian"]["analytic"])
     numeric = np.array(result["jacobian"]["finite_difference_simulation"])
@@ -47,7 +48,8 @@ def test_proof_outline_bounds_hold_on_the_closed_form_map(values):
 
 
 def test_bifurcation_over_kappa1_finds_the_flip(values):
-    diagram = system.bifurcation(values, "kappa1", 0.05, 0.45, 9, "ideal", "modified", 0)
+    diagram = bifurcation.bifurcation("planar", values, "kappa1", 0.05, 0.45, 9, "ideal",
+                                      "modified", 0)
     flip = diagram["thresholds"]["period_doubling"]
     for value, apex, dropped in zip(diagram["values"], diagram["apex"], diagram["dropped"],
                                     strict=True):
@@ -56,7 +58,8 @@ def test_bifurcation_over_kappa1_finds_the_flip(values):
         if value > flip + 0.02 and not dropped:
             assert np.ptp(apex) > 1e-3  # period two or more
     with pytest.raises(ParameterError, match="param"):
-        system.bifurcation(values, "initial_position", 0, 1, 3, "ideal", "modified", 0)
+        bifurcation.bifurcation("planar", values, "initial_position", 0, 1, 3, "ideal",
+                                "modified", 0)
 
 
 @pytest.mark.timeout(200)

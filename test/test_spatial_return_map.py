@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from juggler_bringup.analysis import stability
 from juggler_bringup.systems import spatial
 from juggler_core.params import resolve
 from juggler_sim.spatial import SpatialWorld, SpatialWorldConfig
@@ -117,7 +118,7 @@ def test_stable_region_is_the_jury_region(law):
 
 
 def test_stability_reports_matching_eigenvalues():
-    result = spatial.stability(VALUES, "original", 5, 0)
+    result = stability.stability("spatial", VALUES, "original", 5, 0)
     assert result["stable"]
     assert result["summary"]["max_eigenvalue_difference"] < 1e-6
     assert len(result["panels"]) == 3

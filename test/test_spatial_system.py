@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from juggler_bringup.analysis import basin
 from juggler_bringup.systems import spatial
 from juggler_core.params import resolve
 
@@ -87,7 +88,7 @@ def test_basin_and_stability_commands(capsys, tmp_path):
     out = tmp_path / "basin.png"
     code, text, _ = run_cli(capsys, "basin", "spatial", "--law", "modified", "--grid", "3",
                             "--out", str(out), "--json", "--set", "basin_impacts=40",
-                            "--set", "basin_span=0.1")
+                            "--range=-0.1:0.1,-0.1:0.1")
     assert code == 0 and out.stat().st_size > 1000
     result = json.loads(text)
     assert np.array(result["converged"]).shape == (3, 3) and result["fraction"] == 1.0
@@ -97,11 +98,12 @@ def test_basin_and_stability_commands(capsys, tmp_path):
 
 
 def test_basin_finds_the_edge_of_the_paddle():
-    result = spatial.basin({**VALUES, "basin_span": 0.4, "basin_impacts": 40}, "original", 5,
-                           "ideal", 0)
+    result = basin.basin("spatial", {**VALUES, "basin_impacts": 40}, "original", 5, "ideal", 0,
+                         box=[(-0.4, 0.4), (-0.4, 0.4)])
     converged = np.array(result["converged"])
     assert converged[2, 2] and not converged.all()
     assert 0.0 < result["fraction"] < 1.0
+    assert set(result["losses"]) == {"ball missed the paddle"}
 
 
 @pytest.mark.slow

@@ -36,8 +36,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "velocity (default from basin_axes); spatial radial, lateral, height, "
                         "radial_velocity, lateral_velocity (default radial,lateral)")
     parser.add_argument("--range", dest="box", default=None, metavar="A0:A1,B0:B1",
-                        help="the box of starts (default: grown until both converging and "
-                        "failing starts show)")
+                        help="the box of starts, e.g. --range=-0.5:0.5,-0.4:0.4 (write it with "
+                        "'=' when it starts with a minus; default: grown until both "
+                        "converging and failing starts show)")
     add_sweep_options(parser)
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the basin plot")
     options.add_run_options(parser)
