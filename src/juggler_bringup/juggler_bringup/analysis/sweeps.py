@@ -23,7 +23,7 @@ from typing import Any
 from juggler_core.errors import ParameterError
 
 #: Seconds to wait for a Dask scheduler to answer before giving up.
-CONNECT_TIMEOUT = 10.0
+CONNECT_TIMEOUT = 5.0
 
 
 def check(workers: int, scheduler: str | None) -> None:
@@ -85,7 +85,7 @@ def _on_dask(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], add
         futures = [client.submit(function, *task, pure=False) for task in tasks]
         index = {future.key: i for i, future in enumerate(futures)}
         results: list[Any] = [None] * len(tasks)
-        for future in dask_completed(futures):
+        for future in dask_completed(futures, loop=client.loop):
             results[index[future.key]] = future.result()
             if progress is not None:
                 progress(1)
