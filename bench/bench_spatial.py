@@ -1,16 +1,25 @@
-"""Spatial juggler throughput: ideal impacts, servo stepping at 1 kHz, basin, closed-form map.
+"""Spatial juggler throughput: ideal impacts, servo stepping at 1 kHz, basin, return maps.
 
-Every figure is the median of several repeats, units in the names.
+Every figure is the median of several repeats, units in the names. The vectorised maps
+(juggler_control.spatial_batch) are reported against the single-run figures measured in the
+same run (``*_speedup``): the closed-form batch against one closed-form evaluation at a time,
+the numerical batch against the single ideal run, the batch basin against the basin run
+start by start through the simulation.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from _timing import median_rate
+from juggler_bringup.analysis import basin as basin_analysis
 from juggler_bringup.systems import spatial
 from juggler_core.params import resolve
 
+from juggler_control import spatial_batch as sb
 from juggler_control import spatial_return_map as rm
+
+#: Starts of the batch figures, impacts each.
+CLOSED_FORM_BATCH, NUMERICAL_BATCH, BATCH_IMPACTS = 16384, 4096, 20
 
 
 def run() -> dict:
@@ -31,9 +40,17 @@ def run() -> dict:
             world.step(controller.reference(world.ball_position, world.ball_velocity))
         return world.time
 
-    def basin(law: str) -> float:
-        result = spatial.basin({**values, "basin_impacts": 40}, law, 4, "ideal", 0)
-        return float(len(result["x"]) * len(result["y"]))
+    def single_basin(law: str) -> float:
+        # the basin as it was run before the batch: the simulation, start by start
+        _, _, states = basin_analysis._grid("spatial", short, law, ("radial", "lateral"),
+                                            [(-0.3, 0.3), (-0.3, 0.3)], 4)
+        basin_analysis.classify("spatial", short, law, "ideal", states, 0, batch=False)
+        return float(len(states))
+
+    def batch_basin(law: str) -> float:
+        result = basin_analysis.basin("spatial", short, law, 101, "ideal", 0,
+                                      box=[(-0.45, 0.45), (-0.45, 0.45)])
+        return float(result["summary"]["starts"])
 
     def closed_map() -> float:
         controller = spatial.make_controller(values, "modified")
@@ -42,7 +59,19 @@ def run() -> dict:
             state = rm.return_map(controller, state).apex
         return 500.0
 
-    return {
+    limits = sb.Limits(values["min_apex_height"], values["workspace_height"])
+
+    def batch(law: str, count: int, closed_form: bool = True) -> float:
+        config = spatial.make_controller(values, law).config
+        rng = np.random.default_rng(0)
+        starts = rm.fixed_point(config) + rng.uniform(-1, 1, (count, 5)) * [0.05, 0.05, 0.05,
+                                                                             0.02, 0.02]
+        run = sb.iterate(config, law, starts, BATCH_IMPACTS, limits=limits,
+                         closed_form=closed_form)
+        return float(np.sum(run.impacts))
+
+    short = {**values, "basin_impacts": 40}
+    figures = {
         "ideal_original_impacts_per_s": median_rate(lambda: ideal("original")),
         "ideal_modified_impacts_per_s": median_rate(lambda: ideal("modified")),
         "servo_1khz_original_sim_s_per_wall_s": median_rate(lambda: servo(values, "original"), 3),
@@ -50,10 +79,27 @@ def run() -> dict:
         "servo_1khz_noisy_60hz_sim_s_per_wall_s": median_rate(lambda: servo(noisy, "original"),
                                                               3),
         "servo_1khz_step_per_tick_sim_s_per_wall_s": median_rate(one_period_at_a_time, 3),
-        "basin_ideal_original_points_per_s": median_rate(lambda: basin("original"), 3),
-        "basin_ideal_modified_points_per_s": median_rate(lambda: basin("modified"), 3),
         "closed_form_return_map_evaluations_per_s": median_rate(closed_map),
+        "closed_form_batch_impacts_per_s": median_rate(
+            lambda: batch("modified", CLOSED_FORM_BATCH)),
+        "numerical_batch_original_impacts_per_s": median_rate(
+            lambda: batch("original", NUMERICAL_BATCH), 3),
+        "numerical_batch_modified_impacts_per_s": median_rate(
+            lambda: batch("modified", NUMERICAL_BATCH, closed_form=False), 3),
     }
+    for law in ("original", "modified"):
+        figures[f"basin_single_run_{law}_points_per_s"] = median_rate(
+            lambda law=law: single_basin(law), 3)
+        figures[f"basin_batch_{law}_points_per_s"] = median_rate(
+            lambda law=law: batch_basin(law), 3)
+        figures[f"basin_batch_{law}_speedup"] = (figures[f"basin_batch_{law}_points_per_s"]
+                                                 / figures[f"basin_single_run_{law}_points_per_s"])
+    figures["closed_form_batch_speedup"] = (figures["closed_form_batch_impacts_per_s"]
+                                            / figures["closed_form_return_map_evaluations_per_s"])
+    figures["numerical_batch_original_speedup"] = (
+        figures["numerical_batch_original_impacts_per_s"]
+        / figures["ideal_original_impacts_per_s"])
+    return figures
 
 
 if __name__ == "__main__":

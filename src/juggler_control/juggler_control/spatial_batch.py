@@ -722,12 +722,14 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
                 distance = np.linalg.norm(stacked[:, :3] - point, axis=1)
                 error[alive] = distance
                 last_outside[alive[distance > tolerance]] = step + 1
-            if kept:
-                tail = np.roll(tail, -1, axis=0)
-                tail[-1] = np.nan
-                tail[-1, alive] = stacked
+            if kept:  # a ring: row (step % kept) holds this impact's apexes
+                slot = step % kept
+                tail[slot] = np.nan
+                tail[slot, alive] = stacked
         if progress is not None:
             progress(stepped)
     juggled[alive] = done
+    if kept and done:
+        tail = np.roll(tail, -(done % kept), axis=0)  # oldest first
     settled = np.where((status == STATUS_OK) & (error <= tolerance), last_outside, -1)
     return BatchRun(status, juggled, final, settled.astype(np.int64), error, tail)

@@ -7,8 +7,9 @@ A system module defines:
 - ``PARAMS``: its :class:`~juggler_core.params.ParamSpec` table;
 - ``simulate(values, tracking, law, impacts, duration, seed) -> RunResult``.
 
-Analysis sub-commands (``bifurcation``, ``stability``, ``basin``, ``experiment``) look for
-functions of the same name in the system module.
+The analyses (``basin``, ``bifurcation``, ``stability``, ``experiment``) live in
+:mod:`juggler_bringup.analysis` and call a system's ``run``/``simulate``; a system module
+imports from there only the parameters the analyses add (:mod:`juggler_bringup.analysis.params`).
 """
 
 from __future__ import annotations
