@@ -267,7 +267,8 @@ def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: 
         apex[3], apex[4] = out[0], out[1]
         # The joints over the flight (start → contact + overshoot): the roll is constant; the
         # yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k) atan(|h|/ρ_min).
-        reach = min(arm.upper[1], -arm.lower[1]) - LIMIT_MARGIN
+        lower, upper = arm.joint_lower_limit, arm.joint_upper_limit
+        reach = min(upper[1], -lower[1]) - LIMIT_MARGIN
         spare = float(np.max(np.abs(k), initial=0.0))  # the worst |k| of the batch
         top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
         slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
@@ -278,7 +279,7 @@ def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: 
         margin = np.minimum(margin, 1.0 - np.abs(k))
         margin = np.minimum(margin, _near_bound(start, px, py, u, v, horizontal) * slope
                             - np.abs(height))
-        margin = np.minimum(margin, min(arm.upper[2], -arm.lower[2]) - np.abs(roll))
+        margin = np.minimum(margin, min(upper[2], -lower[2]) - np.abs(roll))
         margin = np.minimum(margin, 0.5 * (outer - inner) - np.abs(distance - 0.5 * (outer
                                                                                   + inner)))
         margin = np.minimum(margin, separation - MIN_SEPARATION_SPEED)
@@ -286,7 +287,8 @@ def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: 
         margin = np.minimum(margin, apex[2] - limits.min_apex_height)
         fine = np.minimum(margin, limits.workspace_height - apex[2]) > 0.0
     status = np.zeros(len(x), dtype=np.int64)
-    if not _yaw_covers(c):
+    covers = _yaw_covers(c)
+    if not covers:
         fine &= _yaw_ok(c, start[0], start[1], px, py)
     bad = np.flatnonzero(~fine)
     if len(bad):
@@ -294,7 +296,7 @@ def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: 
                              py[bad] + v[bad] * LIMIT_OVERSHOOT)
         status[bad] = _reasons(c, limits, bad, drop, height, k, roll, near, slope, distance,
                                separation, out[2], apex[2])
-        if not _yaw_covers(c):
+        if not covers:
             status[bad[~_yaw_ok(c, start[0][bad], start[1][bad], px[bad], py[bad])
                        & (status[bad] != STATUS_LIMIT)]] = STATUS_UNDECIDED
     return apex, fall, rise, (px, py, height_s + height), out, status
@@ -368,7 +370,7 @@ def _segment_near(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
 
 def _yaw_covers(config: SpatialLawConfig) -> bool:
     """Whether the yaw's limits hold every azimuth kept within π of the target's."""
-    lower, upper = config.arm.lower[0], config.arm.upper[0]
+    lower, upper = config.arm.joint_lower_limit[0], config.arm.joint_upper_limit[0]
     return bool(lower <= config.apex_azimuth - math.pi and upper >= config.apex_azimuth + math.pi)
 
 

@@ -71,6 +71,8 @@ COMPONENTS: dict[str, dict[str, tuple[str, str]]] = {
 }
 #: First box of the velocity axes, ± [m/s] (spatial; the planar one is basin_velocity_span).
 VELOCITY_SPAN = 1.0
+#: First box of the height axis, as multiples of apex_height (above the pivot's floor).
+PLANAR_HEIGHTS, SPATIAL_HEIGHTS = (0.1, 4.0), (0.5, 2.0)
 
 
 def loss_kind(reason: str) -> int:
@@ -191,7 +193,8 @@ def default_range(system: str, values: Mapping[str, Any], axis: str) -> tuple[fl
     if axis in ("radial_velocity", "lateral_velocity"):
         return -VELOCITY_SPAN, VELOCITY_SPAN
     floor = _height_floor(system, values)
-    return max(floor, 0.5 * height), 1.5 * height
+    low, high = PLANAR_HEIGHTS if system == "planar" else SPATIAL_HEIGHTS
+    return max(floor, low * height), high * height
 
 
 def _height_floor(system: str, values: Mapping[str, Any]) -> float:
