@@ -451,30 +451,28 @@ def _sampled_crossings(law: str, gravity: float, f: _Flight, times: FloatArray
 
     ε_b - shoulder = (1 + k)(ε_b - θ) with θ = l1(t)/(1 + k) (original) or atan2(h, ρ_h)
     (modified), and ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ has its sign (|ε_b - θ| < π):
-    no arc tangent per sample (the modified law's sign is that of p_z - h).
+    no arc tangent per sample (the modified law's sign is that of p_z - h). Worked out
+    sample-major (``(m, n)``, each sample's row contiguous).
     """
-    def at(a: FloatArray) -> FloatArray:
-        return np.asarray(a)[:, None] if np.ndim(a) else a
-
-    pz = at(f.p[2]) + at(f.w[2]) * times - 0.5 * gravity * times * times
+    t = np.ascontiguousarray(times.T)
+    pz = f.p[2] + f.w[2] * t - 0.5 * gravity * t * t
     if law == "original":
-        px = at(f.p[0]) + at(f.w[0]) * times
-        py = at(f.p[1]) + at(f.w[1]) * times
+        px = f.p[0] + f.w[0] * t
+        py = f.p[1] + f.w[1] * t
         one_k = 1.0 + f.k
         # θ_j = θ_0 + j δ on the row's uniform samples: cos θ_j, sin θ_j by rotating by δ
-        first = np.broadcast_to(f.shoulder_terms[0] / one_k, (len(times),))
-        step = np.broadcast_to(f.shoulder_terms[1] / one_k, (len(times),)) * (
-            times[:, 1] - times[:, 0])
-        cos, sin = np.empty_like(times), np.empty_like(times)
-        cos[:, 0], sin[:, 0] = np.cos(first), np.sin(first)
+        first = np.broadcast_to(f.shoulder_terms[0] / one_k, t.shape[1:])
+        step = np.broadcast_to(f.shoulder_terms[1] / one_k, t.shape[1:]) * (t[1] - t[0])
+        cos, sin = np.empty_like(t), np.empty_like(t)
+        cos[0], sin[0] = np.cos(first), np.sin(first)
         turn_cos, turn_sin = np.cos(step), np.sin(step)
-        for j in range(1, times.shape[1]):
-            cos[:, j] = cos[:, j - 1] * turn_cos - sin[:, j - 1] * turn_sin
-            sin[:, j] = sin[:, j - 1] * turn_cos + cos[:, j - 1] * turn_sin
+        for j in range(1, len(t)):
+            cos[j] = cos[j - 1] * turn_cos - sin[j - 1] * turn_sin
+            sin[j] = sin[j - 1] * turn_cos + cos[j - 1] * turn_sin
         sign = pz * cos - np.sqrt(px * px + py * py) * sin
     else:
-        sign = pz - at(f.shoulder_terms[0])
-    return (sign[:, :-1] > 0.0) & (sign[:, 1:] <= 0.0)
+        sign = pz - f.shoulder_terms[0]
+    return ((sign[:-1] > 0.0) & (sign[1:] <= 0.0)).T
 
 
 def _mirror_bound(law: str, f: _Flight, duration: FloatArray) -> FloatArray:
