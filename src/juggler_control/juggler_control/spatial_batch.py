@@ -277,8 +277,8 @@ def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: 
         inner, outer = arm.paddle_inner_radius, arm.paddle_outer_radius
         margin = np.minimum(drop, height + height_s)
         margin = np.minimum(margin, 1.0 - np.abs(k))
-        margin = np.minimum(margin, _near_bound(start, px, py, u, v, horizontal) * slope
-                            - np.abs(height))
+        margin = np.minimum(margin, (horizontal - _path_bound(start, z, u, v, fall, gravity))
+                            * slope - np.abs(height))
         margin = np.minimum(margin, min(upper[2], -lower[2]) - np.abs(roll))
         margin = np.minimum(margin, 0.5 * (outer - inner) - np.abs(distance - 0.5 * (outer
                                                                                   + inner)))
@@ -338,8 +338,9 @@ def _bounce(restitution: float, incoming: tuple[FloatArray, ...], frame: tuple[F
     (the roll turns about u: no velocity on the axis), and n = cos q2 n0 - sin q2 e.
     """
     c0, s0, c1, s1, c2, s2 = frame
-    nx = s2 * s0 - c2 * s1 * c0
-    ny = -c2 * s1 * s0 - s2 * c0
+    tilt = c2 * s1
+    nx = s2 * s0 - tilt * c0
+    ny = -(tilt * s0 + s2 * c0)
     nz = c2 * c1
     bx, by, bz = incoming
     approach = bx * nx + by * ny + bz * nz - distance * (shoulder_rate * c2
@@ -349,14 +350,17 @@ def _bounce(restitution: float, incoming: tuple[FloatArray, ...], frame: tuple[F
     return (bx - impulse * nx, by - impulse * ny, bz - impulse * nz), -restitution * approach
 
 
-def _near_bound(start: tuple[FloatArray, ...], px: FloatArray, py: FloatArray, u: FloatArray,
-                v: FloatArray, horizontal: FloatArray) -> FloatArray:
-    """A cheap lower bound of the least distance from the base axis along the flight's
-    horizontal segment (start → contact + overshoot): the contact's distance less the
-    segment's length, or the start's less it [m] (:func:`_segment_near` is exact)."""
-    dx, dy = px - start[0], py - start[1]
-    length = np.sqrt(dx * dx + dy * dy) + np.sqrt(u * u + v * v) * LIMIT_OVERSHOOT
-    return horizontal - length
+def _path_bound(start: tuple[FloatArray, ...], z: FloatArray, u: FloatArray, v: FloatArray,
+                fall: FloatArray, gravity: float) -> float:
+    """The longest horizontal path of a flight of the batch, start → contact + overshoot [m]:
+    the fastest horizontal speed times the longest flight (the rise from the start's height
+    to the apex, then the fall). The contact's distance from the base axis less it bounds
+    the flight's least distance from below (:func:`_segment_near` is exact)."""
+    if not len(z):
+        return 0.0
+    speed = math.sqrt(float(np.max(u * u + v * v)))
+    rise = math.sqrt(max(2.0 * float(np.max(z - start[2])) / gravity, 0.0))
+    return speed * (rise + float(np.nanmax(fall, initial=0.0)) + LIMIT_OVERSHOOT)
 
 
 def _segment_near(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
