@@ -123,9 +123,9 @@ def project_run(stepped: bool) -> tuple[list[float], float, float]:
     """(apex heights above the paddle, simulated s, wall s) of this project's drop."""
     values = project_values()
     controller = spatial.make_controller(values, "modified")
-    world = spatial.make_world(values, "servo" if stepped else "ideal", controller)
-    pose = controller.safe_pose()
-    world.reset(world.ball_position, world.ball_velocity, pose, np.zeros(3))
+    pose = np.asarray(controller.safe_pose().position, dtype=float)
+    world = spatial.SYSTEM.make_world(values, "servo" if stepped else "ideal", pose,
+                                      np.zeros(3))
     apexes: list[float] = []
     count = 512
     hold = (np.tile(pose, (count, 1)), np.zeros((count, 3)), np.zeros((count, 3)))

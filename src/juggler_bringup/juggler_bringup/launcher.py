@@ -33,10 +33,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from juggler_core.errors import ConfigFileError, ParameterError
+from juggler_core.errors import ConfigFileError
 
-SYSTEMS = ("line", "planar", "spatial")
-LAWS = ("original", "modified")
+from juggler_core import registry
+
+SYSTEMS = registry.names()
+LAWS = tuple(dict.fromkeys(law for name in SYSTEMS for law in registry.get(name).laws))
 REPO_CONFIG = Path(__file__).resolve().parents[3] / "config"
 
 
@@ -50,6 +52,7 @@ class NodeSpec:
     package: str
     arguments: tuple[str, ...] = ()  # before --ros-args (the recorder's flags)
     ros_arguments: tuple[str, ...] = ()
+    env: tuple[tuple[str, str], ...] = ()  # added to the launcher's environment (transport)
 
     def command(self, python: str = sys.executable) -> list[str]:
         return [python, "-m", self.module, *self.arguments, "--ros-args",
@@ -89,14 +92,33 @@ def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, .
     return tuple(files)
 
 
+def foxglove_node(address: str) -> NodeSpec:
+    """The Foxglove bridge (juggler_foxglove) serving on ``address`` ([HOST:]PORT)."""
+    from juggler_foxglove.forwarding import parse_address
+
+    host, port = parse_address(address, name="foxglove")
+    return NodeSpec("foxglove_bridge", "juggler_foxglove.bridge_node", "foxglove_bridge",
+                    "juggler_foxglove", ros_arguments=("-p", f"address:={host}:{port}"))
+
+
+def with_transport(nodes: Sequence[NodeSpec], transport: str, env: Mapping[str, str],
+                   folder: Path) -> tuple[NodeSpec, ...]:
+    """``nodes`` with the Fast DDS profile of ``transport`` (juggler_bringup.transport) in
+    their environment; profiles of ``tcp-tls`` are written into ``folder``."""
+    from dataclasses import replace
+
+    from juggler_bringup import transport as transports
+
+    extra = transports.node_environments(transport, [n.name for n in nodes], env, folder)
+    return tuple(replace(node, env=tuple(sorted(extra[node.name].items()))) for node in nodes)
+
+
 def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] = (),
                record: str | Path | None = None, sim: bool = True,
-               overrides: Mapping[str, str] | None = None) -> GraphPlan:
-    """The nodes of one run of the graph."""
-    if system not in SYSTEMS:
-        raise ParameterError("system", f"'{system}' is not one of {', '.join(SYSTEMS)}")
-    if law not in LAWS:
-        raise ParameterError("law", f"'{law}' is not one of {', '.join(LAWS)}")
+               overrides: Mapping[str, str] | None = None,
+               foxglove: str | None = None) -> GraphPlan:
+    """The nodes of one run of the graph (``foxglove``: also the bridge, on that address)."""
+    registry.get(system).check_law(law)
     files = params_files(system, params)
     settings = {"system": system, "law": law, **(overrides or {})}
 
@@ -128,6 +150,8 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                                  # graph.yaml's recorder section: its `priority`
                                  ros_arguments=tuple(a for path in files
                                                      for a in ("--params-file", str(path)))))
+    if foxglove is not None:
+        nodes.append(foxglove_node(foxglove))
     return GraphPlan(system, law, files, tuple(nodes))
 
 
@@ -193,8 +217,9 @@ class Launcher:
             self.log(f"removed {removed} stale Fast DDS shared-memory files")
         for spec in self._specs:
             process = subprocess.Popen(
-                spec.command(), env=self._env, cwd=self._cwd, stdin=subprocess.DEVNULL,
-                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, bufsize=1,
+                spec.command(), env={**self._env, **dict(spec.env)}, cwd=self._cwd,
+                stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                text=True, bufsize=1,
                 start_new_session=True)
             self._processes.append((spec, process))
             reader = threading.Thread(target=self._stream, args=(spec.name, process),
@@ -394,7 +419,8 @@ class SummaryCollector:
                 figures["sim_impacts"] = int(values.get("impacts", 0))
             elif part == "servo loop":
                 for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed",
-                            "early_ticks"):
+                            "early_ticks", "tick_cpu_mean_us", "tick_cpu_p50_us",
+                            "tick_cpu_p99_us"):
                     if key in values:
                         figures[f"{node}_{key}"] = float(values[key])
             elif part == "latency":

@@ -29,12 +29,15 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from juggler_core.elementwise import SCALAR, Maths, joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
 from juggler_core.planar_kinematics import MIN_DISTANCE, Crossing, incline_gravity
 
-LAWS = ("original", "modified")
+from juggler_core import physics, registry
+
+LAWS = registry.PLANAR.laws
 
 LAW_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("apex_height", "float", 0.5, "target apex height h* above the pivot, up the incline",
@@ -86,8 +89,7 @@ class PlanarLawConfig:
         restitution = float(values["restitution"])
         kappa0 = values.get("kappa0")
         if kappa0 is None:
-            # κ0 = (1 - α)/(1 + α): α + (1 + α) κ0 = 1 at the target energy (fixed point at h*).
-            kappa0 = (1.0 - restitution) / (1.0 + restitution)
+            kappa0 = physics.default_kappa0(restitution)
         config = cls(
             gravity=incline_gravity(float(values["gravity"]), float(values["incline"])),
             restitution=restitution,
@@ -117,8 +119,8 @@ class PlanarLawConfig:
 class PlanarMirrorLaw:
     """Common part of the two planar laws: the gain k(w), limits, and the reference's derivatives.
 
-    A controller for one revolute joint: ``joint_names``, ``reference(position, velocity)``,
-    ``safe_pose()``, ``position_limits``, ``velocity_limits`` (arrays of shape ``(1,)``).
+    A controller (juggler_control.controller.Controller) for one revolute joint;
+    ``velocity_limits`` (shape ``(1,)``) [rad/s] besides the protocol's names.
     """
 
     name = ""
@@ -126,22 +128,45 @@ class PlanarMirrorLaw:
 
     def __init__(self, config: PlanarLawConfig) -> None:
         self.config = config
-        self.position_limits = (np.array([-config.joint_limit]), np.array([config.joint_limit]))
         self.velocity_limits = np.array([config.velocity_limit])
 
-    def safe_pose(self) -> np.ndarray:
-        """The bar horizontal, θ_r = 0 [rad], shape ``(1,)``."""
-        return np.zeros(1)
+    @property
+    def joint_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) bar angle, shapes ``(1,)`` [rad]."""
+        return np.array([-self.config.joint_limit]), np.array([self.config.joint_limit])
 
-    def gain(self, position: Any, velocity: Any) -> float:
+    @property
+    def gravity(self) -> float:
+        """γ = g·sin(incline) [m/s²], along -z of the incline's plane."""
+        return self.config.gravity
+
+    def safe_pose(self) -> JointReference:
+        """The bar horizontal, θ_r = 0 [rad], at rest."""
+        return JointReference(np.zeros(1), np.zeros(1), np.zeros(1))
+
+    # The equations are written once on components (floats for one state, arrays for a batch,
+    # juggler_core.elementwise); the public methods take states (..., 2).
+    def _gain(self, bz: Any, vz: Any) -> Any:
         """(5): k(w) = κ0 + κ1 (η* - η), η = ½ ḃ_z² + γ b_z [-]."""
         c = self.config
-        energy = 0.5 * float(velocity[1]) ** 2 + c.gravity * float(position[1])
+        energy = 0.5 * vz * vz + c.gravity * bz
         return c.kappa0 + c.kappa1 * (c.target_energy - energy)
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
+    def gain(self, position: Any, velocity: Any) -> Any:
+        """(5) for states ``(..., 2)`` [-], shape ``(...)``."""
+        _, (_, bz) = split(position, 2)
+        _, (_, vz) = split(velocity, 2)
+        return self._gain(bz, vz)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
         """The law's offset and its rate along the flight: (offset [rad], rate [rad/s])."""
         raise NotImplementedError
+
+    def target_angle(self, position: Any, velocity: Any) -> tuple[Any, Any]:
+        """The law's offset and its rate along the flight: (offset [rad], rate [rad/s])."""
+        maths, (bx, bz) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._target_angle(maths, bx, bz, vx, vz)
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
         """The angle where the ball meets the bar along the current flight, P(t).
@@ -152,28 +177,42 @@ class PlanarMirrorLaw:
         """
         raise NotImplementedError
 
-    def angle(self, position: Any, velocity: Any) -> float:
+    def angle(self, position: Any, velocity: Any) -> Any:
         """The law's bar angle θ_r [rad], unclipped."""
-        return self._reference(position, velocity)[0]
+        maths, (bx, bz) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._reference(maths, bx, bz, vx, vz)[0]
 
     def reference(self, ball_position: Any, ball_velocity: Any) -> JointReference:
-        """θ_r and its first two time derivatives along the free flight, clipped to the limits."""
-        angle, rate, acceleration = self._reference(ball_position, ball_velocity)
+        """θ_r and its first two time derivatives along the free flight, clipped to the limits;
+        ball states ``(..., 2)``, arrays ``(..., 1)`` [rad, rad/s, rad/s²]."""
+        maths, (bx, bz) = split(ball_position, 2)
+        _, (vx, vz) = split(ball_velocity, 2)
+        angle, rate, acceleration = self._reference(maths, bx, bz, vx, vz)
         limit = self.config.joint_limit
-        if abs(angle) > limit:
-            angle, rate, acceleration = math.copysign(limit, angle), 0.0, 0.0
-        return JointReference(np.array([angle]), np.array([rate]), np.array([acceleration]))
+        if maths is SCALAR:
+            if abs(angle) > limit:
+                angle, rate, acceleration = math.copysign(limit, angle), 0.0, 0.0
+        else:
+            beyond = np.abs(angle) > limit
+            angle = np.where(beyond, np.copysign(limit, angle), angle)
+            rate = np.where(beyond, 0.0, rate)
+            acceleration = np.where(beyond, 0.0, acceleration)
+        return JointReference(joined(maths, (angle,)), joined(maths, (rate,)),
+                              joined(maths, (acceleration,)))
 
-    def _reference(self, position: Any, velocity: Any) -> tuple[float, float, float]:
+    def _reference(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any
+                   ) -> tuple[Any, Any, Any]:
         c = self.config
-        bx, bz = float(position[0]), float(position[1])
-        vx, vz = float(velocity[0]), float(velocity[1])
-        rho2 = max(bx * bx + bz * bz, MIN_DISTANCE**2)
-        theta = math.atan2(bz, bx)
+        rho2 = bx * bx + bz * bz
+        # the law is singular at the pivot: never divide by less than MIN_DISTANCE²
+        rho2 = max(rho2, MIN_DISTANCE**2) if maths is SCALAR else np.maximum(rho2,
+                                                                            MIN_DISTANCE**2)
+        theta = maths.atan2(bz, bx)
         theta_rate = (bx * vz - bz * vx) / rho2
         theta_accel = (-c.gravity * bx - 2.0 * theta_rate * (bx * vx + bz * vz)) / rho2
-        k = self.gain(position, velocity)
-        offset, offset_rate = self.target_angle(position, velocity)
+        k = self._gain(bz, vz)
+        offset, offset_rate = self._target_angle(maths, bx, bz, vx, vz)
         # (12)/(15): θ_r = -k θ_b + offset; k and the offset's rate are constant in flight.
         return -k * theta + offset, -k * theta_rate + offset_rate, -k * theta_accel
 
@@ -183,21 +222,27 @@ class OriginalMirrorLaw(PlanarMirrorLaw):
 
     name = "original"
 
-    def horizontal_term(self, position: Any, velocity: Any) -> float:
+    def _horizontal_term(self, bx: Any, vx: Any) -> Any:
         """(12): l(w) = κ10 (b_x - x*) + κ11 ḃ_x [rad]."""
         c = self.config
-        return c.kappa10 * (float(position[0]) - c.apex_x) + c.kappa11 * float(velocity[0])
+        return c.kappa10 * (bx - c.apex_x) + c.kappa11 * vx
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
+    def horizontal_term(self, position: Any, velocity: Any) -> Any:
+        """(12) for states ``(..., 2)`` [rad]."""
+        _, (bx, _) = split(position, 2)
+        _, (vx, _) = split(velocity, 2)
+        return self._horizontal_term(bx, vx)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
         # l̇ = κ10 ḃ_x (b̈_x = 0 in flight).
-        return self.horizontal_term(position, velocity), self.config.kappa10 * float(velocity[0])
+        return self._horizontal_term(bx, vx), self.config.kappa10 * vx
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
-        k = self.gain(position, velocity)
+        k = float(self.gain(position, velocity))
         if not -1.0 < k < 1.0:
             return None
         # (14): θ_b (1 + k) = l(t) = l(0) + κ10 ḃ_x t.
-        l0 = self.horizontal_term(position, velocity)
+        l0 = float(self.horizontal_term(position, velocity))
         return np.array([l0, self.config.kappa10 * float(velocity[0])]) / (1.0 + k)
 
 
@@ -206,23 +251,29 @@ class ModifiedMirrorLaw(PlanarMirrorLaw):
 
     name = "modified"
 
-    def impact_slope(self, position: Any, velocity: Any) -> float:
+    def _impact_slope(self, bx: Any, vx: Any, vz: Any) -> Any:
         """λ(w̄) = tan φ: the PD term at the apex w̄ = F^{t_a}(w) (17) of the current flight [-]."""
         c = self.config
         # (17): b̄_x = b_x + ḃ_x t_a, t_a = ḃ_z / γ; ḃ̄_x = ḃ_x.
-        apex_x = float(position[0]) + float(velocity[0]) * float(velocity[1]) / c.gravity
-        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * float(velocity[0])
+        apex_x = bx + vx * vz / c.gravity
+        return c.kappa10 * (apex_x - c.apex_x) + c.kappa11 * vx
 
-    def target_angle(self, position: Any, velocity: Any) -> tuple[float, float]:
-        k = self.gain(position, velocity)
+    def impact_slope(self, position: Any, velocity: Any) -> Any:
+        """λ(w̄) for states ``(..., 2)`` [-]."""
+        _, (bx, _) = split(position, 2)
+        _, (vx, vz) = split(velocity, 2)
+        return self._impact_slope(bx, vx, vz)
+
+    def _target_angle(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any) -> tuple[Any, Any]:
+        k = self._gain(bz, vz)
         # (15): (1 + k) [g⁻¹]_1(l(w̄)), l(w̄) = (b̄_x, λ b̄_x), constant in flight.
-        return (1.0 + k) * math.atan(self.impact_slope(position, velocity)), 0.0
+        return (1.0 + k) * maths.atan(self._impact_slope(bx, vx, vz)), 0.0 * k
 
     def impact_angle_along_flight(self, position: Any, velocity: Any) -> np.ndarray | None:
-        k = self.gain(position, velocity)
+        k = float(self.gain(position, velocity))
         if not -1.0 < k < 1.0:
             return None
-        return np.array([math.atan(self.impact_slope(position, velocity))])
+        return np.array([math.atan(float(self.impact_slope(position, velocity)))])
 
     def impact_time(self, position: Any, velocity: Any) -> Crossing | None:
         """Closed-form time [s] from now to the impact, (16) solved: b_z(t) = λ b_x(t).
@@ -254,6 +305,11 @@ class ModifiedMirrorLaw(PlanarMirrorLaw):
             return None
         distance = math.hypot(bx, slope * bx)
         return Crossing(time, distance, distance <= c.bar_length)
+
+
+def controller_from_params(values: Mapping[str, Any], law: str) -> PlanarMirrorLaw:
+    """The registry's factory (juggler_core.registry): the ``law`` for resolved values."""
+    return make_law(law, PlanarLawConfig.from_params(values))
 
 
 def make_law(name: str, config: PlanarLawConfig) -> PlanarMirrorLaw:

@@ -27,8 +27,9 @@ class ParamSpec:
     """One parameter: its name, type, default, unit, range and meaning.
 
     ``kind`` is one of ``float``, ``int``, ``bool``, ``str``, ``vector``. A vector has
-    ``length`` components. A ``float`` default of ``None`` means "optional, derived when
-    absent" (``kappa0`` is computed from the target apex when not given).
+    ``length`` components, each within the range. A ``float`` default of ``None`` means
+    "optional, derived when absent" (``kappa0`` is computed from the target apex when not
+    given).
     """
 
     name: str
@@ -75,6 +76,8 @@ class ParamSpec:
                 raise ParameterError(
                     self.name, f"needs {self.length} comma-separated numbers, got {len(numbers)}"
                 )
+            for number in numbers:
+                self._check_range(number)
             return numbers
         number = self._number(value)
         self._check_range(number)
@@ -202,3 +205,24 @@ def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str
         if node_name is None or name in ("**", node_name) or name.endswith("/" + node_name):
             merged.update(section)
     return merged
+
+
+def defaults_from(specs: Iterable[ParamSpec]) -> Any:
+    """A class decorator, under ``@dataclass``: the defaults of the fields named in ``specs``
+    are the specs' defaults, so that a default is written once, in its table.
+
+        @dataclass(frozen=True)
+        @defaults_from(DETECTION_PARAMS)
+        class DetectionConfig:
+            threshold: float  # default: DETECTION_PARAMS' threshold
+    """
+    table = spec_table(specs)
+
+    def decorate(cls: type) -> type:
+        for name in getattr(cls, "__annotations__", {}):
+            spec = table.get(name)
+            if spec is not None and spec.default is not None:
+                setattr(cls, name, spec.default)
+        return cls
+
+    return decorate

@@ -48,7 +48,8 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 from juggler_core.ballistics import flight
 from juggler_core.errors import ParameterError
-from juggler_core.params import ParamSpec, ParamValue, known_values
+from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
+from juggler_core.physics import GRAVITY
 from numpy.typing import ArrayLike, NDArray
 from scipy.stats import chi2
 
@@ -56,8 +57,6 @@ FloatArray = NDArray[np.float64]
 
 # fmt: off
 ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
-    ParamSpec("gravity", "float", 9.81, "gravitational acceleration", "m/s^2", 0.0, 100.0,
-              exclusive_minimum=True),
     ParamSpec("acceleration_noise", "float", 1e-8,
               "spectral density q of the white-noise acceleration", "m^2/s^3", 0.0, 1e4,
               exclusive_minimum=True),
@@ -108,24 +107,28 @@ class Outcome(enum.Enum):
 
 
 @dataclass(frozen=True)
+@defaults_from(ESTIMATOR_PARAMS)
 class EstimatorConfig:
     """Filter settings (units in :data:`ESTIMATOR_PARAMS`); ``gate`` = χ²₃(gate_probability)."""
 
-    gravity: float = 9.81
-    acceleration_noise: float = 1e-8
-    pixel_sigma: float = 0.15
-    gate_probability: float = 0.9999
-    initial_velocity_sigma: float = 4.0
-    impact_velocity_sigma: float = 3.0
-    max_velocity_change: float = 8.0
-    confirm_updates: int = 3
-    max_rejections: int = 4
-    min_impact_interval: float = 0.1
-    lost_timeout: float = 0.3
+    gravity: float = GRAVITY.default  # γ along -z, the system's (from_params)
+    acceleration_noise: float
+    pixel_sigma: float
+    gate_probability: float
+    initial_velocity_sigma: float
+    impact_velocity_sigma: float
+    max_velocity_change: float
+    confirm_updates: int
+    max_rejections: int
+    min_impact_interval: float
+    lost_timeout: float
 
     @classmethod
     def from_params(cls, values: dict[str, ParamValue]) -> EstimatorConfig:
-        config = cls(**known_values(ESTIMATOR_PARAMS, values))
+        """From resolved values; ``gravity`` is the ball's acceleration along -z [m/s²], the
+        system's (juggler_core.registry.System.vertical_gravity), 9.81 when not given."""
+        config = cls(gravity=float(values.get("gravity", cls.gravity)),
+                     **known_values(ESTIMATOR_PARAMS, values))
         if config.gate_probability >= 1.0:
             raise ParameterError("gate_probability", "must be below 1")
         return config

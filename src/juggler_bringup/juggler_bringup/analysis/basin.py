@@ -305,23 +305,23 @@ def _simulate_one(system: str, values: Mapping[str, Any], law: str, tracking: st
 
 def _planar_servo(module: Any, trial: Mapping[str, Any], law: str, count: int, seed: int,
                   target: FloatArray, tolerance: float) -> tuple[list, bool, str]:
-    """A planar servo run continued in chunks of 10 impacts until lost, done or settled."""
-    from juggler_sim import planar as planar_world
+    """A planar servo run (the graph's servo loop, :mod:`juggler_bringup.servo_loop`)
+    continued in chunks of 10 impacts until lost, done or settled."""
+    from juggler_bringup import servo_loop
 
-    law_config, world_config = module.configs(trial)
-    controller = planar_law.make_law(law, law_config)
-    module.check_start(controller, trial)
-    world = planar_world.PlanarWorld(world_config, trial["initial_position"],
-                                     trial["initial_velocity"], float(controller.safe_pose()[0]))
-    rng = np.random.default_rng(seed)
-    while True:
-        goal = min(count, len(world.impacts) + 10)
-        outcome = planar_world.run_servo(world, controller, goal, None, rng)
-        recent = [float(np.linalg.norm(np.array(i.apex) - target))
-                  for i in world.impacts[-SETTLED:]]
-        if outcome.dropped or len(world.impacts) >= count or (
-                len(recent) == SETTLED and max(recent) <= tolerance):
-            return outcome.impacts, outcome.dropped, outcome.reason
+    loop = servo_loop.Loop.build(module.SYSTEM, trial, law, seed)
+    impacts: list = []
+    while True:  # the same run, continued in chunks until decided
+        goal = min(count, len(impacts) + 10)
+        while len(impacts) < goal and not loop.world.dropped and \
+                loop.world.time < 10.0 + 5.0 * count:
+            impacts.extend(loop.step(servo_loop.MAX_BATCH))
+        dropped = loop.world.dropped or len(impacts) < goal
+        recent = [float(np.linalg.norm(np.array(i.apex) - target)) for i in impacts[-SETTLED:]]
+        if dropped or len(impacts) >= count or (len(recent) == SETTLED
+                                                and max(recent) <= tolerance):
+            reason = loop.world.reason or ("no impact for too long" if dropped else "")
+            return impacts, dropped, reason
 
 
 def start_seed(seed: int, index: int) -> int:

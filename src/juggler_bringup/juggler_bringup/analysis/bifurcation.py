@@ -7,9 +7,10 @@ thresholds where they exist.
   Neimark-Sacker and flip boundaries of the horizontal block, docs/planar_juggler.md §5);
 - spatial: in ideal tracking over a gain, every value at once through the vectorised return
   map (:func:`juggler_control.spatial_batch.iterate` with per-start gains); otherwise one
-  simulation per value; the ball starts START_OFFSET off the target apex unless
-  ``initial_position`` is given. Thresholds (docs/spatial_juggler.md §5): over κ1 the vertical flip
-  κ1 = 1/((1 + α) γ H_f); over a plane's gains the Jury boundaries of its 2×2 block.
+  simulation per value; a ball that would start at rest on the target apex (the fixed
+  point, the default) starts START_OFFSET off it. Thresholds (docs/spatial_juggler.md §5):
+  over κ1 the vertical flip κ1 = 1/((1 + α) γ H_f); over a plane's gains the Jury boundaries
+  of its 2×2 block.
 
 Per-value simulations are independent tasks (:mod:`.sweeps`: ``workers``, ``scheduler``).
 """
@@ -36,8 +37,8 @@ Progress = Callable[[float], object] | None
 SYSTEMS = {"line": line_system, "planar": planar_system, "spatial": spatial_system}
 #: (impacts simulated, apexes kept) per tracking mode, planar and spatial.
 LENGTHS = {"ideal": (300, 100), "servo": (60, 20)}
-#: Spatial diagrams start this far (radial, lateral, up) [m] from the target apex unless
-#: ``initial_position`` is given.
+#: Spatial diagrams that would start at rest on the target apex start this far (radial,
+#: lateral, up) [m] off it.
 START_OFFSET = np.array([0.05, 0.03, 0.1])
 #: The parameters' names in the paper's terms, for the plot's axis.
 PAPER_NAMES = {
@@ -171,11 +172,14 @@ def _spatial(values: Mapping[str, Any], param: str, start: float, stop: float, s
     impacts, kept = LENGTHS[tracking]
     controller = spatial_system.make_controller(values, law)
     config = controller.config
-    if values.get("initial_position") is None:  # not the fixed point itself: a little off
+    given = values.get("initial_position")
+    if given is None or (np.allclose(given, config.target_apex, rtol=0.0, atol=1e-12)
+                         and not np.any(values["initial_velocity"])):
+        # a start on the target apex would sit on the fixed point: start a little off it
         start = config.target_apex + START_OFFSET @ np.array(
             [config.radial_direction, config.lateral_direction, [0.0, 0.0, 1.0]])
         values = {**values, "initial_position": tuple(float(x) for x in start)}
-    position, velocity = spatial_system.start_state(values, controller)
+    position, velocity = spatial_system.SYSTEM.start_state(values)
     batch = (tracking == "ideal" and param in sb.GAIN_NAMES and velocity[2] == 0.0
              and values["observation_rate"] == 0.0 and values["position_noise"] == 0.0
              and values["velocity_noise"] == 0.0)

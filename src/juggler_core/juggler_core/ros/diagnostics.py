@@ -59,25 +59,6 @@ def diagnostic_array(stamp: Time, statuses: Iterable[DiagnosticStatus]) -> Diagn
     return array
 
 
-def level_of(diagnostic_status: DiagnosticStatus) -> int:
-    """The level as an int (the message stores it as one byte)."""
-    level = diagnostic_status.level
-    return level[0] if isinstance(level, bytes | bytearray) else int(level)
-
-
-def values_of(diagnostic_status: DiagnosticStatus) -> dict[str, str]:
-    """The key/value pairs of one status as a dict (for summaries and tests)."""
-    return {kv.key: kv.value for kv in diagnostic_status.values}
-
-
-def find_status(array: DiagnosticArray, name_suffix: str) -> DiagnosticStatus | None:
-    """The first status whose name ends with ``name_suffix``, or None."""
-    for item in array.status:
-        if item.name.endswith(name_suffix):
-            return item
-    return None
-
-
 def loop_values(stats: Any) -> dict[str, Any]:
     """The servo-loop keys of /diagnostics (docs/interfaces.md) from a paced loop's LoopStats."""
     return {
@@ -92,6 +73,9 @@ def loop_values(stats: Any) -> dict[str, Any]:
         "jitter_max_ms": stats.jitter_max_ms,
         "wake_latency_p99_ms": stats.wake_latency_p99_ms,
         "tick_duration_p99_ms": stats.tick_duration_p99_ms,
+        "tick_cpu_mean_us": getattr(stats, "tick_cpu_mean_us", 0.0),
+        "tick_cpu_p50_us": getattr(stats, "tick_cpu_p50_us", 0.0),
+        "tick_cpu_p99_us": getattr(stats, "tick_cpu_p99_us", 0.0),
         "realtime": bool(getattr(stats, "realtime", False)),
     }
 
