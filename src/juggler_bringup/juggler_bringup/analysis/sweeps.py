@@ -7,7 +7,8 @@ them). :func:`run_tasks` returns the results in the tasks' order whatever runs t
 parallel run gives exactly the serial run's results:
 
 - ``workers`` ≤ 1 and no ``scheduler``: here, one after the other;
-- ``workers`` = N > 1: a pool of N local processes (``concurrent.futures``, spawned);
+- ``workers`` = N > 1: a pool of N local processes (``concurrent.futures``, forked where
+  the platform can, else spawned);
 - ``scheduler`` = ADDRESS: the tasks go to the Dask distributed scheduler at ADDRESS
   (``tcp://host:8786``), which hands them to its workers (``dask worker ADDRESS`` on each
   machine, with this project installed).
@@ -61,7 +62,10 @@ def run_tasks(function: Callable[..., Any], tasks: Sequence[tuple[Any, ...]], wo
                 progress(1)
         return results
     results: list[Any] = [None] * len(tasks)
-    context = multiprocessing.get_context("spawn")
+    # fork where there is one: the workers start with this process's modules imported (a
+    # spawned worker imports the project again, seconds each on a loaded machine)
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else "spawn")
     with ProcessPoolExecutor(max_workers=min(workers, len(tasks)), mp_context=context) as pool:
         futures = {pool.submit(function, *task): i for i, task in enumerate(tasks)}
         for future in as_completed(futures):
