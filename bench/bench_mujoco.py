@@ -24,6 +24,7 @@ min, max) and worst error against e² of each; MuJoCo's raw steps per second.
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import numpy as np
@@ -153,7 +154,8 @@ def spread(ratios: np.ndarray, prefix: str) -> dict[str, float]:
 def run() -> dict:
     import mujoco
 
-    figures: dict = {"exact_apex_ratio_e2": RESTITUTION**2, "mujoco_version": mujoco.__version__}
+    figures: dict = {"exact_apex_ratio_e2": RESTITUTION**2, "mujoco_version": mujoco.__version__,
+                     "machine_load_1min_at_start": os.getloadavg()[0]}
     damping = tune_damping()
     figures["mujoco_contact_stiffness_per_s2"] = STIFFNESS
     figures["mujoco_contact_damping_per_s"] = damping
@@ -175,6 +177,7 @@ def run() -> dict:
         heights = np.array([DROP_HEIGHT - PADDLE_HEIGHT, *apexes])
         ratios = heights[1:13] / heights[:12]
         figures.update(spread(ratios, name))
+    figures["machine_load_1min_at_end"] = os.getloadavg()[0]
     return figures
 
 

@@ -9,6 +9,8 @@ start by start through the simulation.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 from _timing import median_rate
 from juggler_bringup.analysis import basin as basin_analysis
@@ -71,6 +73,7 @@ def run() -> dict:
         return float(np.sum(run.impacts))
 
     short = {**values, "basin_impacts": 40}
+    load = os.getloadavg()[0]
     figures = {
         "ideal_original_impacts_per_s": median_rate(lambda: ideal("original")),
         "ideal_modified_impacts_per_s": median_rate(lambda: ideal("modified")),
@@ -94,6 +97,8 @@ def run() -> dict:
             lambda law=law: batch_basin(law), 3)
         figures[f"basin_batch_{law}_speedup"] = (figures[f"basin_batch_{law}_points_per_s"]
                                                  / figures[f"basin_single_run_{law}_points_per_s"])
+    figures["machine_load_1min_at_start"] = load
+    figures["machine_load_1min_at_end"] = os.getloadavg()[0]
     figures["closed_form_batch_speedup"] = (figures["closed_form_batch_impacts_per_s"]
                                             / figures["closed_form_return_map_evaluations_per_s"])
     figures["numerical_batch_original_speedup"] = (

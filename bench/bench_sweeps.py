@@ -6,11 +6,12 @@ noise), 6 × 6 starts, 30 impacts each, run (1) serially, (2) on 2 local worker 
 processes on loopback (what ``--scheduler ADDRESS`` talks to). The results are checked to be
 identical; the figures are the wall times and the speed-ups against the serial run measured
 in the same run (the pool's start-up included: that is what a user waits for). The machine
-has 2 cores, so 2 is the most a speed-up can be.
+has 2 cores, shared: the 1-minute load average is reported with the figures.
 """
 
 from __future__ import annotations
 
+import os
 import time
 
 from juggler_bringup.analysis import basin
@@ -32,6 +33,7 @@ def work(**where) -> tuple[dict, float]:
 def run() -> dict:
     from distributed import LocalCluster
 
+    load = os.getloadavg()[0]
     serial, serial_s = work()
     local, local_s = work(workers=2)
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
@@ -48,6 +50,7 @@ def run() -> dict:
         "dask_localcluster_2_wall_s": round(remote_s, 2),
         "dask_localcluster_2_speedup": round(serial_s / remote_s, 2),
         "results_identical": same,
+        "machine_load_1min_at_start": load, "machine_load_1min_at_end": os.getloadavg()[0],
     }
 
 
