@@ -12,7 +12,11 @@ background (``background_intensity``) with Gaussian pixel noise (``pixel_noise``
 the ball as a bright disk of its true projected radius (anti-aliased: a pixel's coverage is
 the linear ramp clip(r + ½ - d, 0, 1) of its centre's distance d to the disk's centre), an
 optional clutter blob (a second bright ball fixed in the scene), and the paddle, which is
-dark and only shows by occluding the ball. The drawn ball is displaced by a random
+dark and only shows by occluding the ball. Several balls may be in the scene (the two-juggle):
+each is drawn with its own jitter and the paddle's occlusion, and where their images overlap
+the union of their disks is drawn (they are equally bright: the nearer one hides the farther
+one's overlapping part), so that touching or overlapping balls form one merged blob, as a
+real camera sees them. The drawn ball is displaced by a random
 ``centroid_jitter`` [px] per axis, standing for what the renderer leaves out (shading of the
 lit ball, motion blur, rolling shutter): without it a clean anti-aliased disk is located to
 about 0.01 px, far better than a real camera. Each image is dropped with ``drop_probability``.
@@ -330,7 +334,8 @@ class StereoRig:
     def capture(
         self, index: int, ball_position: ArrayLike, paddle_polygon: ArrayLike | None = None
     ) -> StereoFrame:
-        """Expose frame ``index`` with the ball's centre at ``ball_position`` (3,) [m].
+        """Expose frame ``index`` with the ball's centre at ``ball_position`` (3,) [m], or
+        several balls' centres (n, 3) [m] (the two-juggle; see :meth:`render`).
 
         ``paddle_polygon`` (n, 3) [m]: the paddle's convex outline in the world, or ``None``.
         """
@@ -357,7 +362,13 @@ class StereoRig:
         ball_position: ArrayLike | None,
         paddle_polygon: ArrayLike | None = None,
     ) -> Image:
-        """A mono8 image (height, width) of the scene seen by ``camera``."""
+        """A mono8 image (height, width) of the scene seen by ``camera``.
+
+        ``ball_position``: one ball's centre (3,) [m], several balls' centres (n, 3) [m], or
+        ``None`` (no ball). Each ball gets its own centroid jitter (drawn in the order given)
+        and the paddle's occlusion; balls whose image patches overlap are drawn as the union
+        of their disks' coverages, 1 - Π(1 - c_i) (the same for one ball: its coverage).
+        """
         config = self.config
         bank = self._noise_bank[self._rng.integers(NOISE_BANK_FRAMES)]
         row0, col0 = self._rng.integers(NOISE_BANK_MARGIN + 1, size=2)
@@ -367,13 +378,56 @@ class StereoRig:
             self._draw_ball(
                 image, camera, np.asarray(config.clutter_position), config.clutter_radius, None
             )
-        if ball_position is not None:
+        if ball_position is None:
+            return image
+        positions = np.asarray(ball_position, dtype=float)
+        if positions.ndim == 1:  # one ball: the single-ball path (the same images as ever)
             jitter = self._rng.normal(0.0, config.centroid_jitter, 2)
-            self._draw_ball(
-                image, camera, np.asarray(ball_position, dtype=float), config.ball_radius,
-                polygon, jitter,
-            )
+            self._draw_ball(image, camera, positions, config.ball_radius, polygon, jitter)
+            return image
+        if positions.ndim != 2 or positions.shape[1] != 3:
+            raise ValueError(f"ball positions of shape {positions.shape}, expected (3,) or (n, 3)")
+        patches = []
+        for position in positions:
+            jitter = self._rng.normal(0.0, config.centroid_jitter, 2)
+            patch = self._ball_patch(image.shape, camera, position, config.ball_radius, polygon,
+                                     jitter)
+            if patch is not None:
+                patches.append(patch)
+        for group in _overlapping(patches):
+            self._draw_union(image, group)
         return image
+
+    def _ball_patch(
+        self,
+        shape: tuple[int, ...],
+        camera: PinholeCamera,
+        position: FloatArray,
+        radius: float,
+        polygon: FloatArray | None,
+        jitter: FloatArray | None = None,
+    ) -> _Patch | None:
+        """The ball's anti-aliased coverage over its pixel patch (the paddle's occluded
+        pixels 0), or ``None`` when it is behind the camera or outside the image."""
+        pixel, depth = camera.project(position)
+        if not depth > radius:
+            return None
+        if jitter is not None:
+            pixel = pixel + jitter
+        radius_px = float(camera.projected_radius(position, radius))
+        half = int(np.ceil(radius_px + 1.5))
+        u, v = float(pixel[0]), float(pixel[1])
+        r0, r1 = max(0, int(np.floor(v)) - half), min(shape[0], int(np.floor(v)) + half + 2)
+        c0, c1 = max(0, int(np.floor(u)) - half), min(shape[1], int(np.floor(u)) + half + 2)
+        if r0 >= r1 or c0 >= c1:
+            return None
+        coverage = disk_coverage((r1 - r0, c1 - c0), (u, v), radius_px, (r0, c0))
+        if polygon is not None and _may_overlap(camera, polygon, (r0, r1, c0, c1)):
+            rows = np.arange(r0, r1, dtype=float)[:, None]
+            cols = np.arange(c0, c1, dtype=float)[None, :]
+            distance = float(np.linalg.norm(position - np.asarray(camera.position))) - radius
+            coverage[_paddle_occludes(camera, polygon, rows, cols, distance)] = 0.0
+        return _Patch(r0, r1, c0, c1, coverage)
 
     def _draw_ball(
         self,
@@ -384,24 +438,51 @@ class StereoRig:
         polygon: FloatArray | None,
         jitter: FloatArray | None = None,
     ) -> None:
-        pixel, depth = camera.project(position)
-        if not depth > radius:
-            return
-        if jitter is not None:
-            pixel = pixel + jitter
-        radius_px = float(camera.projected_radius(position, radius))
-        half = int(np.ceil(radius_px + 1.5))
-        u, v = float(pixel[0]), float(pixel[1])
-        r0, r1 = max(0, int(np.floor(v)) - half), min(image.shape[0], int(np.floor(v)) + half + 2)
-        c0, c1 = max(0, int(np.floor(u)) - half), min(image.shape[1], int(np.floor(u)) + half + 2)
-        if r0 >= r1 or c0 >= c1:
-            return
-        coverage = disk_coverage((r1 - r0, c1 - c0), (u, v), radius_px, (r0, c0))
-        if polygon is not None and _may_overlap(camera, polygon, (r0, r1, c0, c1)):
-            rows = np.arange(r0, r1, dtype=float)[:, None]
-            cols = np.arange(c0, c1, dtype=float)[None, :]
-            distance = float(np.linalg.norm(position - np.asarray(camera.position))) - radius
-            coverage[_paddle_occludes(camera, polygon, rows, cols, distance)] = 0.0
+        patch = self._ball_patch(image.shape, camera, position, radius, polygon, jitter)
+        if patch is not None:
+            self._draw_coverage(image, patch)
+
+    def _draw_coverage(self, image: Image, patch: _Patch) -> None:
+        """Add coverage · (ball - background) to the patch's pixels (rounded, clipped)."""
+        r0, r1, c0, c1 = patch.r0, patch.r1, patch.c0, patch.c1
         contrast = self.config.ball_intensity - self.config.background_intensity
-        patch = image[r0:r1, c0:c1].astype(float) + coverage * contrast
-        image[r0:r1, c0:c1] = np.clip(np.rint(patch), 0, 255).astype(np.uint8)
+        pixels = image[r0:r1, c0:c1].astype(float) + patch.coverage * contrast
+        image[r0:r1, c0:c1] = np.clip(np.rint(pixels), 0, 255).astype(np.uint8)
+
+    def _draw_union(self, image: Image, group: list[_Patch]) -> None:
+        """Draw overlapping balls' patches as one: coverage 1 - Π(1 - c_i) over their box."""
+        if len(group) == 1:
+            self._draw_coverage(image, group[0])
+            return
+        r0, r1 = min(p.r0 for p in group), max(p.r1 for p in group)
+        c0, c1 = min(p.c0 for p in group), max(p.c1 for p in group)
+        uncovered = np.ones((r1 - r0, c1 - c0))
+        for p in group:
+            uncovered[p.r0 - r0 : p.r1 - r0, p.c0 - c0 : p.c1 - c0] *= 1.0 - p.coverage
+        self._draw_coverage(image, _Patch(r0, r1, c0, c1, 1.0 - uncovered))
+
+
+@dataclass(frozen=True)
+class _Patch:
+    """A ball's coverage (rows, cols) in [0, 1] over image rows [r0, r1), columns [c0, c1)."""
+
+    r0: int
+    r1: int
+    c0: int
+    c1: int
+    coverage: FloatArray
+
+
+def _overlapping(patches: list[_Patch]) -> list[list[_Patch]]:
+    """The patches grouped into sets whose boxes overlap (transitively), in the given order."""
+    groups: list[list[_Patch]] = []
+    for patch in patches:
+        touching = [g for g in groups if any(
+            patch.r0 < q.r1 and q.r0 < patch.r1 and patch.c0 < q.c1 and q.c0 < patch.c1
+            for q in g)]
+        merged = [patch]
+        for g in touching:
+            groups.remove(g)
+            merged = g + merged
+        groups.append(merged)
+    return groups

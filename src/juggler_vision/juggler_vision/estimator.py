@@ -106,6 +106,29 @@ class Outcome(enum.Enum):
     OUT_OF_ORDER = "out_of_order"
 
 
+class Verdict(enum.Enum):
+    """What :meth:`BallFilter.update` would do with a measurement (:meth:`BallFilter.assess`)."""
+
+    INITIALISE = "initialise"  # the track is lost: the measurement would start it
+    ACCEPT = "accept"  # inside the gate (possibly as an impact)
+    REINITIALISE = "reinitialise"  # a tentative track would restart at it
+    REJECT = "reject"
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """A measurement weighed against the prediction, nothing changed: the verdict, the d² the
+    gate compares (inf beyond the bounce bound of an impact), ln det S of the innovation
+    covariance S (3, 3) [ln m⁶] it used, whether it would be taken as an impact, and the
+    innovation's length |z - H x⁻| [m] (NaN for a lost track)."""
+
+    verdict: Verdict
+    mahalanobis: float
+    log_det_innovation: float
+    impact: bool
+    innovation_norm: float
+
+
 @dataclass(frozen=True)
 @defaults_from(ESTIMATOR_PARAMS)
 class EstimatorConfig:
@@ -361,31 +384,9 @@ class BallFilter:
         if self._posterior is None:
             return self._initialise(time, z, r)
 
-        may_bounce = time - self._last_impact > self.config.min_impact_interval
-        impact_hinted = may_bounce and paddle is not None and self._crosses(time, paddle)
-        inflation = self.config.impact_velocity_sigma**2 if impact_hinted else 0.0
-        prior = self._predicted(time, inflation)
-        innovation = z - prior.x[:3, 0]
-        d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)  # S = H P⁻ Hᵀ + R
-        impact = impact_hinted
-        if (
-            d2 > self.gate
-            and may_bounce
-            and not impact_hinted
-            and self._looks_like_bounce(time, prior.x[:, 0], innovation)
-        ):
-            inflation = self.config.impact_velocity_sigma**2
-            prior = self._predicted(time, inflation)
-            d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)
-            impact = True
-        self.last_mahalanobis = d2
-        if impact and np.linalg.norm(innovation) > self._max_jump(time):
-            d2 = np.inf  # no bounce moves the ball that far in one frame: an outlier
-        if (
-            d2 > self.gate
-            and self.state == TrackState.TENTATIVE
-            and np.linalg.norm(innovation) <= self._max_jump(time)
-        ):
+        prior, innovation, d2_measured, d2, impact = self._gate(time, z, r, paddle)
+        self.last_mahalanobis = d2_measured
+        if self._reinitialises(time, d2, innovation):
             return self._reinitialise(time, z, r, prior.x[:, 0])
         if d2 > self.gate:
             self.counters.rejected += 1
@@ -419,6 +420,69 @@ class BallFilter:
         if self._confirmations >= self.config.confirm_updates:
             self.state = TrackState.TRACKING
         return Outcome.IMPACT if impact else Outcome.ACCEPTED
+
+    def assess(
+        self,
+        time: float,
+        position: ArrayLike,
+        covariance: ArrayLike,
+        paddle: PaddleHint | None = None,
+    ) -> Assessment:
+        """What :meth:`update` would do with a finite measurement (3,) [m], covariance (3, 3)
+        [m²] of the frame at ``time`` [s] (not before the last update), without doing it: the
+        same gate, the same impact tests, the same prior. A multi-ball tracker weighs every
+        candidate against every track with it before it gives each filter its own."""
+        z = np.asarray(position, dtype=float)
+        r = np.asarray(covariance, dtype=float)
+        if self._posterior is None:
+            return Assessment(Verdict.INITIALISE, float("nan"), float("nan"), False, float("nan"))
+        if time < self._posterior.time:  # update() would refuse it as out of order
+            return Assessment(Verdict.REJECT, float("inf"), float("nan"), False, float("nan"))
+        prior, innovation, _, d2, impact = self._gate(time, z, r, paddle)
+        sign, log_det = np.linalg.slogdet(prior.p[:3, :3] + r)
+        log_det = float(log_det) if sign > 0 else float("inf")
+        norm = float(np.linalg.norm(innovation))
+        if self._reinitialises(time, d2, innovation):
+            verdict = Verdict.REINITIALISE
+        else:
+            verdict = Verdict.REJECT if d2 > self.gate else Verdict.ACCEPT
+        return Assessment(verdict, float(d2), log_det, impact, norm)
+
+    def _gate(
+        self, time: float, z: FloatArray, r: FloatArray, paddle: PaddleHint | None
+    ) -> tuple[_Prior, FloatArray, float, float, bool]:
+        """The gate of a measurement z (3,), R (3, 3) at ``time``: the prior used, the
+        innovation (3,), d² as measured, d² as gated (inf for an impact beyond the bounce
+        bound) and whether it is an impact (hinted, or an innovation jump of a bounce)."""
+        may_bounce = time - self._last_impact > self.config.min_impact_interval
+        impact_hinted = may_bounce and paddle is not None and self._crosses(time, paddle)
+        inflation = self.config.impact_velocity_sigma**2 if impact_hinted else 0.0
+        prior = self._predicted(time, inflation)
+        innovation = z - prior.x[:3, 0]
+        d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)  # S = H P⁻ Hᵀ + R
+        impact = impact_hinted
+        if (
+            d2 > self.gate
+            and may_bounce
+            and not impact_hinted
+            and self._looks_like_bounce(time, prior.x[:, 0], innovation)
+        ):
+            inflation = self.config.impact_velocity_sigma**2
+            prior = self._predicted(time, inflation)
+            d2 = mahalanobis_squared(innovation, prior.p[:3, :3] + r)
+            impact = True
+        gated = d2
+        if impact and np.linalg.norm(innovation) > self._max_jump(time):
+            gated = np.inf  # no bounce moves the ball that far in one frame: an outlier
+        return prior, innovation, d2, gated, impact
+
+    def _reinitialises(self, time: float, d2: float, innovation: FloatArray) -> bool:
+        """A gated-out measurement close enough to restart a tentative track at."""
+        return bool(
+            d2 > self.gate
+            and self.state == TrackState.TENTATIVE
+            and np.linalg.norm(innovation) <= self._max_jump(time)
+        )
 
     def _initialise(self, time: float, z: FloatArray, r: FloatArray) -> Outcome:
         p = np.zeros((6, 6))

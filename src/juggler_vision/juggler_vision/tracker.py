@@ -52,7 +52,12 @@ from juggler_vision.estimator import (
     PaddleHint,
     TrackState,
 )
-from juggler_vision.triangulation import StereoGeometry, Triangulation, triangulate
+from juggler_vision.triangulation import (
+    PixelLinearisation,
+    StereoGeometry,
+    Triangulation,
+    triangulate,
+)
 
 # fmt: off
 PAIRING_PARAMS: tuple[ParamSpec, ...] = (
@@ -237,24 +242,16 @@ class StereoBallTracker:
         seen = view.linearise(predicted.position)
         if not seen.depth > 0 or not (math.isfinite(seen.u) and math.isfinite(seen.v)):
             return []
-        sigma = math.sqrt(
-            _largest_eigenvalue(_pixel_covariance(seen.jacobian, predicted.covariance[:3, :3]))
-            + self.config.estimator.pixel_sigma**2
-        )
+        sigma = predicted_pixel_sigma(self.config, seen, predicted.covariance)
         radius = self._image_radius(predicted.position, index)
-        half = min(
-            max(config.window_sigmas * sigma + 2.0 * radius + 3.0, config.window_min_half_size),
-            config.window_max_half_size,
-        )
-        half = max(half, 1.5 * radius + 3.0)  # the whole ball and a ring of background
+        half = attention_half_size(self.config, sigma, radius)
         self.counters.windowed_searches += 1
         return detect_in_window(image, config, Window.around((seen.u, seen.v), half, image.shape))
 
     def _image_radius(self, position: NDArray, index: int) -> float:
         """f R / sqrt(d² - R²) [px]: the ball's image radius at ``position`` in view ``index``."""
-        distance = math.dist(position.tolist(), self._centres[index])
-        radius = self.config.ball_radius
-        return self._focal[index] * radius / math.sqrt(max(distance**2 - radius**2, 1e-12))
+        return image_radius(self._focal[index], self._centres[index], position,
+                            self.config.ball_radius)
 
     def _best_pair(
         self, time: float, candidates: list[list[Blob]], predicted: BallEstimate | None
@@ -297,6 +294,40 @@ class StereoBallTracker:
             if not 1.0 / tolerance <= ratio <= tolerance:
                 return False
         return True
+
+
+def predicted_pixel_sigma(
+    config: TrackerConfig, seen: PixelLinearisation, covariance: NDArray
+) -> float:
+    """σ_px [px] of a predicted ball's image: σ_px² = the largest eigenvalue of J Σ_p Jᵀ + σ_c²
+    (``seen``: the projection at the predicted position, ``covariance`` its (6, 6) or (3, 3)
+    covariance [m², ...]; σ_c the centroid noise ``pixel_sigma``)."""
+    return math.sqrt(
+        _largest_eigenvalue(_pixel_covariance(seen.jacobian, covariance[:3, :3]))
+        + config.estimator.pixel_sigma**2
+    )
+
+
+def attention_half_size(config: TrackerConfig, sigma: float, radius: float) -> float:
+    """Half-size [px] of the attention window around a predicted ball of image radius
+    ``radius`` [px] whose pixel is uncertain by ``sigma`` [px]: ``window_sigmas`` σ + 2 r + 3,
+    clipped to [window_min_half_size, window_max_half_size], at least 1.5 r + 3."""
+    detection = config.detection
+    half = min(
+        max(detection.window_sigmas * sigma + 2.0 * radius + 3.0,
+            detection.window_min_half_size),
+        detection.window_max_half_size,
+    )
+    return max(half, 1.5 * radius + 3.0)  # the whole ball and a ring of background
+
+
+def image_radius(
+    focal_length: float, centre: list[float], position: NDArray, ball_radius: float
+) -> float:
+    """f R / sqrt(d² - R²) [px]: the image radius of a ball of radius R [m] at ``position``
+    (3,) [m], d its distance from the optical ``centre`` (3 floats) [m], f [px]."""
+    distance = math.dist(position.tolist(), centre)
+    return focal_length * ball_radius / math.sqrt(max(distance**2 - ball_radius**2, 1e-12))
 
 
 def _pixel_covariance(
