@@ -7,9 +7,13 @@ never handed to another ball while it lives. Per frame pair exposed at t (both i
    predicts its ball to t; in each camera that gives the predicted pixel, its uncertainty
    σ_px and the ball's image radius r_px (:mod:`juggler_vision.tracker`'s formulas).
 2. **Contact.** Two tracks whose predicted images in a camera are closer than
-   r_a + r_b + ``contact_margin`` + 3 (σ_a + σ_b) [px] are *in contact*: their images touch or
-   overlap, so a blob there may be both balls (a merged blob) or one ball's centroid pulled by
-   the other's rim. Design choice: **a track in contact is not updated** (its filter coasts on
+   r_a + r_b + ``contact_margin`` [px] are *in contact*: their images touch or overlap, so a
+   blob there may be both balls (a merged blob) or one ball's centroid pulled by the other's
+   rim (the centroid weighs the blob dilated by a pixel). The predictions' pixel uncertainty
+   is not added: a new or just-bounced track's is tens of pixels and would put it in contact
+   with every other ball; what protects such a track is its filter's gate and the likelihood
+   cost of the association (step 5), and the merged-size test (step 4) for an unpredicted
+   overlap. Design choice: **a track in contact is not updated** (its filter coasts on
    the exact ballistic prediction, outcome ``missed``) and every blob near the contact is left
    out of the association, births and rejections. At juggling speeds two crossing images
    overlap for one or two frames; coasting that long costs nothing measurable, while a merged
@@ -24,28 +28,34 @@ never handed to another ball while it lives. Per frame pair exposed at t (both i
    size at the triangulated depth: a blob showing less than ``min_visible_fraction`` of the
    expected area is occluded (by the paddle), one larger than 1 + ``size_tolerance`` times
    the expected radius is more than one ball (merged). A blob belongs to one pair at most.
-5. **Association** (global nearest neighbour). Each live, non-contact track weighs every pair
-   with its filter's own gate (:meth:`~juggler_vision.estimator.BallFilter.assess`: the χ²₃
-   gate, the paddle hint, the bounce test, exactly what its update will do). A gated pair
-   costs d² + ln det S (the negative log-likelihood: a confident track's d² is not traded
-   against an uncertain one's at par), not assigning costs the gate's d² + the largest ln
-   det S of the track's candidates, so a gated pair is always preferred to none;
-   ``scipy.optimize.linear_sum_assignment`` solves it, and if two chosen pairs share a blob
-   the cheaper is kept and the rest solved again. Then a tentative track (just after an
-   impact) still unassigned may restart at a pair within its filter's bounce bound; a track
-   still unassigned is given the nearest pair in its claim zone (``birth_separation`` around
-   its prediction), which its filter rejects and counts (``max_rejections`` in a row lose it,
-   as for one ball); with none, it coasts.
-6. **Full frame.** When a track that is not in contact got nothing from its windows, or an
-   identity is free, both images are searched whole and steps 4-5 run again on those blobs.
-7. **Birth.** Pairs left over that are outside every live track's claim zone and have the
-   ball's size both ways (``size_tolerance``, as the one-ball acquisition) are matched
-   one-to-one by smallest reprojection error and start the free identities: with
-   ``set_positions`` (each ball's set point, e.g. the mirror law's apex targets) each
-   identity goes to the new ball nearest its set point horizontally; without, the free
-   identities are filled in order of the new balls' world x. An identity lost and
-   re-acquired is therefore the ball nearest its set point, not necessarily the ball it
-   had before (while the other track lives, the only free identity is the lost one).
+5. **Claims.** A live track claims the vertical cylinder of radius ``claim_radius`` around
+   its predicted position: it is given no pair outside it, and no new track starts inside it.
+   Horizontal, because a bounce (seen late: the ball hidden by the paddle, or the prediction
+   coasting through a contact) moves the ball up by decimetres from a prediction that kept
+   falling, but sideways by millimetres; a pair decimetres sideways is another ball, clutter,
+   or a ghost correspondence, however wide a coasting or just-bounced track's gate has grown.
+6. **Association** (global nearest neighbour). Each live, non-contact track weighs every pair
+   of its claim with its filter's own gate (:meth:`~juggler_vision.estimator.BallFilter.
+   assess`: the χ²₃ gate, the paddle hint, the bounce test, exactly what its update will do).
+   A gated pair costs d² + ln det S (the negative log-likelihood: a confident track's d² is
+   not traded against an uncertain one's at par); not assigning costs the gate's d² + the
+   largest ln det S of the track's candidates, so a gated pair is always preferred to none.
+   ``scipy.optimize.linear_sum_assignment`` solves it; if two chosen pairs share a blob the
+   cheaper is kept and the rest solved again. Then a tentative track (just after an impact)
+   still unassigned may restart at a pair claimed by it alone within its filter's bounce
+   bound; a track still unassigned is given the nearest pair claimed by it alone, which its
+   filter rejects and counts (``max_rejections`` in a row lose it, as for one ball); with
+   none, it coasts.
+7. **Full frame.** When a track that is not in contact got nothing from its windows, or an
+   identity is free, both images are searched whole and steps 4-7 run again on those blobs.
+   **Birth:** pairs left over, claimed by no track, with the ball's size both ways
+   (``size_tolerance``, as the one-ball acquisition) are matched one-to-one by smallest
+   reprojection error and start the free identities: with ``set_positions`` (each ball's set
+   point, e.g. the mirror law's apex targets) each identity goes to the new ball nearest its
+   set point horizontally; without, the free identities are filled in order of the new
+   balls' world x. An identity lost and re-acquired is therefore the ball nearest its set
+   point, not necessarily the ball it had before (while the other track lives, the only
+   free identity is the lost one).
 8. **Loss.** A filter loses its track after ``max_rejections`` rejected measurements or
    ``lost_timeout`` without an accepted one (:mod:`juggler_vision.estimator`).
 
@@ -89,8 +99,6 @@ from juggler_vision.tracker import (
 )
 from juggler_vision.triangulation import StereoGeometry, Triangulation, triangulate
 
-CONTACT_SIGMAS = 3.0
-"""Predicted-pixel standard deviations added to the contact distance (step 2)."""
 DUPLICATE_PX = 1.0
 """Blobs of two windows closer than this [px] are one blob."""
 
@@ -101,9 +109,10 @@ MULTI_BALL_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("contact_margin", "float", 3.0,
               "predicted images closer than the sum of their radii plus this are in contact "
               "(touching or merged: neither ball is updated)", "px", 0.0, 1000.0),
-    ParamSpec("birth_separation", "float", 0.15,
-              "claim zone of a live track: no new track starts, and its own rejections are "
-              "taken, within this distance of its prediction", "m", 0.0, 100.0),
+    ParamSpec("claim_radius", "float", 0.1,
+              "radius of the vertical cylinder around a live track's prediction that it "
+              "claims: it is given no measurement outside, no new track starts inside",
+              "m", 0.0, 100.0, exclusive_minimum=True),
 )
 # fmt: on
 MULTI_TRACKER_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + MULTI_BALL_PARAMS
@@ -122,15 +131,14 @@ class MultiTrackerConfig:
     set_positions: tuple[Point, ...] | None = None
     balls: int
     contact_margin: float
-    birth_separation: float
+    claim_radius: float
 
     def __post_init__(self) -> None:
-        if self.set_positions is not None:
-            if len(self.set_positions) != self.balls or any(
-                    len(point) != 3 or not all(math.isfinite(c) for c in point)
-                    for point in self.set_positions):
-                raise ParameterError("ball_set_positions",
-                                     f"needs {self.balls} finite points (x, y, z)")
+        if self.set_positions is not None and (len(self.set_positions) != self.balls or any(
+                len(point) != 3 or not all(math.isfinite(c) for c in point)
+                for point in self.set_positions)):
+            raise ParameterError("ball_set_positions",
+                                 f"needs {self.balls} finite points (x, y, z)")
         if self.tracker.detection.max_candidates < self.balls:
             raise ParameterError("max_candidates", f"must be at least balls ({self.balls})")
 
@@ -279,7 +287,8 @@ class MultiBallTracker:
             contact, zones = self._contacts(predicted, seen)
             if contact:
                 self.counters.contact_frames += 1
-            live = any(p is not None for p in predicted)
+            # with an identity free the whole frame is searched for it anyway
+            live = all(p is not None for p in predicted)
             if live:
                 windowed = True
                 candidates = [
@@ -308,8 +317,8 @@ class MultiBallTracker:
             return  # process() counts it
         predicted = [f.estimate(time) if f.state != TrackState.LOST else None
                      for f in self.filters]
-        if all(p is None for p in predicted):
-            return  # a full-frame search: process() does it
+        if any(p is None for p in predicted):
+            return  # an identity is free: process() searches the whole frame
         seen = [self._seen(index, p) for p in predicted]
         candidates = self._search(checked, index, seen)
         self._prepared = (time, index, self.counters.frames + 1, candidates, image)
@@ -380,13 +389,9 @@ class MultiBallTracker:
                     sa, sb = seen[view][a], seen[view][b]
                     if sa is None or sb is None:
                         continue
-                    reach = (sa.radius + sb.radius + margin
-                             + CONTACT_SIGMAS * (sa.sigma + sb.sigma))
-                    if math.hypot(sa.u - sb.u, sa.v - sb.v) < reach:
+                    if math.hypot(sa.u - sb.u, sa.v - sb.v) < sa.radius + sb.radius + margin:
                         contact.update((a, b))
-                        for s in (sa, sb):
-                            zones[view].append(
-                                (s.u, s.v, s.radius + margin + CONTACT_SIGMAS * s.sigma))
+                        zones[view].extend((s.u, s.v, s.radius + margin) for s in (sa, sb))
         return contact, zones
 
     def _search(self, image: NDArray[np.uint8], index: int,
@@ -456,9 +461,15 @@ class MultiBallTracker:
         plan = _Plan()
         live = [i for i, p in enumerate(predicted) if p is not None]
         active = [i for i in live if i not in contact]
+        # the live tracks whose claim cylinder holds each pair
+        radius = self.config.claim_radius
+        claims = [{i for i in live
+                   if math.dist(pair.point.position[:2].tolist(),
+                                predicted[i].position[:2].tolist()) <= radius}
+                  for pair in pairs]
         assessments = {(i, j): self.filters[i].assess(time, pair.point.position,
                                                       pair.point.covariance, paddle)
-                       for i in active for j, pair in enumerate(pairs)}
+                       for i in active for j, pair in enumerate(pairs) if i in claims[j]}
         used: tuple[set[int], set[int]] = (set(), set())
 
         def free(j: int) -> bool:
@@ -472,29 +483,22 @@ class MultiBallTracker:
         # gated pairs: global nearest neighbour, blob conflicts resolved
         for i, j in self._nearest_neighbours(active, pairs, assessments):
             give(i, j)
-        centres = {i: predicted[i].position for i in live}
-
-        def claimed_by(j: int) -> list[int]:
-            position = pairs[j].point.position
-            return [i for i in live if np.linalg.norm(position - centres[i])
-                    <= self.config.birth_separation]
-
-        # a tentative track restarts at a pair within its bounce bound, nobody else's
+        # a tentative track restarts at a pair of its own claim (its filter's bounce bound)
         restart = [i for i in active if i not in plan.given]
         cost = np.full((len(restart), len(pairs)), np.inf)
         for r, i in enumerate(restart):
             for j in range(len(pairs)):
-                if (free(j) and assessments[i, j].verdict == Verdict.REINITIALISE
-                        and set(claimed_by(j)) <= {i}):
+                if (free(j) and claims[j] == {i}
+                        and assessments[i, j].verdict == Verdict.REINITIALISE):
                     cost[r, j] = assessments[i, j].innovation_norm
         for r, j in _matching(cost):
             if free(j):
                 give(restart[r], j)
-        # still unserved: the nearest pair of its own claim zone (its filter rejects it)
+        # still unserved: the nearest pair of its own claim (its filter rejects it)
         for i in active:
             if i in plan.given:
                 continue
-            own = [j for j in range(len(pairs)) if free(j) and claimed_by(j) == [i]]
+            own = [j for j in range(len(pairs)) if free(j) and claims[j] == {i}]
             if own:
                 give(i, min(own, key=lambda j: assessments[i, j].innovation_norm))
             else:
@@ -506,7 +510,7 @@ class MultiBallTracker:
             index = {}
             cost = np.full((len(candidates[0]), len(candidates[1])), np.inf)
             for j, pair in enumerate(pairs):
-                if free(j) and pair.acquirable and not claimed_by(j):
+                if free(j) and pair.acquirable and not claims[j]:
                     cost[pair.left, pair.right] = pair.point.reprojection_error
                     index[pair.left, pair.right] = j
             chosen = [index[cell] for cell in _matching(cost)]
@@ -519,15 +523,16 @@ class MultiBallTracker:
         """Track-pair assignments of minimal total cost among gated pairs, no blob twice."""
         result: list[tuple[int, int]] = []
         rows = list(active)
-        columns = [j for j in range(len(pairs))
-                   if any(assessments[i, j].verdict == Verdict.ACCEPT for i in rows)]
+        columns = [j for j in range(len(pairs)) if any(
+            (i, j) in assessments and assessments[i, j].verdict == Verdict.ACCEPT for i in rows)]
         while rows and columns:
             cost = np.full((len(rows), len(columns) + len(rows)), np.inf)
             for r, i in enumerate(rows):
                 worst = -np.inf
                 for c, j in enumerate(columns):
-                    a = assessments[i, j]
-                    if a.verdict == Verdict.ACCEPT and math.isfinite(a.log_det_innovation):
+                    a = assessments.get((i, j))
+                    if (a is not None and a.verdict == Verdict.ACCEPT
+                            and math.isfinite(a.log_det_innovation)):
                         cost[r, c] = a.mahalanobis + a.log_det_innovation
                         worst = max(worst, a.log_det_innovation)
                 # no pair: the gate's cost at the track's widest S (every gated pair is cheaper)
