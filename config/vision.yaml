@@ -36,3 +36,8 @@ vision_node:
     max_rejections: 4
     min_impact_interval: 0.1      # [s]
     lost_timeout: 0.3             # [s]
+    # --- several balls (the two-juggle; docs/vision.md "Two balls", docs/interfaces.md "Two balls")
+    balls: 1                      # balls tracked (read-only); 1: ball/state as ever, >= 2: ball_<i>/state per ball
+    contact_margin: 3.0           # [px] predicted images closer than the sum of their radii plus this: neither ball updated
+    claim_radius: 0.1             # [m] horizontal radius around a track's prediction: nothing outside given to it, no birth inside
+    ball_set_positions: [0.45, -0.12, 0.8, 0.45, 0.12, 0.8]   # [m] x, y, z per ball: a new track takes the identity whose set point is nearest

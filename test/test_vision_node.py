@@ -21,6 +21,7 @@ from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 from rclpy.executors import SingleThreadedExecutor
 from sensor_msgs.msg import Image
+from two_ball_scene import two_ball_juggle
 
 GRAVITY = 9.81
 START_NS = 50_000_000_000  # stamps of the synthetic run start at 50 s
@@ -141,3 +142,78 @@ def test_vision_node_estimates_the_ball_from_published_images() -> None:
     assert values["track_state"] == "tracking"
     rates = [float(kv.value) for s in statuses for kv in s.values if kv.key == "frame_rate_hz"]
     assert max(rates) > 30.0
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+def test_vision_node_tracks_two_balls_on_their_own_topics() -> None:
+    """balls = 2: the rendered two-juggle in, ball_0/state and ball_1/state out (child frames
+    ball_0, ball_1), each on its own ball; no ball/state; per-ball diagnostics."""
+    env = dict(os.environ)
+    command = [sys.executable, "-m", "juggler_vision.vision_node", "--ros-args",
+               "--params-file", str(REPO_ROOT / "config" / "vision.yaml"),
+               "-p", "vision_node:balls:=2"]
+    process = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.STDOUT, text=True)
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = None
+    juggle = two_ball_juggle(4.0, seed=2)
+    states: dict[str, list[Odometry]] = {"ball/state": [], "ball_0/state": [],
+                                         "ball_1/state": []}
+    reports: list[DiagnosticArray] = []
+    try:
+        node = rclpy.create_node("vision_node_two_ball_test", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        rig = StereoRig(CameraRigConfig(), seed=6)
+        publisher = StereoPublisher(node, rig)
+        for topic, received in states.items():
+            node.create_subscription(Odometry, topic, received.append, 10)
+        node.create_subscription(DiagnosticArray, "/diagnostics", reports.append, 10)
+        deadline = time.monotonic() + 30.0
+        while node.count_subscribers("camera/left/image_raw") < 1:
+            assert process.poll() is None, process.stdout.read()
+            assert time.monotonic() < deadline, "vision node did not subscribe"
+            executor.spin_once(timeout_sec=0.05)
+        frame_period = 1.0 / 60.0
+        truth: dict[int, np.ndarray] = {}
+        for k in range(1, 181):  # 3 s of frames, paced at about 60 Hz
+            t = k * frame_period
+            stamp_ns = START_NS + round(t * 1e9)
+            positions, _ = juggle.balls(t)
+            truth[stamp_ns] = positions
+            paddle = juggle.paddle(t)
+            publisher.publish_frame(stamp_ns, rig.render(rig.left, positions, paddle),
+                                    rig.render(rig.right, positions, paddle))
+            until = time.monotonic() + frame_period
+            while time.monotonic() < until:
+                executor.spin_once(timeout_sec=0.002)
+        end = time.monotonic() + 2.5  # the last states and one diagnostics report
+        while time.monotonic() < end:
+            executor.spin_once(timeout_sec=0.05)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown(context=context)
+        code = _stop(process)
+    output = process.stdout.read()
+    assert code == 0, output
+    assert not states["ball/state"]
+    for identity in (0, 1):
+        received = states[f"ball_{identity}/state"]
+        assert len(received) > 120, output
+        errors = []
+        for state in received:
+            assert state.header.frame_id == "world"
+            assert state.child_frame_id == f"ball_{identity}"
+            stamp_ns = state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec
+            p = state.pose.pose.position
+            errors.append(np.linalg.norm([p.x, p.y, p.z] - truth[stamp_ns][identity]))
+        assert np.median(errors) < 3e-3 and np.max(errors) < 3e-2  # each on its own ball
+    statuses = [s for r in reports for s in r.status if s.name == "vision_node: tracker"]
+    assert statuses, "no diagnostics"
+    values = {kv.key: kv.value for kv in statuses[-1].values}
+    assert values["balls"] == "2" and int(values["births"]) >= 2, values
+    assert {values["ball_0_track_state"], values["ball_1_track_state"]} <= {"tracking",
+                                                                           "tentative"}

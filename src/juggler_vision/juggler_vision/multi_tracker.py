@@ -101,6 +101,9 @@ from juggler_vision.triangulation import StereoGeometry, Triangulation, triangul
 
 DUPLICATE_PX = 1.0
 """Blobs of two windows closer than this [px] are one blob."""
+EPIPOLAR_FACTOR = 3.0
+"""A left/right pair is triangulated only when the right blob is within this many times
+``max_reprojection_error`` (+ 1 px) of the left blob's epipolar line."""
 
 # fmt: off
 MULTI_BALL_PARAMS: tuple[ParamSpec, ...] = (
@@ -242,6 +245,7 @@ class MultiBallTracker:
         self.geometry: StereoGeometry | None = None
         self._focal: tuple[float, float] = (0.0, 0.0)
         self._centres: tuple[list[float], list[float]] | None = None
+        self._fundamental: list[list[float]] = []
         self._prepared: tuple | None = None  # (time, view, frame number, candidates, image)
         if geometry is not None:
             self.set_geometry(geometry)
@@ -251,6 +255,7 @@ class MultiBallTracker:
         self.geometry = geometry
         self._focal = (geometry.left.focal_length, geometry.right.focal_length)
         self._centres = (geometry.left.centre.tolist(), geometry.right.centre.tolist())
+        self._fundamental = fundamental_matrix(geometry).tolist()
 
     @property
     def states(self) -> tuple[TrackState, ...]:
@@ -424,12 +429,23 @@ class MultiBallTracker:
         sigma = config.estimator.pixel_sigma
         usable = [[not any(math.hypot(b.u - u, b.v - v) < reach for u, v, reach in zones[view])
                    for b in candidates[view]] for view in range(2)]
+        # a pair farther from the epipolar line than this cannot triangulate within the
+        # reprojection bound (the DLT splits the distance between the views): not triangulated
+        epipolar_bound = EPIPOLAR_FACTOR * config.max_reprojection_error + 1.0
+        (f0, f1, f2), (f3, f4, f5), (f6, f7, f8) = self._fundamental
         pairs = []
         for li, left in enumerate(candidates[0]):
             if not usable[0][li]:
                 continue
+            # the epipolar line l = F x_l of the left blob in the right image
+            a = f0 * left.u + f1 * left.v + f2
+            b = f3 * left.u + f4 * left.v + f5
+            c = f6 * left.u + f7 * left.v + f8
+            norm = math.hypot(a, b)
             for ri, right in enumerate(candidates[1]):
                 if not usable[1][ri]:
+                    continue
+                if abs(a * right.u + b * right.v + c) > epipolar_bound * norm:
                     continue
                 point = triangulate(self.geometry, left.pixel, right.pixel, sigma)
                 if not point.finite or point.reprojection_error > config.max_reprojection_error:
@@ -569,6 +585,19 @@ class MultiBallTracker:
         distance = np.linalg.norm(targets[:, None, :2] - points[None, :, :2], axis=2)
         rows, columns = linear_sum_assignment(distance)
         return sorted((vacant[r], indices[c]) for r, c in zip(rows, columns, strict=True))
+
+
+def fundamental_matrix(geometry: StereoGeometry) -> NDArray[np.float64]:
+    """F (3, 3) of the calibrated pair: x_rᵀ F x_l = 0 for the raw pixels (homogeneous) of one
+    world point; F = [e_r]ₓ P_r P_l⁺, e_r = P_r (C_l, 1) the epipole in the right image.
+    Scaled to unit Frobenius norm."""
+    left, right = geometry.left.projection, geometry.right.projection
+    epipole = right @ np.append(geometry.left.centre, 1.0)
+    cross = np.array([[0.0, -epipole[2], epipole[1]],
+                      [epipole[2], 0.0, -epipole[0]],
+                      [-epipole[1], epipole[0], 0.0]])
+    fundamental = cross @ right @ np.linalg.pinv(left)
+    return fundamental / np.linalg.norm(fundamental)
 
 
 def _merged(windows: list[Window]) -> list[Window]:

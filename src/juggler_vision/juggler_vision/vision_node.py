@@ -24,6 +24,12 @@ Publishes:
   of every pair that gave one, stamped with the exposure;
 - ``/diagnostics``: ``vision_node: tracker`` (frame rate, track state, outliers, bad frames...).
 
+With ``balls`` ≥ 2 (read-only; default 1) the pairs go through
+:class:`~juggler_vision.multi_tracker.MultiBallTracker` instead, and each ball identity ``i``
+has its own topics, ``ball_<i>/state`` (child frame ``ball_<i>``) and ``ball_<i>/detection``,
+of the same types, QoS and content as the one-ball ones (docs/interfaces.md, "Two balls");
+``ball/state`` is then not published. With ``balls`` = 1 nothing changes.
+
 The rig's pose in the world (the pose of the CameraInfo reference frame, the left optical
 frame, which tf would give on a full install) is the ``rig_position`` / ``rig_orientation``
 parameters. Every parameter is declared with its range (juggler_core.ros.parameters) and
@@ -56,6 +62,7 @@ from sensor_msgs.msg import CameraInfo, Image
 from juggler_core import registry
 from juggler_vision.detection import BadImageError, parse_image_cdr
 from juggler_vision.estimator import TrackState
+from juggler_vision.multi_tracker import MULTI_BALL_PARAMS, MultiBallTracker, MultiTrackerConfig
 from juggler_vision.tracker import TRACKER_PARAMS, FramePairer, StereoBallTracker, TrackerConfig
 from juggler_vision.triangulation import StereoGeometry
 
@@ -83,10 +90,13 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("processing_priority", "int", 0, "SCHED_FIFO priority of the camera thread that "
               "takes, pairs and processes the images (0: that of the other threads; read-only)",
               minimum=0, maximum=98),
+    ParamSpec("ball_set_positions", "vector", (0.45, -0.12, 0.8, 0.45, 0.12, 0.8),
+              "with balls >= 2: each ball's set point (x, y, z per ball, world): a new track "
+              "takes the free identity whose set point is nearest horizontally", "m"),
 )
 # fmt: on
-VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + NODE_PARAMS
-READ_ONLY = ("system", "priority", "processing_priority")
+VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + MULTI_BALL_PARAMS + NODE_PARAMS
+READ_ONLY = ("system", "priority", "processing_priority", "balls")
 
 
 def vision_params(system: registry.System) -> tuple[ParamSpec, ...]:
@@ -94,15 +104,26 @@ def vision_params(system: registry.System) -> tuple[ParamSpec, ...]:
     return registry.merge_tables(VISION_PARAMS, system.physics)
 
 
-def build(values: dict[str, ParamValue]) -> TrackerConfig:
-    """Validate a full parameter set: the tracker's configuration (raises ParameterError).
+def build(values: dict[str, ParamValue]) -> TrackerConfig | MultiTrackerConfig:
+    """Validate a full parameter set: the tracker's configuration (raises ParameterError),
+    the one-ball :class:`TrackerConfig` for ``balls`` = 1, else a :class:`MultiTrackerConfig`.
 
     The filter's gravity is the system's fall along -z (``vertical_gravity``), computed here
     from the physics parameters, never copied into a params file."""
     if np.linalg.norm(values["rig_orientation"]) < 1e-9:
         raise ParameterError("rig_orientation", "the quaternion must not be zero")
     system = registry.get(str(values["system"]))
-    return TrackerConfig.from_params({**values, "gravity": system.vertical_gravity(values)})
+    resolved = {**values, "gravity": system.vertical_gravity(values)}
+    if int(values.get("balls", 1)) == 1:
+        return TrackerConfig.from_params(resolved)
+    return MultiTrackerConfig.from_params(resolved)
+
+
+def make_tracker(config: TrackerConfig | MultiTrackerConfig) -> Any:
+    """The tracker of a configuration: one ball's, or several balls'."""
+    if isinstance(config, MultiTrackerConfig):
+        return MultiBallTracker(config)
+    return StereoBallTracker(config)
 
 
 def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> np.ndarray:
@@ -124,7 +145,8 @@ class VisionNode(Node):
         self._params = NodeParameters(self, vision_params(system), build, read_only=READ_ONLY)
         values = self._params.values
         self._values = values
-        self._tracker = StereoBallTracker(self._params.built)
+        self._tracker = make_tracker(self._params.built)
+        self._balls = int(values["balls"])
         self._pairer = FramePairer(round(values["pair_tolerance"] * 1e9))
         self._infos: list[CameraInfoData | None] = [None, None]
         self.bad_frames = 0
@@ -133,9 +155,19 @@ class VisionNode(Node):
         self._durations: deque[float] = deque(maxlen=600)  # processing time per pair [s]
         self._last_bad_log = 0.0
         self._seen_bad_images = 0
-        self._state_pub = self.create_publisher(Odometry, "ball/state", qos.BALL_STATE)
-        self._state_cdr = OdometryCdr("world", "ball")
-        self._detection_pub = self.create_publisher(PointStamped, "ball/detection", qos.BALL_STATE)
+        if self._balls == 1:
+            self._state_pub = self.create_publisher(Odometry, "ball/state", qos.BALL_STATE)
+            self._state_cdr = OdometryCdr("world", "ball")
+            self._detection_pub = self.create_publisher(PointStamped, "ball/detection",
+                                                        qos.BALL_STATE)
+        else:  # one pair of topics per ball identity (docs/interfaces.md, "Two balls")
+            names = [f"ball_{identity}" for identity in range(self._balls)]
+            self._state_pubs = [self.create_publisher(Odometry, f"{name}/state", qos.BALL_STATE)
+                                for name in names]
+            self._state_cdrs = [OdometryCdr("world", name) for name in names]
+            self._detection_pubs = [
+                self.create_publisher(PointStamped, f"{name}/detection", qos.BALL_STATE)
+                for name in names]
         self._diagnostics_pub = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS
         )
@@ -167,7 +199,7 @@ class VisionNode(Node):
         with self._lock:
             self._values = values
             geometry = self._tracker.geometry
-            self._tracker = StereoBallTracker(config)
+            self._tracker = make_tracker(config)
             self._seen_bad_images = 0
             self._pairer.tolerance_ns = round(values["pair_tolerance"] * 1e9)
             if geometry is not None:
@@ -287,6 +319,12 @@ class VisionNode(Node):
             return
         started = time.perf_counter()
         exposure = stamp_ns * 1e-9
+        if self._balls > 1:
+            self._process_balls(stamp_ns, exposure, left, right)
+            self._durations.append(time.perf_counter() - started)
+            self._processed.append(time.monotonic())
+            self._check_bad_images()
+            return
         result = self._tracker.process(exposure, left, right)
         horizon = float(self._values["prediction_horizon"])
         estimate = self._tracker.estimate(exposure + horizon)
@@ -300,13 +338,37 @@ class VisionNode(Node):
             self._seen_bad_images = self._tracker.counters.bad_images
             self._bad(f"image refused: {self._tracker.counters.last_bad_reason}")
 
+    def _check_bad_images(self) -> None:
+        if self._tracker.counters.bad_images > self._seen_bad_images:
+            self._seen_bad_images = self._tracker.counters.bad_images
+            self._bad(f"image refused: {self._tracker.counters.last_bad_reason}")
+
+    def _process_balls(self, stamp_ns: int, exposure: float, left: Any, right: Any) -> None:
+        """One pair through the multi-ball tracker: every tracked ball's estimate on its
+        ``ball_<i>/state`` (all of them first, in identity order), then the detections."""
+        result = self._tracker.process(exposure, left, right)
+        horizon = float(self._values["prediction_horizon"])
+        stamp = stamp_ns + round(horizon * 1e9)
+        for identity in range(self._balls):
+            estimate = self._tracker.estimate(identity, exposure + horizon)
+            if estimate is not None:
+                self._state_pubs[identity].publish(self._state_cdrs[identity].encode(
+                    stamp, estimate.position.tolist(), estimate.velocity.tolist(),
+                    _row_major_6x6(estimate.covariance[:3, :3], True),
+                    _row_major_6x6(estimate.covariance[3:, 3:], True)))
+        for track in result.tracks:
+            if track.measurement is not None and track.measurement.finite:
+                self._publish_detection(stamp_ns, track.measurement.position,
+                                        self._detection_pubs[track.identity])
+
     # ------------------------------------------------------------------ publishing
-    def _publish_detection(self, stamp_ns: int, position: np.ndarray) -> None:
+    def _publish_detection(self, stamp_ns: int, position: np.ndarray,
+                           publisher: Any = None) -> None:
         message = PointStamped()
         message.header.stamp = stamps.to_msg(stamp_ns)
         message.header.frame_id = "world"
         message.point.x, message.point.y, message.point.z = (float(c) for c in position)
-        self._detection_pub.publish(message)
+        (self._detection_pub if publisher is None else publisher).publish(message)
 
     def _publish_state(self, stamp_ns: int, estimate: Any) -> None:
         """/ball/state as its exact CDR bytes (juggler_core.ros.cdr: the Python message
@@ -327,6 +389,8 @@ class VisionNode(Node):
         now = time.monotonic()
         recent = [t for t in self._processed if now - t <= 2.0]
         rate = (len(recent) - 1) / (recent[-1] - recent[0]) if len(recent) > 2 else 0.0
+        if self._balls > 1:
+            return self._balls_status(rate)
         tracker, counters = self._tracker.counters, self._tracker.filter.counters
         state = self._tracker.state
         durations = np.asarray(self._durations) * 1e3
@@ -353,6 +417,46 @@ class VisionNode(Node):
             "processing_p50_ms": float(np.percentile(durations, 50)) if durations.size else 0.0,
             "processing_p99_ms": float(np.percentile(durations, 99)) if durations.size else 0.0,
         }
+        return diagnostics.status(f"{NODE_NAME}: tracker", level, message, values, "stereo")
+
+    def _balls_status(self, rate: float) -> Any:
+        """``vision_node: tracker`` for several balls: the one-ball keys (counts summed over the
+        balls; ``track_state`` the worst), each ball's state, and the association's counts."""
+        tracker = self._tracker.counters
+        filters = [f.counters for f in self._tracker.filters]
+        states = self._tracker.states
+        order = (TrackState.LOST, TrackState.TENTATIVE, TrackState.TRACKING)
+        worst = min(states, key=order.index)
+        durations = np.asarray(self._durations) * 1e3
+        level = diagnostics.OK if worst == TrackState.TRACKING else diagnostics.WARN
+        if self._tracker.geometry is None:
+            level, message = diagnostics.WARN, "no CameraInfo yet"
+        else:
+            message = "tracks " + ", ".join(state.value for state in states)
+        values = {
+            "frame_rate_hz": float(rate),
+            "track_state": worst.value,
+            "frames": tracker.frames,
+            "outliers": sum(c.rejected for c in filters),
+            "nonfinite": sum(c.nonfinite for c in filters),
+            "bad_frames": self.bad_frames,
+            "missing_images": tracker.missing_images,
+            "unpaired_images": self._pairer.unpaired,
+            "skipped_pairs": self.skipped_pairs,
+            "uncalibrated_pairs": self.uncalibrated,
+            "impacts": sum(c.impacts for c in filters),
+            "tracks_lost": sum(c.lost for c in filters),
+            "full_frame_searches": tracker.full_frame_searches,
+            "occluded_blobs": tracker.occluded_pairs,
+            "processing_p50_ms": float(np.percentile(durations, 50)) if durations.size else 0.0,
+            "processing_p99_ms": float(np.percentile(durations, 99)) if durations.size else 0.0,
+            "balls": self._balls,
+            "contact_frames": tracker.contact_frames,
+            "merged_pairs": tracker.merged_pairs,
+            "births": tracker.births,
+        }
+        for identity, state in enumerate(states):
+            values[f"ball_{identity}_track_state"] = state.value
         return diagnostics.status(f"{NODE_NAME}: tracker", level, message, values, "stereo")
 
     def close(self) -> None:
