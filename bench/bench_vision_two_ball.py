@@ -117,6 +117,17 @@ def run_juggle(juggle: TwoBallJuggle, duration: float, seed: int,
                 log["estimate_position"][row, track] = estimate.position
                 log["estimate_velocity"][row, track] = estimate.velocity
                 log["estimate_covariance"][row, track] = estimate.covariance
+    counters = multi.counters if multi is not None else single.counters
+    filters = multi.filters if multi is not None else (single.filter,)
+    log["frames"] = np.array(counters.frames)
+    log["full_frame_searches"] = np.array(counters.full_frame_searches)
+    log["impacts_handled"] = np.array([f.counters.impacts for f in filters])
+    log["tracks_lost"] = np.array([f.counters.lost for f in filters])
+    log["outliers_rejected"] = np.array([f.counters.rejected for f in filters])
+    if multi is not None:
+        log["contact_frames"] = np.array(counters.contact_frames)
+        log["merged_pairs"] = np.array(counters.merged_pairs)
+        log["births"] = np.array(counters.births)
     return log
 
 
@@ -197,6 +208,13 @@ def run(duration: float = DURATION_S, seed: int = 0) -> dict:
     both = run_juggle(juggle, duration, seed=seed + 1)
     figures["two_ball_run_wall_s"] = time.perf_counter() - started
     figures.update(identity_figures(both))
+    figures["contact_frames_fraction"] = float(both["contact_frames"] / both["frames"])
+    figures["merged_pairs"] = int(both["merged_pairs"])
+    figures["births"] = int(both["births"])
+    figures["tracks_lost"] = int(both["tracks_lost"].sum())
+    for ball in range(juggle.balls_count):
+        figures[f"ball_{ball}_impacts_true"] = len(juggle.impacts_between(ball, 0.0, duration))
+        figures[f"ball_{ball}_impacts_handled"] = int(both["impacts_handled"][ball])
     alone = [run_juggle(juggle, duration, seed=seed + 2 + ball, alone=ball)
              for ball in range(juggle.balls_count)]
     in_band = 1
