@@ -163,8 +163,9 @@ class MultiTrackerConfig:
 @dataclass
 class MultiTrackerCounters:
     """Counts since start: frame pairs, bad and missing images, windows searched (one per
-    track and camera, fewer where windows merged), full-frame searches (per image), pairs set aside as occluded or merged, frames with a contact,
-    track-frames skipped in contact, blob conflicts resolved, tracks started (births)."""
+    track and camera, fewer where windows merged), full-frame searches (per image), stereo
+    pairs set aside as occluded or merged, pairs with a contact, track-frames skipped in
+    contact, blob conflicts resolved, tracks started (births)."""
 
     frames: int = 0
     bad_images: int = 0

@@ -42,6 +42,7 @@ from __future__ import annotations
 import threading
 import time
 from collections import deque
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -95,7 +96,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "takes the free identity whose set point is nearest horizontally", "m"),
 )
 # fmt: on
-VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + MULTI_BALL_PARAMS + NODE_PARAMS
+#: the multi-ball table, one ball by default: the node is the one-ball node unless told
+BALLS_PARAMS: tuple[ParamSpec, ...] = tuple(
+    replace(spec, default=1) if spec.name == "balls" else spec for spec in MULTI_BALL_PARAMS)
+VISION_PARAMS: tuple[ParamSpec, ...] = TRACKER_PARAMS + BALLS_PARAMS + NODE_PARAMS
 READ_ONLY = ("system", "priority", "processing_priority", "balls")
 
 
@@ -334,9 +338,7 @@ class VisionNode(Node):
             self._publish_detection(stamp_ns, result.measurement.position)
         self._durations.append(time.perf_counter() - started)
         self._processed.append(time.monotonic())
-        if self._tracker.counters.bad_images > self._seen_bad_images:
-            self._seen_bad_images = self._tracker.counters.bad_images
-            self._bad(f"image refused: {self._tracker.counters.last_bad_reason}")
+        self._check_bad_images()
 
     def _check_bad_images(self) -> None:
         if self._tracker.counters.bad_images > self._seen_bad_images:
