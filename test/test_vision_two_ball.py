@@ -3,6 +3,8 @@ crossings, merges and impacts, outliers, loss and re-acquisition (seeded rendere
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 import pytest
 from juggler_core.ballistics import flight
@@ -10,7 +12,14 @@ from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
 from juggler_sim.cameras import CameraRigConfig, StereoRig
 from juggler_vision.detection import DetectionConfig, detect_blobs
-from juggler_vision.estimator import Outcome, PaddleHint, TrackState
+from juggler_vision.estimator import (
+    BallFilter,
+    EstimatorConfig,
+    Outcome,
+    PaddleHint,
+    TrackState,
+    Verdict,
+)
 from juggler_vision.multi_tracker import (
     MULTI_TRACKER_PARAMS,
     MultiBallTracker,
@@ -359,3 +368,33 @@ def test_a_multi_ball_tracker_of_one_ball_tracks_it() -> None:
     for t, positions, _result in _juggle(rig, tracker, juggle, rig.frames_between(0.0, 2.0)):
         assert _followed(tracker, positions, t) in ([0], [-1])
     assert tracker.filters[0].counters.impacts == len(juggle.impacts_between(0, 0.0, 2.0))
+
+
+def test_assess_says_what_update_will_do() -> None:
+    """BallFilter.assess (the association's view of a measurement) agrees with what update
+    then does, for accepted, impact, restarted and rejected measurements, hinted or not."""
+    rng = np.random.default_rng(13)
+    expected = {Outcome.ACCEPTED: Verdict.ACCEPT, Outcome.IMPACT: Verdict.ACCEPT,
+                Outcome.REINITIALISED: Verdict.REINITIALISE, Outcome.REJECTED: Verdict.REJECT}
+    seen = set()
+    covariance = np.diag([1e-6, 4e-6, 1e-6])
+    for trial in range(60):
+        filt = BallFilter(EstimatorConfig())
+        # rising, or falling from the apex (where impacts happen)
+        p0, v0 = ((np.array([0.5, 0.0, 0.4]), np.array([0.0, 0.0, 3.0])) if trial % 2
+                  else (np.array([0.5, 0.0, 0.8]), np.zeros(3)))
+        for k in range(int(rng.integers(2, 12))):
+            t = k / 60.0
+            filt.update(t, flight(p0, v0, t, GRAVITY)[0] + rng.normal(0, 1e-3, 3), covariance)
+        t = (k + 1 + int(rng.integers(0, 3))) / 60.0
+        truth = flight(p0, v0, t, GRAVITY)[0]
+        z = truth + rng.normal(0.0, 10.0 ** rng.uniform(-3.5, -0.5), 3)
+        if trial % 4 == 1:
+            z[2] += rng.uniform(0.0, 0.2)  # above the prediction: a bounce, or too far for one
+        paddle = PaddleHint(truth + np.array([0, 0, 0.01]), UP) if trial % 3 == 0 else None
+        assessment = filt.assess(t, z, covariance, paddle)
+        outcome = copy.deepcopy(filt).update(t, z, covariance, paddle)
+        assert expected[outcome] == assessment.verdict, (trial, outcome, assessment)
+        assert assessment.impact == (outcome == Outcome.IMPACT)
+        seen.add(outcome)
+    assert seen == {Outcome.ACCEPTED, Outcome.IMPACT, Outcome.REINITIALISED, Outcome.REJECTED}

@@ -119,7 +119,7 @@ class Verdict(enum.Enum):
 class Assessment:
     """A measurement weighed against the prediction, nothing changed: the verdict, the d² the
     gate compares (inf beyond the bounce bound of an impact), ln det S of the innovation
-    covariance S (3, 3) [ln m⁶] it used, whether it would be taken as an impact, and the
+    covariance S (3, 3) [ln m⁶] it used, whether it would be accepted as an impact, and the
     innovation's length |z - H x⁻| [m] (NaN for a lost track)."""
 
     verdict: Verdict
@@ -446,7 +446,7 @@ class BallFilter:
             verdict = Verdict.REINITIALISE
         else:
             verdict = Verdict.REJECT if d2 > self.gate else Verdict.ACCEPT
-        return Assessment(verdict, float(d2), log_det, impact, norm)
+        return Assessment(verdict, float(d2), log_det, impact and verdict == Verdict.ACCEPT, norm)
 
     def _gate(
         self, time: float, z: FloatArray, r: FloatArray, paddle: PaddleHint | None
