@@ -1,21 +1,23 @@
 """CPU budget of the node graph, and the real-time figures with the whole graph on ONE core.
 
-For each run (``juggler launch SYSTEM --record`` as the launcher starts it, the recorder on):
+Each run is ``juggler launch SYSTEM --duration D --record FILE --json`` as a user types it (a
+subprocess; with ``one_core`` pinned to core 0 before it starts, which every node inherits, as
+``taskset -c 0 juggler launch ...``). Measured:
 
-- per node: CPU seconds per wall second (utime + stime of the process and its threads, from
-  /proc/PID/stat, over the run after a warm-up), and their sum (target: the whole graph with
-  the recorder ≤ 0.5 core);
+- per node: CPU seconds per wall second (utime + stime of the process and all its threads,
+  from /proc/PID/stat, over the run after a warm-up), and their sum (target: the whole graph
+  with the recorder ≤ 0.5 core);
 - per servo tick: the CPU time the servo thread spent in the tick (``time.thread_time_ns``
   around it, mean / p50 / p99 in µs, from the nodes' final /diagnostics; targets: sim tick
-  ≤ 100 µs, mirror-law tick ≤ 60 µs);
-- the real-time figures: servo periods delivered (≥ 99.5 %), p99 period jitter (≤ 0.5 ms),
-  exposure → first reference p99 (≤ 3 ms), messages the recorder lost (0), balls lost (0),
-  apex mean and spread.
+  ≤ 100 µs, mirror-law tick ≤ 60 µs; the code before this change did not measure it);
+- the real-time figures from the launcher's summary: servo periods delivered (≥ 99.5 %), p99
+  period jitter (≤ 0.5 ms), exposure → first reference p99 (≤ 3 ms), balls lost (0), apex mean
+  and spread, and the messages the recorder reported lost (0).
 
-Runs: the spatial graph on two cores and pinned to core 0 (``os.sched_setaffinity`` before the
-launcher starts the nodes: every process inherits it, as with ``taskset -c 0 juggler launch``),
-then line and planar pinned to core 0. CPU time does not depend on how loaded the machine is;
-the real-time figures do (the load average is reported with each run).
+The same runs are made with the code of ``BASELINE`` (the last commit before the real-time
+work, extracted with ``git archive``; its launcher and nodes run from that tree), so "before"
+and "after" come from the same machine in the same session. CPU time does not depend much on
+how loaded the machine is; the real-time figures do: the load average is reported with each run.
 """
 
 from __future__ import annotations
@@ -24,14 +26,20 @@ import json
 import os
 import random
 import re
+import subprocess
 import sys
+import tarfile
 import tempfile
+import threading
 import time
 from pathlib import Path
 
+BASELINE = "553544e"
+REPO = Path(__file__).resolve().parents[1]
 DURATION_S = 40.0
-WARM_UP_S = 10.0  # the ball is released ~3 s after references flow; start-up is not counted
+WARM_UP_S = 12.0  # start-up, and the ball's release ~3 s after references flow
 TICKS_PER_S = os.sysconf("SC_CLK_TCK")
+STARTED = re.compile(r"\[launch\] started (\S+) \(pid (\d+)\)")
 
 
 def process_cpu_s(pid: int) -> float:
@@ -43,82 +51,105 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
-def _recorder_lost(log: str) -> int:
+def recorder_lost(log: str) -> int:
     """Messages the recorder said it lost (its queue-full warnings and closing summary)."""
     counts = [int(n) for n in re.findall(r"\[recorder\].*?(\d+) messages lost", log)]
     counts += [int(n) for n in re.findall(r"\[recorder\].*?lost: (\d+) messages", log)]
     return max(counts, default=0)
 
 
-def measure(system: str = "spatial", duration: float = DURATION_S, one_core: bool = False,
-            record: bool = True) -> dict:
-    """One run of the graph; flat figures with units in the keys."""
-    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-    os.environ.pop("ROS_LOCALHOST_ONLY", None)
-    os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randrange(1, 100)))
-    os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
-    from juggler_bringup import launcher
+def baseline_tree(folder: Path) -> Path | None:
+    """The ``src`` of BASELINE extracted into ``folder`` (None without git or the commit)."""
+    archive = folder / "baseline.tar"
+    done = subprocess.run(["git", "-C", str(REPO), "archive", "-o", str(archive), BASELINE,
+                           "src", "config"], capture_output=True, text=True)
+    if done.returncode != 0:
+        return None
+    with tarfile.open(archive) as tar:
+        tar.extractall(folder / "tree", filter="data")
+    return folder / "tree"
 
-    affinity = os.sched_getaffinity(0)
+
+def measure(system: str = "spatial", duration: float = DURATION_S, one_core: bool = False,
+            record: bool = True, tree: Path | None = None) -> dict:
+    """One run; flat figures with units in the keys (``tree``: run that code instead)."""
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env.pop("ROS_LOCALHOST_ONLY", None)
+    env["ROS_DOMAIN_ID"] = str(random.Random(os.getpid() + time.time_ns()).randrange(1, 100))
+    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
+    cwd = REPO
+    if tree is not None:  # the old packages first on the path, and its config/
+        env["PYTHONPATH"] = os.pathsep.join(str(p) for p in sorted((tree / "src").iterdir()))
+        cwd = tree
     with tempfile.TemporaryDirectory(prefix="bench_cpu_") as folder:
-        bag = Path(folder) / "graph.mcap"
-        plan = launcher.graph_plan(system, record=bag if record else None)
-        log_path = Path(folder) / "launch.log"
-        if one_core:
-            os.sched_setaffinity(0, {min(affinity)})
+        command = [sys.executable, "-m", "juggler_bringup.cli", "launch", system,
+                   "--duration", str(duration), "--json"]
+        if record:
+            command += ["--record", str(Path(folder) / "graph.mcap")]
+        preexec = (lambda: os.sched_setaffinity(0, {0})) if one_core else None
+        process = subprocess.Popen(command, env=env, cwd=cwd, stdout=subprocess.PIPE,
+                                   stderr=subprocess.STDOUT, text=True, preexec_fn=preexec)
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(process.stdout), daemon=True)
+        reader.start()
+        time.sleep(WARM_UP_S)
+        pids = dict(STARTED.findall("".join(lines)))
+        before = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
+        started = time.monotonic()
+        time.sleep(max(1.0, duration - WARM_UP_S - 1.0))
+        after = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
+        wall = time.monotonic() - started
         try:
-            collector = launcher.SummaryCollector()
-            with open(log_path, "w") as log:
-                supervisor = launcher.Launcher(plan.nodes, launcher.environment(), out=log)
-                try:
-                    supervisor.start()
-                    time.sleep(WARM_UP_S)  # (wait() would end the run at its deadline)
-                    pids = supervisor.pids
-                    before = {name: process_cpu_s(pid) for name, pid in pids.items()}
-                    started = time.monotonic()
-                    supervisor.wait(duration - WARM_UP_S)
-                    after = {name: process_cpu_s(pid) for name, pid in pids.items()}
-                    wall = time.monotonic() - started
-                finally:
-                    outcome = supervisor.stop()
-            collector.close()
-        finally:
-            os.sched_setaffinity(0, affinity)
-        summary = collector.summary()
-        text = log_path.read_text()
-    figures: dict = {"system": system, "cores": 1 if one_core else len(affinity),
+            process.wait(timeout=duration + 60)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
+        reader.join(timeout=5)
+    text = "".join(lines)
+    figures: dict = {"system": system, "cores": 1 if one_core else len(os.sched_getaffinity(0)),
                      "recorder": record, "duration_s": duration,
-                     "load_average_1min": round(os.getloadavg()[0], 2),
-                     "nodes_failed": int(outcome.failed)}
+                     "load_average_1min": round(os.getloadavg()[0], 2)}
     total = 0.0
     for name in before:
         share = (after[name] - before[name]) / wall
         figures[f"{name}_cpu_cores"] = round(share, 4)
         total += share
     figures["graph_cpu_cores"] = round(total, 4)
+    summary = {}
+    for line in reversed(text.splitlines()):
+        if line.startswith("{"):
+            summary = json.loads(line)
+            break
     for key, value in summary.items():
         if key.startswith(("sim_node_", "mirror_law_node_")):
             figures[key.replace("delivered_ratio", "delivered_pct")] = (
                 100.0 * value if key.endswith("delivered_ratio") else value)
-        elif key in ("impacts", "apex_mean_m", "apex_std_m", "balls_lost",
+        elif key in ("impacts", "apex_mean_m", "apex_std_m", "balls_lost", "failed",
                      "exposure_to_reference_p50_ms", "exposure_to_reference_p99_ms"):
             figures[key] = value
     if record:
-        figures["recorder_lost_messages"] = _recorder_lost(text)
-    if outcome.failed:
-        figures["launch_log_tail"] = text[-2000:]
+        figures["recorder_lost_messages"] = recorder_lost(text)
+    if not summary:
+        figures["launch_output_tail"] = text[-1500:]
     return figures
 
 
+RUNS = (("spatial_2core", "spatial", False), ("spatial_1core", "spatial", True),
+        ("line_1core", "line", True), ("planar_1core", "planar", True))
+
+
 def run() -> dict:
-    """The spatial graph on all cores and on one; line and planar on one (flat, prefixed)."""
-    figures: dict = {}
-    for prefix, system, one_core in (("spatial_2core", "spatial", False),
-                                     ("spatial_1core", "spatial", True),
-                                     ("line_1core", "line", True),
-                                     ("planar_1core", "planar", True)):
-        for key, value in measure(system, one_core=one_core).items():
-            figures[f"{prefix}_{key}"] = value
+    """Every run with today's code and with BASELINE's (flat, prefixed ``before_``)."""
+    figures: dict = {"baseline_commit": BASELINE}
+    with tempfile.TemporaryDirectory(prefix="bench_cpu_tree_") as folder:
+        tree = baseline_tree(Path(folder))
+        for prefix, system, one_core in RUNS:
+            for key, value in measure(system, one_core=one_core).items():
+                figures[f"{prefix}_{key}"] = value
+            if tree is not None:
+                for key, value in measure(system, one_core=one_core, tree=tree).items():
+                    figures[f"before_{prefix}_{key}"] = value
     return figures
 
 
@@ -130,7 +161,10 @@ if __name__ == "__main__":
     parser.add_argument("--duration", type=float, default=DURATION_S)
     parser.add_argument("--one-core", action="store_true")
     parser.add_argument("--no-record", action="store_true")
+    parser.add_argument("--before", action="store_true", help=f"run {BASELINE}'s code")
     options = parser.parse_args()
-    json.dump(measure(options.system, options.duration, options.one_core,
-                      not options.no_record), sys.stdout, indent=2)
+    with tempfile.TemporaryDirectory() as scratch:
+        old = baseline_tree(Path(scratch)) if options.before else None
+        json.dump(measure(options.system, options.duration, options.one_core,
+                          not options.no_record, old), sys.stdout, indent=2)
     sys.stdout.write("\n")

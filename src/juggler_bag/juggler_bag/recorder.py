@@ -541,9 +541,12 @@ def _priority_parameter(node: object, default: int) -> int:
     return int(value)
 
 
-def _serve_snapshots(node: object, recorder: Recorder, context: object) -> threading.Event:
+def _serve_snapshots(node: object, recorder: Recorder, context: object
+                     ) -> tuple[threading.Event, threading.Thread]:
     """The ``~/snapshot`` service (std_srvs/Trigger) on an executor thread of its own; clear
-    the returned event to stop it."""
+    the returned event, then join the thread, before the node is destroyed (destroying it
+    under a spinning executor ends the process: "terminate called without an active
+    exception")."""
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
@@ -565,8 +568,9 @@ def _serve_snapshots(node: object, recorder: Recorder, context: object) -> threa
             executor.spin_once(timeout_sec=0.05)
         executor.shutdown(0.5)
 
-    threading.Thread(target=serve, name="snapshot_service", daemon=True).start()
-    return serving
+    thread = threading.Thread(target=serve, name="snapshot_service", daemon=True)
+    thread.start()
+    return serving, thread
 
 
 def default_output() -> str:
@@ -602,7 +606,7 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     recorder = None
-    serving: threading.Event | None = None
+    serving: tuple[threading.Event, threading.Thread] | None = None
     try:
         rclpy.init(args=ros_args, context=context,
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
@@ -639,7 +643,8 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
             recorder.error = recorder.error or f"recorder failed: {error!r}"
             logger.error(recorder.error)
         if serving is not None:
-            serving.clear()
+            serving[0].clear()
+            serving[1].join(timeout=2.0)
         recorder.stop()
         lost = recorder.lost
         lines = [f"{topic}: {count} messages"
