@@ -97,15 +97,27 @@ def test_a_signal_stops_every_node(sig):
 
 @pytest.mark.timeout(90)
 def test_a_node_that_dies_stops_the_graph_with_a_nonzero_exit():
-    # kappa1 = 5 breaks k(w) < 1: the mirror-law node refuses to start (exit 2).
-    process = _launch(domain(23), "line", "--set", "kappa1=5.0", "--duration", "30")
+    # A bad value no longer reaches a node (the launcher refuses it first, exit 2): a node
+    # killed while the graph runs is what dies here.
+    process = _launch(domain(23), "line", "--duration", "40")
+    lines: list[str] = []
+    deadline = time.monotonic() + 40
+    assert process.stdout is not None
+    while time.monotonic() < deadline:  # until the mirror-law node has said it is up
+        line = process.stdout.readline()
+        if not line:
+            break
+        lines.append(line)
+        if "line juggler, original law" in line:
+            break
+    pids = _started_pids("".join(lines))
     started = time.monotonic()
-    output = _finish(process, 60)
+    subprocess.run(["kill", "-9", str(pids["mirror_law_node"])], check=False)
+    output = "".join(lines) + _finish(process, 60)
     pids = _started_pids(output)
     _assert_all_gone(pids, output)
     assert process.returncode == 1, output[-3000:]
-    assert "mirror_law_node died (exit code 2)" in output
-    assert "kappa1" in output
+    assert "mirror_law_node died (exit code -9)" in output
     assert time.monotonic() - started < 25
 
 
@@ -173,8 +185,12 @@ def test_plan_without_the_sim_and_with_overrides_on_every_node():
     for spec in plan.nodes:
         command = spec.command()
         assert command[command.index("-r") + 1] == f"__node:={spec.name}"
-        for setting in ("system:=spatial", "law:=modified", "kappa1:=0.03"):
-            assert f"{spec.name}:{setting}" in command
+        assert f"{spec.name}:system:=spatial" in command
+    # the law's settings go to the node that declares them, as the type it declares
+    law_node = plan.nodes[1].command()
+    assert "mirror_law_node:law:=modified" in law_node
+    assert "mirror_law_node:kappa1:=0.03" in law_node
+    assert not any(":law:=" in a or ":kappa1:=" in a for a in plan.nodes[0].command())
     env = launcher.environment({"PATH": "/bin"}, domain_id=42)
     assert env["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and env["ROS_DOMAIN_ID"] == "42"
     assert env["AMENT_PREFIX_PATH"] == sys.prefix

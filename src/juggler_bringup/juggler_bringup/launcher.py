@@ -22,19 +22,23 @@ loop's achieved rate, delivered periods and jitter (the nodes' final diagnostics
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import math
 import os
+import re
 import signal
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
-from juggler_core.errors import ConfigFileError
+from juggler_core.errors import ConfigFileError, ParameterError
 
+from juggler_bringup import graph_params, ros_environment
 from juggler_core import registry
 
 SYSTEMS = registry.names()
@@ -86,6 +90,8 @@ def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, .
     files = [folder / name for name in ("graph.yaml", f"{system}.yaml", "cameras.yaml",
                                         "vision.yaml") if (folder / name).is_file()]
     for path in map(Path, extra):
+        if path.is_dir():
+            raise ConfigFileError(f"{path}: is a folder, not a params file")
         if not path.is_file():
             raise ConfigFileError(f"{path}: no such params file")
         files.append(path.resolve())
@@ -105,8 +111,6 @@ def with_transport(nodes: Sequence[NodeSpec], transport: str, env: Mapping[str, 
                    folder: Path) -> tuple[NodeSpec, ...]:
     """``nodes`` with the Fast DDS profile of ``transport`` (juggler_bringup.transport) in
     their environment; profiles of ``tcp-tls`` are written into ``folder``."""
-    from dataclasses import replace
-
     from juggler_bringup import transport as transports
 
     extra = transports.node_environments(transport, [n.name for n in nodes], env, folder)
@@ -116,43 +120,115 @@ def with_transport(nodes: Sequence[NodeSpec], transport: str, env: Mapping[str, 
 def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] = (),
                record: str | Path | None = None, sim: bool = True,
                overrides: Mapping[str, str] | None = None,
-               foxglove: str | None = None) -> GraphPlan:
-    """The nodes of one run of the graph (``foxglove``: also the bridge, on that address)."""
+               foxglove: str | None = None,
+               record_exclude: str | None = None) -> GraphPlan:
+    """The nodes of one run of the graph, its whole configuration checked first.
+
+    ``foxglove``: also the bridge, on that address; ``record``: also the recorder, writing
+    every topic (but those matching ``record_exclude``) there. ``overrides`` (``--set``)
+    go to every node of the plan that declares the name, as the type it declares.
+
+    Raises:
+        ParameterError: a name no node of the plan declares, a value that the node it goes
+            to would refuse (by its spec or its own check: the controller and its start, the
+            world, the tracker, the rig), naming the parameter and the node.
+        ConfigFileError: a missing, unreadable or non-mapping params file, or names in one
+            that no node of the system declares.
+    """
     registry.get(system).check_law(law)
     files = params_files(system, params)
-    settings = {"system": system, "law": law, **(overrides or {})}
+    tables = graph_params.node_tables(system)
+    in_process = graph_params.in_process_names(system)  # config/<system>.yaml serves both
+    for path in files:
+        graph_params.check_file_names(path, tables, system, also=in_process)
+    overrides = dict(overrides or {})
+    for name, flag in (("system", "the SYSTEM argument"), ("law", "--law")):
+        if name in overrides:
+            raise ParameterError(name, f"is given by {flag}, not by --set")
+    names = ["vision_node", "mirror_law_node"]
+    if sim:  # the simulated world and its stereo rig (a real arm and real cameras replace both)
+        names += ["camera_node", "sim_node"]
+    if record is not None:
+        names.insert(0, "recorder")
+    if foxglove is not None:
+        names.append("foxglove_bridge")
+        if "foxglove_bridge" not in tables:
+            raise ParameterError("foxglove", "the bridge (juggler_foxglove) is not installed")
+    planned = [tables[name] for name in names]
+    for name in overrides:
+        if not graph_params.declared_by(name, planned):
+            raise ParameterError(name, "no node of this graph declares it (nodes: "
+                                 f"{', '.join(names)})")
+    if record_exclude is not None:
+        try:
+            re.compile(record_exclude)
+        except re.error as error:
+            raise ParameterError("record-exclude", f"not a regular expression ({error})") \
+                from None
 
-    def ros_arguments(node: str) -> tuple[str, ...]:
-        # A node-specific entry of a params file beats a plain `-p name:=value`; the node's
-        # name as prefix (`-p node:name:=value`) beats both, whatever the file says.
-        arguments: list[str] = []
-        for path in files:
-            arguments += ["--params-file", str(path)]
-        for name, value in settings.items():
-            arguments += ["-p", f"{node}:{name}:={value}"]
-        return tuple(arguments)
+    def arguments(node: str, node_files: Sequence[Path], settings: Mapping[str, Any]
+                  ) -> tuple[str, ...]:
+        # Validated as the node would, then given as `-p node:name:=value` (the node's name
+        # as prefix: it beats a params file's entries, whatever the file says).
+        table = tables[node]
+        values = graph_params.node_values(table, node_files, settings)
+        result: list[str] = []
+        for path in node_files:
+            result += ["--params-file", str(path)]
+        for name in settings:
+            spec = table.table.get(name)
+            if spec is not None:
+                text = graph_params.ros_value_text(spec, values[name])
+                result += ["-p", f"{node}:{name}:={text}"]
+        return tuple(result)
 
+    settings = {"system": system, "law": law, **overrides}
     nodes = [
         NodeSpec("vision_node", "juggler_vision.vision_node", "vision_node", "juggler_vision",
-                 ros_arguments=ros_arguments("vision_node")),
+                 ros_arguments=arguments("vision_node", files, settings)),
         NodeSpec("mirror_law_node", "juggler_control.control_node", "mirror_law_node",
-                 "juggler_control", ros_arguments=ros_arguments("mirror_law_node")),
+                 "juggler_control", ros_arguments=arguments("mirror_law_node", files, settings)),
     ]
-    if sim:  # the simulated world and its stereo rig (a real arm and real cameras replace both)
+    if sim:
         nodes.append(NodeSpec("camera_node", "juggler_sim.camera_node", "camera_node",
-                              "juggler_sim", ros_arguments=ros_arguments("camera_node")))
+                              "juggler_sim", ros_arguments=arguments("camera_node", files,
+                                                                     settings)))
         nodes.append(NodeSpec("sim_node", "juggler_sim.sim_node", "sim_node", "juggler_sim",
-                              ros_arguments=ros_arguments("sim_node")))
+                              ros_arguments=arguments("sim_node", files, settings)))
     if record is not None:
+        exclude = () if record_exclude is None else ("--exclude", record_exclude)
         nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
                                  "recorder_node", "juggler_bringup",
-                                 arguments=("--all", "-o", str(record)),
+                                 arguments=("--all", *exclude, "-o", str(record)),
                                  # graph.yaml's recorder section: its `priority`
-                                 ros_arguments=tuple(a for path in files
-                                                     for a in ("--params-file", str(path)))))
+                                 ros_arguments=arguments("recorder", files, overrides)))
     if foxglove is not None:
-        nodes.append(foxglove_node(foxglove))
+        bridge = foxglove_node(foxglove)
+        address = bridge.ros_arguments[1].partition(":=")[2]
+        extra = arguments("foxglove_bridge", (), {**overrides, "address": address})
+        nodes.append(replace(bridge, ros_arguments=(*bridge.ros_arguments,
+                                                    *_without_address(extra))))
     return GraphPlan(system, law, files, tuple(nodes))
+
+
+def _without_address(arguments: Sequence[str]) -> tuple[str, ...]:
+    """``-p`` pairs of ``arguments`` but the address (the bridge's own ``-p address:=``)."""
+    pairs = list(zip(arguments[::2], arguments[1::2], strict=True))
+    return tuple(item for flag, value in pairs if ":address:=" not in value
+                 for item in (flag, value))
+
+
+def check_record_path(path: str | Path) -> Path:
+    """The ``--record`` file: a new file in an existing, writable folder (the recorder never
+    overwrites a bag, and no folder is made behind the user's back).
+
+    Raises:
+        ParameterError: ``record``: empty, a folder, an existing file, a missing or
+            unwritable folder (one line).
+    """
+    from juggler_bringup.options import output_path
+
+    return output_path(str(path), suffixes=None, what="record", overwrite=False)
 
 
 def environment(base: Mapping[str, str] | None = None, domain_id: int | None = None
@@ -160,15 +236,52 @@ def environment(base: Mapping[str, str] | None = None, domain_id: int | None = N
     """The nodes' environment: DDS on loopback unless the caller chose otherwise, the domain,
     ament's prefix (the venv, where the message packages live), unbuffered output."""
     env = dict(os.environ if base is None else base)
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    ros_environment.defaults(env)
     env.pop("ROS_LOCALHOST_ONLY", None)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
-    env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
     env.setdefault("RCUTILS_COLORIZED_OUTPUT", "0")
     env.setdefault("RCUTILS_LOGGING_BUFFERED_STREAM", "0")
     return env
+
+
+#: prctl(2) option: the signal a process gets when its parent dies.
+PR_SET_PDEATHSIG = 1
+#: What an orphaned node gets: SIGTERM, its ordinary clean stop (node_main ends the process
+#: within SHUTDOWN_DEADLINE_S whatever rclpy does; the recorder closes its bag first).
+PARENT_DEATH_SIGNAL = signal.SIGTERM
+
+
+def die_with_parent() -> Any:
+    """A ``preexec_fn`` that makes the child get :data:`PARENT_DEATH_SIGNAL` when the
+    launcher dies, even by SIGKILL (Linux ``prctl(PR_SET_PDEATHSIG)``); None elsewhere.
+
+    The child is in its own session (a terminal's Ctrl-C reaches only the launcher), so
+    nothing else would end it. prctl is resolved here, in the parent: the child runs only
+    the call (no import, no allocation that another thread's lock could block) and, if the
+    launcher died before it, signals itself. The death signal is sent when the *thread*
+    that started the child ends: start the nodes from the thread that lives as long as the
+    launcher (the main thread of ``juggler launch``).
+    """
+    if not sys.platform.startswith("linux"):
+        return None
+    try:
+        prctl = ctypes.CDLL(None, use_errno=True).prctl
+    except (OSError, AttributeError):
+        return None
+    prctl.argtypes = [ctypes.c_int, ctypes.c_ulong, ctypes.c_ulong, ctypes.c_ulong,
+                      ctypes.c_ulong]
+    prctl.restype = ctypes.c_int
+    parent = os.getpid()
+    death_signal = int(PARENT_DEATH_SIGNAL)
+
+    def set_death_signal() -> None:
+        prctl(PR_SET_PDEATHSIG, death_signal, 0, 0, 0)
+        if os.getppid() != parent:  # the launcher is already gone
+            os.kill(os.getpid(), death_signal)
+
+    return set_death_signal
 
 
 @dataclass
@@ -196,6 +309,10 @@ class Launcher:
     def __init__(self, nodes: Sequence[NodeSpec], env: Mapping[str, str],
                  out: IO[str] | None = None, stop_timeout: float = 3.0,
                  cwd: str | Path | None = None) -> None:
+        if not (isinstance(stop_timeout, int | float) and math.isfinite(stop_timeout)
+                and stop_timeout > 0):
+            raise ParameterError("stop-timeout", f"{stop_timeout} s: must be a positive, "
+                                 "finite number of seconds")
         self._specs = list(nodes)
         self._env = dict(env)
         self._out = sys.stdout if out is None else out
@@ -220,7 +337,7 @@ class Launcher:
                 spec.command(), env={**self._env, **dict(spec.env)}, cwd=self._cwd,
                 stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                 text=True, bufsize=1,
-                start_new_session=True)
+                start_new_session=True, preexec_fn=die_with_parent())
             self._processes.append((spec, process))
             reader = threading.Thread(target=self._stream, args=(spec.name, process),
                                       name=f"log-{spec.name}", daemon=True)

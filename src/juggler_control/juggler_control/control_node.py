@@ -66,6 +66,17 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
 READ_ONLY = ("system", "servo_rate", "servo_priority", "early_update")
 
 
+def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
+    """The node's whole table for ``system``: its own, then the law's (physics, law, start)."""
+    return registry.merge_tables(NODE_PARAMS, system.law_params())
+
+
+def check_parameters(system: registry.System, values: dict[str, Any]) -> Any:
+    """The node's validation of a full parameter set (the registry's: the controller with
+    its start checked); the controller, or ParameterError naming the parameter."""
+    return system.make_controller(values, str(values["law"]))
+
+
 class _Latency:
     """Ring buffers of the two halves of the exposure → reference latency [ns]."""
 
@@ -101,8 +112,8 @@ class MirrorLawNode(Node):
         requested = str(self.get_parameter("system").value)
         self.undeclare_parameter("system")
         self._system = registry.get(requested)
-        specs = registry.merge_tables(NODE_PARAMS, self._system.law_params())
-        self._params = NodeParameters(self, specs, self._build, read_only=READ_ONLY)
+        self._params = NodeParameters(self, parameter_table(self._system), self._build,
+                                      read_only=READ_ONLY)
         values = self._params.values
         self._stamps = stamps.StampClock(self.get_clock())
         rate = float(values["servo_rate"])
@@ -143,7 +154,7 @@ class MirrorLawNode(Node):
     # -- parameters --------------------------------------------------------------------------
     def _build(self, values: dict[str, Any]) -> Any:
         """The registry's validation of the law's parameters: the controller they make."""
-        return self._system.make_controller(values, str(values["law"]))
+        return check_parameters(self._system, values)
 
     def _apply(self, values: dict[str, Any], controller: Any) -> None:
         with self._lock:

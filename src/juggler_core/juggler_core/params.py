@@ -92,7 +92,7 @@ class ParamSpec:
             raise ParameterError(self.name, f"'{value}' is not a number")
         try:
             number = float(value)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError):
             raise ParameterError(self.name, f"'{value}' is not a number") from None
         if not math.isfinite(number):
             raise ParameterError(self.name, f"'{value}' is not a finite number")
@@ -172,37 +172,68 @@ def parse_assignments(assignments: Iterable[str]) -> dict[str, str]:
     return parsed
 
 
-def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
-    """Read a params file: ROS 2 form ``node: {ros__parameters: {...}}``, or a flat mapping.
+def read_params_sections(path: str | Path) -> dict[str, dict[str, Any]]:
+    """A params file's sections: ``{node key: {name: value}}`` for the ROS 2 form
+    ``node: {ros__parameters: {...}}`` (keys as written, ``/**`` included), ``{"": {...}}``
+    for a flat mapping, ``{}`` for an empty file.
 
-    With ``node_name`` the section of that node (or the wildcard ``/**``) is used; without,
-    all ``ros__parameters`` sections are merged in file order.
+    Raises:
+        ConfigFileError: a missing, unreadable or binary file, YAML that does not parse, or
+            a document that is not a mapping (one line, naming the file).
     """
     path = Path(path)
     try:
-        document = yaml.safe_load(path.read_text())
+        document = yaml.safe_load(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise ConfigFileError(f"{path}: no such params file") from None
-    except (OSError, yaml.YAMLError) as error:
+    except IsADirectoryError:
+        raise ConfigFileError(f"{path}: is a directory, not a params file") from None
+    except UnicodeDecodeError:
+        raise ConfigFileError(f"{path}: not a text (UTF-8) file, not a params file") from None
+    except (OSError, yaml.YAMLError, RecursionError) as error:
         first_line = str(error).splitlines()[0] if str(error) else type(error).__name__
         raise ConfigFileError(f"{path}: cannot read params file ({first_line})") from None
     if document is None:
         return {}
     if not isinstance(document, dict):
-        raise ConfigFileError(f"{path}: a params file must be a mapping")
-    sections = {
-        key: value["ros__parameters"]
-        for key, value in document.items()
-        if isinstance(value, dict) and "ros__parameters" in value
-    }
+        raise ConfigFileError(f"{path}: a params file must be a mapping, not a "
+                              f"{type(document).__name__}")
+    sections: dict[str, dict[str, Any]] = {}
+    for key, value in document.items():
+        if isinstance(value, dict) and "ros__parameters" in value:
+            section = value["ros__parameters"]
+            if section is None:
+                section = {}
+            if not isinstance(section, dict):
+                raise ConfigFileError(f"{path}: '{key}.ros__parameters' must be a mapping")
+            sections[str(key)] = {str(name): item for name, item in section.items()}
     if not sections:
-        return dict(document)
+        return {"": {str(name): item for name, item in document.items()}}
+    return sections
+
+
+def section_applies(key: str, node_name: str) -> bool:
+    """Whether the params-file section ``key`` (``/**``, ``node``, ``/ns/node``) is read by
+    the node called ``node_name``."""
+    name = key.lstrip("/")
+    return name in ("**", node_name) or name.endswith("/" + node_name)
+
+
+def load_params_file(path: str | Path, node_name: str | None = None) -> dict[str, Any]:
+    """Read a params file: ROS 2 form ``node: {ros__parameters: {...}}``, or a flat mapping.
+
+    With ``node_name`` the section of that node (or the wildcard ``/**``) is used; without,
+    all ``ros__parameters`` sections are merged in file order.
+
+    Raises:
+        ConfigFileError: see :func:`read_params_sections`.
+    """
+    sections = read_params_sections(path)
+    if "" in sections and len(sections) == 1:
+        return dict(sections[""])
     merged: dict[str, Any] = {}
     for key, section in sections.items():
-        if not isinstance(section, dict):
-            raise ConfigFileError(f"{path}: '{key}.ros__parameters' must be a mapping")
-        name = key.lstrip("/")
-        if node_name is None or name in ("**", node_name) or name.endswith("/" + node_name):
+        if node_name is None or section_applies(key, node_name):
             merged.update(section)
     return merged
 

@@ -155,8 +155,11 @@ class System:
                 "slower than it)")
 
     def world_config(self, values: Mapping[str, Any], tracking: str) -> Any:
-        """The world's frozen configuration (ParameterError on bad values)."""
+        """The world's frozen configuration, its start checked (ParameterError on bad
+        values): the sim node validates a runtime change with it, so a start the command
+        line refuses is refused there too."""
         check_choice("tracking", tracking, TRACKINGS)
+        self.start_check(values)
         return _module(self.world_module).world_config(values, tracking)
 
     def make_world(self, values: Mapping[str, Any], tracking: str,
@@ -190,7 +193,17 @@ def _vector_start(values: Mapping[str, Any]) -> tuple[FloatArray, FloatArray]:
             np.array(values["initial_velocity"], dtype=float))
 
 
+def _above_floor(values: Mapping[str, Any]) -> None:
+    """A ball starts above the floor (the vertical coordinate, last, positive): below it,
+    the start is no juggle, whatever the law's gain there."""
+    height = values["initial_position"][-1]
+    if not height > 0.0:
+        raise ParameterError("initial_position", f"the ball starts at height {height:g} m, "
+                             "at or below the floor (it must be above 0)")
+
+
 def _spatial_start_check(values: Mapping[str, Any]) -> None:
+    _above_floor(values)
     position = values["initial_position"]
     if math.hypot(position[0], position[1]) < 1e-3:
         raise ParameterError("initial_position", "the ball starts on the base's axis, where "
@@ -232,7 +245,7 @@ PLANAR = System(
            ParamSpec("initial_velocity", "vector", (0.0, 0.0), "each ball's start velocity "
                      "(x, z)", "m/s", length=2, minimum=-100.0, maximum=100.0)),
     control_module="juggler_control.planar_law", world_module="juggler_sim.planar",
-    start_state=_vector_start, vertical_gravity=_incline)
+    start_state=_vector_start, vertical_gravity=_incline, start_check=_above_floor)
 
 SPATIAL = System(
     name="spatial", summary="a three-joint arm with a paddle, batting a ball in 3-D (§3.1.2)",

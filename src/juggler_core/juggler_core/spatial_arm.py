@@ -45,6 +45,8 @@ from juggler_core.params import ParamSpec, defaults_from
 FloatArray = NDArray[np.float64]
 
 JOINT_NAMES: tuple[str, str, str] = ("yaw", "shoulder", "roll")
+#: Largest joint limit any joint may be given [rad]: two turns either way.
+JOINT_RANGE = 4.0 * math.pi
 
 #: Physical constants both the world and the mirror laws need (juggler_core.physics).
 SPATIAL_PHYSICS_PARAMS: tuple[ParamSpec, ...] = (physics.GRAVITY, physics.restitution(0.8))
@@ -59,9 +61,11 @@ ARM_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("paddle_width", "float", 0.2, "the paddle's full width across the arm", "m",
               minimum=0.0, maximum=5.0, exclusive_minimum=True),
     ParamSpec("joint_lower_limit", "vector", (-2.0 * math.pi, -1.2, -0.8),
-              "lower position limits (yaw, shoulder, roll)", "rad", length=3),
+              "lower position limits (yaw, shoulder, roll)", "rad", length=3,
+              minimum=-JOINT_RANGE, maximum=JOINT_RANGE),
     ParamSpec("joint_upper_limit", "vector", (2.0 * math.pi, 1.2, 0.8),
-              "upper position limits (yaw, shoulder, roll)", "rad", length=3),
+              "upper position limits (yaw, shoulder, roll)", "rad", length=3,
+              minimum=-JOINT_RANGE, maximum=JOINT_RANGE),
 )
 
 

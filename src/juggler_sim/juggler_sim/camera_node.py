@@ -49,7 +49,7 @@ WAIT_GUARD_NS = 100_000  # the trigger wait ends this long before the instant; a
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", "int", 0, "seed of the rig's random generator (noise, jitter, drops; "
-              "read-only)", minimum=0),
+              "read-only)", minimum=0, maximum=2**31 - 1),
     ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the node's threads (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
     ParamSpec("render_priority", "int", 0, "SCHED_FIFO priority of the render thread (0: that "

@@ -37,6 +37,8 @@ Image = NDArray[np.uint8]
 
 NOISE_BANK_FRAMES = 3
 NOISE_BANK_MARGIN = 64  # px of extra noise around a frame, for random offsets
+#: How far from the world's origin a camera or a scene object may be put [m].
+SCENE_REACH = 100.0
 
 EXPOSURE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("frame_rate", "float", 60.0, "camera frame rate", "Hz", 1.0, 1000.0),
@@ -64,6 +66,8 @@ RIG_PARAMS: tuple[ParamSpec, ...] = (
         (0.45, -2.4, 0.9),
         "centre of the stereo rig in the world",
         "m",
+        -SCENE_REACH,
+        SCENE_REACH,
         length=3,
     ),
     ParamSpec(
@@ -72,6 +76,8 @@ RIG_PARAMS: tuple[ParamSpec, ...] = (
         (0.45, 0.0, 0.55),
         "point the rig's optical axes aim at",
         "m",
+        -SCENE_REACH,
+        SCENE_REACH,
         length=3,
     ),
     ParamSpec(
@@ -116,6 +122,8 @@ RIG_PARAMS: tuple[ParamSpec, ...] = (
         (0.9, 0.3, 0.8),
         "world position of the clutter blob",
         "m",
+        -SCENE_REACH,
+        SCENE_REACH,
         length=3,
     ),
     ParamSpec(

@@ -78,6 +78,18 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
 READ_ONLY = ("system", "servo_rate", "servo_priority", "cameras_enabled", "seed")
 
 
+def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
+    """The node's whole table for ``system``: its own, the world's, the exposure clock's."""
+    return registry.merge_tables(NODE_PARAMS, system.world_params(),
+                                 sim_parts.exposure_params())
+
+
+def check_parameters(system: registry.System, values: dict[str, Any]) -> Any:
+    """The node's validation of a full parameter set (the registry's: the world's
+    configuration, its start checked); ParameterError naming the parameter."""
+    return system.world_config(values, "servo")
+
+
 class SimNode(Node):
     """Declares parameters, converts messages, steps the world in a paced loop."""
 
@@ -87,11 +99,9 @@ class SimNode(Node):
         requested = str(self.get_parameter("system").value)
         self.undeclare_parameter("system")
         self._system = registry.get(requested)
-        specs = registry.merge_tables(NODE_PARAMS, self._system.world_params(),
-                                      sim_parts.exposure_params())
         self._params = NodeParameters(
-            self, specs, lambda values: self._system.world_config(values, "servo"),
-            read_only=READ_ONLY)
+            self, parameter_table(self._system),
+            lambda values: check_parameters(self._system, values), read_only=READ_ONLY)
         values = self._params.values
         self._params.on_change(self._apply)
         self._values = values

@@ -77,21 +77,25 @@ WORLD_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("servo_damping", "float", 1.0, "servo damping ratio ζ", "",
               minimum=0.0, maximum=10.0, exclusive_minimum=True),
     ParamSpec("joint_inertia", "vector", (0.08, 0.06, 0.004), "inertia of the (yaw, shoulder, "
-              "roll) joints about their axes", "kg·m^2", length=3),
+              "roll) joints about their axes", "kg·m^2", length=3, minimum=0.0, maximum=100.0,
+              exclusive_minimum=True),
     ParamSpec("joint_torque_limit", "vector", (20.0, 30.0, 4.0), "torque limits of the "
-              "(yaw, shoulder, roll) actuators", "N·m", length=3),
+              "(yaw, shoulder, roll) actuators", "N·m", length=3, minimum=0.0, maximum=1e4,
+              exclusive_minimum=True),
     ParamSpec("joint_velocity_limit", "vector", (15.0, 15.0, 15.0), "velocity limits of the "
-              "(yaw, shoulder, roll) joints", "rad/s", length=3),
+              "(yaw, shoulder, roll) joints", "rad/s", length=3, minimum=0.0, maximum=1000.0,
+              exclusive_minimum=True),
     ParamSpec("arm_mass", "float", 1.0, "mass of the arm and paddle (gravity load on the "
-              "shoulder)", "kg", minimum=0.0),
+              "shoulder)", "kg", minimum=0.0, maximum=1000.0),
     ParamSpec("arm_center_of_mass", "float", 0.3, "distance of the arm's centre of mass from "
-              "the shoulder along the arm", "m", minimum=0.0),
+              "the shoulder along the arm", "m", minimum=0.0, maximum=5.0),
     ParamSpec("min_apex_height", "float", 0.4, "the juggle is lost when an apex is lower "
-              "(world z)", "m", minimum=0.0),
+              "(world z)", "m", minimum=0.0, maximum=20.0),
     ParamSpec("workspace_radius", "float", 2.0, "the ball leaves the workspace beyond this "
-              "horizontal distance from the base", "m", minimum=0.0, exclusive_minimum=True),
+              "horizontal distance from the base", "m", minimum=0.0, maximum=100.0,
+              exclusive_minimum=True),
     ParamSpec("workspace_height", "float", 5.0, "the ball leaves the workspace above this",
-              "m", minimum=0.0, exclusive_minimum=True),
+              "m", minimum=0.0, maximum=1000.0, exclusive_minimum=True),
 )
 
 #: An impact whose ball leaves the paddle slower than this [m/s] means it came to rest on it.

@@ -19,12 +19,13 @@ import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.params import resolve
 
-from juggler_bringup import launcher
+from juggler_bringup import launcher, options
 from juggler_bringup.commands.bifurcation import plot as plot_bifurcation
 from juggler_bringup.systems import line as line_system
 from juggler_control import line_law
 
 HELP = "the main job: juggle on the ROS 2 graph with recording, then plot the bag"
+USES_ROS = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,10 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--system", default="spatial", choices=launcher.SYSTEMS,
                         help="which juggler the graph runs (default spatial)")
     parser.add_argument("--law", default="original", choices=launcher.LAWS)
-    parser.add_argument("--duration", type=float, default=30.0, metavar="S",
+    parser.add_argument("--duration", type=options.positive_float, default=30.0, metavar="S",
                         help="how long the graph juggles (default 30 s)")
     parser.add_argument("--out", default="demo_output", metavar="DIR",
-                        help="folder for the bag and the plots (created)")
+                        help="folder for the bag and the plots (made if missing, in an "
+                        "existing folder)")
 
 
 def _pyplot():
@@ -160,6 +162,7 @@ def graph_demo(out: str | Path, system: str, law: str, duration: float) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    options.output_folder(args.out)
     if args.mode == "line":
         for line in line_demo(args.out):
             print(line)

@@ -13,9 +13,10 @@ from pathlib import Path
 from juggler_core.errors import ParameterError
 from juggler_core.params import parse_assignments
 
-from juggler_bringup import launcher
+from juggler_bringup import launcher, options
 
 HELP = "run the ROS 2 node graph (sim, vision, mirror-law control) as separate processes"
+USES_ROS = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -23,21 +24,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which juggler (default spatial)")
     parser.add_argument("--law", default="original", choices=launcher.LAWS,
                         help="mirror law of the control node (line: original only)")
-    parser.add_argument("--duration", type=float, default=None, metavar="S",
+    parser.add_argument("--duration", type=options.positive_float, default=None, metavar="S",
                         help="stop after S seconds (default: run until SIGINT/SIGTERM)")
-    parser.add_argument("--record", default=None, metavar="FILE.mcap",
-                        help="also run the recorder node, writing every topic to FILE.mcap")
+    parser.add_argument("--record", default=None, metavar="FILE.mcap", type=options.nonempty_text,
+                        help="also run the recorder node, writing every topic to FILE.mcap (a "
+                        "new file in an existing folder)")
+    parser.add_argument("--record-exclude", default=None, metavar="REGEX",
+                        type=options.nonempty_text,
+                        help="with --record: leave out the topics matching REGEX (e.g. "
+                        "'/camera/.*/image_raw')")
     parser.add_argument("--params", action="append", default=[], metavar="FILE",
+                        type=options.nonempty_text,
                         help="extra ROS 2 params file for every node (after config/*.yaml; "
                         "repeatable)")
     parser.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                        help="set a parameter of every node (-p NAME:=VALUE)")
+                        help="set a parameter of every node that declares it (vectors as "
+                        "comma-separated lists); checked before any node starts")
     parser.add_argument("--no-sim", action="store_true",
                         help="start everything but the sim node (a real arm and cameras, or a "
                         "driver speaking docs/interfaces.md, take its place)")
-    parser.add_argument("--domain-id", type=int, default=None, metavar="N",
-                        help="ROS_DOMAIN_ID of the nodes (default: inherited)")
-    parser.add_argument("--stop-timeout", type=float, default=3.0, metavar="S",
+    parser.add_argument("--domain-id", type=options.bounded_int(0, 101), default=None,
+                        metavar="N", help="ROS_DOMAIN_ID of the nodes (default: inherited)")
+    parser.add_argument("--stop-timeout", type=options.positive_float, default=3.0, metavar="S",
                         help="after SIGINT, wait S s before SIGTERM, then S s before SIGKILL")
     parser.add_argument("--foxglove", default=None, metavar="[HOST:]PORT",
                         help="also run the Foxglove bridge (juggler_foxglove) on this address "
@@ -49,21 +57,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="print the summary as one JSON object on the last line")
 
 
-def run(args: argparse.Namespace) -> int:
-    if args.duration is not None and not args.duration > 0:
-        raise ParameterError("duration", "must be positive")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 101:
-        raise ParameterError("domain-id", "must be in 0..101")
+def plan_from_args(args: argparse.Namespace) -> launcher.GraphPlan:
+    """The graph of ``args``, its whole configuration checked (nothing is started).
+
+    Raises:
+        ParameterError, ConfigFileError: one line, exit 2 (see launcher.graph_plan).
+    """
     if args.system == "line" and args.law != "original":
         raise ParameterError("law", "the line juggler has only the original law")
-    if args.record and importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
-        raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not installed")
-    plan = launcher.graph_plan(args.system, args.law, args.params, args.record,
+    if args.record_exclude is not None and args.record is None:
+        raise ParameterError("record-exclude", "needs --record")
+    if args.record is not None:
+        if importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
+            raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not "
+                                 "installed")
+        launcher.check_record_path(args.record)
+    return launcher.graph_plan(args.system, args.law, args.params, args.record,
                                sim=not args.no_sim, overrides=parse_assignments(args.set),
-                               foxglove=args.foxglove)
+                               foxglove=args.foxglove, record_exclude=args.record_exclude)
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = plan_from_args(args)
     env = launcher.environment(domain_id=args.domain_id)
     profiles = tempfile.TemporaryDirectory(prefix="juggler_fastdds_")
-    nodes = launcher.with_transport(plan.nodes, args.transport, env, Path(profiles.name))
+    try:
+        nodes = launcher.with_transport(plan.nodes, args.transport, env, Path(profiles.name))
+    except BaseException:
+        profiles.cleanup()
+        raise
     for key in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID", "AMENT_PREFIX_PATH"):
         if key in env:  # the launcher's own summary node follows the same rule
             os.environ[key] = env[key]

@@ -18,8 +18,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                 "tracks it")
     options.add_law_option(parser)
     length = parser.add_mutually_exclusive_group()
-    length.add_argument("--impacts", type=int, default=None, help="stop after N impacts")
-    length.add_argument("--duration", type=float, default=None, help="stop after S seconds")
+    length.add_argument("--impacts", type=options.positive_int, default=None, metavar="N",
+                        help="stop after N impacts (default 50)")
+    length.add_argument("--duration", type=options.positive_float, default=None, metavar="S",
+                        help="stop after S seconds of simulated time")
     options.add_run_options(parser, json_help="write one JSON object to stdout")
 
 
@@ -28,8 +30,8 @@ def run(args: argparse.Namespace) -> int:
     law = options.resolve_law(system, args.law)
     if args.impacts is not None and args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
-    if args.duration is not None and args.duration <= 0:
-        raise ParameterError("duration", "must be positive")
+    if args.duration is not None and not 0 < args.duration < float("inf"):
+        raise ParameterError("duration", "must be a positive, finite number of seconds")
     impacts = args.impacts if args.impacts is not None or args.duration is not None else 50
     values = options.resolve_values(system.PARAMS, args)
     result = system.simulate(values, args.tracking, law, impacts, args.duration, args.seed)

@@ -67,7 +67,8 @@ BASIN_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("basin_impacts", "int", 60, "basin: impacts juggled from each start", "",
               minimum=SETTLED, maximum=100000),
     ParamSpec("basin_tolerance", "float", 0.001, "basin: converged when the last apexes are "
-              "this close to the target apex", "m", minimum=0.0, exclusive_minimum=True),
+              "this close to the target apex", "m", minimum=0.0, maximum=1.0,
+              exclusive_minimum=True),
 )
 
 FloatArray = NDArray[np.float64]
