@@ -1,9 +1,10 @@
 """The ``juggler`` command: one entry point, one sub-command per module in ``commands/``.
 
 Every sub-command module defines ``HELP`` (one line), ``add_arguments(parser)`` and
-``run(args) -> int``; a module whose command runs ROS 2 also sets ``USES_ROS = True`` (it is
-then told when the DDS discovery range was defaulted, see
-:mod:`juggler_bringup.ros_environment`, which runs for every command). User errors are
+``run(args) -> int``. What the ROS 2 wheels need in the environment is set for every command
+before it runs (:mod:`juggler_bringup.ros_environment`); the notes about it (the DDS
+discovery range defaulted to LOCALHOST) are in ``args.ros_notes``, for a command that runs
+ROS 2 to show when it starts (so that an error stays one line). User errors are
 :class:`~juggler_core.errors.JugglerError`: they are printed as one line on stderr and the
 exit code is 2, never a traceback. argparse's own errors (an unknown flag, a bad choice, a
 value its type refuses) are one line and exit 2 as well; ``--help`` prints the help and
@@ -46,8 +47,7 @@ def build_parser() -> argparse.ArgumentParser:
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         sub = subparsers.add_parser(info.name, help=module.HELP, description=module.HELP)
         module.add_arguments(sub)
-        sub.set_defaults(handler=module.run,
-                         uses_ros=bool(getattr(module, "USES_ROS", False)))
+        sub.set_defaults(handler=module.run)
     return parser
 
 
@@ -59,9 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SystemExit as exit_request:  # --help (0) or an argparse error (2, one line)
         code = exit_request.code
         return code if isinstance(code, int) else (0 if code is None else 2)
-    if args.uses_ros:
-        for note in notes:
-            print(f"juggler {args.command}: note: {note}", file=sys.stderr)
+    args.ros_notes = notes
     try:
         return int(args.handler(args) or 0)
     except JugglerError as error:

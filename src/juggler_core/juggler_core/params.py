@@ -187,7 +187,7 @@ def read_params_sections(path: str | Path) -> dict[str, dict[str, Any]]:
     except FileNotFoundError:
         raise ConfigFileError(f"{path}: no such params file") from None
     except IsADirectoryError:
-        raise ConfigFileError(f"{path}: is a directory, not a params file") from None
+        raise ConfigFileError(f"{path}: is a folder, not a params file") from None
     except UnicodeDecodeError:
         raise ConfigFileError(f"{path}: not a text (UTF-8) file, not a params file") from None
     except (OSError, yaml.YAMLError, RecursionError) as error:

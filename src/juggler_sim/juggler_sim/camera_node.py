@@ -14,8 +14,15 @@ It is its own process so that rendering never competes with the world's 1 kHz se
 for a GIL. With ``priority`` > 0 every thread of the node runs SCHED_FIFO at that priority, and
 the render thread at ``render_priority`` (config/cameras.yaml: 19 and 21, the render thread
 above the servo loops: docs/interfaces.md "Timing").
-Parameters: the rig's (:data:`~juggler_sim.cameras.RIG_PARAMS`, runtime-settable: a change
-rebuilds the rig, and the new CameraInfo follows) and the node's own. Diagnostics on
+Parameters: the rig's (:data:`~juggler_sim.cameras.RIG_PARAMS`) and the node's own. What
+travels in the CameraInfo (image size, focal length: the intrinsics) is settable at run time:
+a change rebuilds the rig, the new CameraInfo follows the images, and the vision node follows
+it (it re-calibrates from every CameraInfo). The rig's pose in the world (``rig_center``,
+``rig_look_at``, and ``baseline``, which moves the left optical centre) is **read-only**: it
+does not travel in CameraInfo (the vision node has it as its own ``rig_position`` /
+``rig_orientation``, what tf gives on a full install), so a change at run time could not be
+followed and would make every estimate wrong without a sign; change it with the vision
+node's pose at start. Diagnostics on
 ``/diagnostics``: frames, dropped images, skipped triggers, render-and-publish time, and the
 latency from the exposure instant to the images' publication. An image never leaves before
 its exposure instant plus ``readout_time`` (default 0: an ideal sensor; set it to model a real
@@ -61,6 +68,9 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=100.0, exclusive_minimum=True),
 )
 CAMERA_NODE_PARAMS: tuple[ParamSpec, ...] = NODE_PARAMS + RIG_PARAMS
+#: Fixed at start: the node's scheduling and seed, and the rig's pose in the world (see the
+#: module docstring: the vision node could not follow a change).
+READ_ONLY = ("seed", "priority", "render_priority", "rig_center", "rig_look_at", "baseline")
 
 
 def build(values: dict[str, ParamValue]) -> CameraRigConfig:
@@ -73,8 +83,7 @@ class CameraNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self._params = NodeParameters(self, CAMERA_NODE_PARAMS, build,
-                                      read_only=("seed", "priority", "render_priority"))
+        self._params = NodeParameters(self, CAMERA_NODE_PARAMS, build, read_only=READ_ONLY)
         values = self._params.values
         self._seed = int(values["seed"])
         self._readout_ns = round(float(values["readout_time"]) * 1e9)

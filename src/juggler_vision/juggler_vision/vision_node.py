@@ -62,6 +62,9 @@ from juggler_vision.triangulation import StereoGeometry
 NODE_NAME = "vision_node"
 UNKNOWN_ROTATION_VARIANCE = 1e6
 WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least this often
+#: A pair whose size differs from the calibration waits this long for its CameraInfos (the
+#: camera publishes them right after the images): the node follows a rig's new image size.
+RECALIBRATION_WAIT_NS = 50_000_000
 
 # fmt: off
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -212,6 +215,7 @@ class VisionNode(Node):
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"camera thread: no real-time priority {priority}")
         waiter = SubscriptionWaiter(self, self._images + self._info_subscriptions)
+        self._info_waiter = SubscriptionWaiter(self, self._info_subscriptions)
         try:
             self._loop(waiter)
         except Exception as error:  # reported like an executor failure: the process exits 1
@@ -229,6 +233,8 @@ class VisionNode(Node):
                 for side in (0, 1):
                     if ready[side]:
                         newest = self._take_images(side, newest)
+                if newest is not None and not self._fits(newest):
+                    self._recalibrate()  # a new image size: its CameraInfos come next
                 if newest is not None and self._tracker.geometry is not None:
                     self._process(*newest)
                     newest = None
@@ -237,6 +243,26 @@ class VisionNode(Node):
                         self._take_infos(side)
                 if newest is not None:  # the first pair: its calibration came with it
                     self._process(*newest)
+
+    def _fits(self, pair: tuple) -> bool:
+        """Whether both images of ``pair`` (stamp, left, right) have the calibrated size."""
+        geometry = self._tracker.geometry
+        if geometry is None:
+            return True
+        return all(image is None or image.shape == (view.height, view.width)
+                   for image, view in zip(pair[1:], geometry.views, strict=True))
+
+    def _recalibrate(self) -> None:
+        """Take the CameraInfos that follow a pair of a new size (waiting for them at most
+        :data:`RECALIBRATION_WAIT_NS`), so that the pair is processed with its calibration."""
+        deadline = time.monotonic_ns() + RECALIBRATION_WAIT_NS
+        pending = [True, True]
+        while any(pending) and (left := deadline - time.monotonic_ns()) > 0:
+            ready = self._info_waiter.wait(left)
+            for side in (0, 1):
+                if ready[side]:
+                    self._take_infos(side)
+                    pending[side] = False
 
     def _take_infos(self, side: int) -> None:
         subscription = self._info_subscriptions[side]

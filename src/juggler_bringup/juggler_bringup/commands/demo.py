@@ -25,7 +25,6 @@ from juggler_bringup.systems import line as line_system
 from juggler_control import line_law
 
 HELP = "the main job: juggle on the ROS 2 graph with recording, then plot the bag"
-USES_ROS = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -167,4 +166,6 @@ def run(args: argparse.Namespace) -> int:
         for line in line_demo(args.out):
             print(line)
         return 0
+    for note in getattr(args, "ros_notes", ()):
+        print(f"demo: note: {note}", file=sys.stderr)
     return graph_demo(args.out, args.system, args.law, args.duration)

@@ -16,7 +16,6 @@ from juggler_core.params import parse_assignments
 from juggler_bringup import launcher, options
 
 HELP = "run the ROS 2 node graph (sim, vision, mirror-law control) as separate processes"
-USES_ROS = True
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
             os.environ[key] = env[key]
     os.environ.pop("ROS_LOCALHOST_ONLY", None)
     supervisor = launcher.Launcher(nodes, env, stop_timeout=args.stop_timeout)
+    for note in getattr(args, "ros_notes", ()):
+        supervisor.log(f"note: {note}")
     supervisor.log(f"{plan.system} juggler, {plan.law} law, domain "
                    f"{env.get('ROS_DOMAIN_ID', '0')}, transport {args.transport}, params "
                    f"{', '.join(str(p) for p in plan.params_files)}")
