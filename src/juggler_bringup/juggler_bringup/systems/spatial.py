@@ -42,7 +42,8 @@ BASIN_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("basin_impacts", "int", 60, "basin: impacts juggled from each start", "",
               minimum=1, maximum=100000),
     ParamSpec("basin_tolerance", "float", 0.001, "basin: a start converged when its last apex "
-              "is this close to the target apex", "m", minimum=0.0, exclusive_minimum=True),
+              "is this close to the target apex", "m", minimum=0.0, maximum=1.0,
+              exclusive_minimum=True),
 )
 
 PARAMS: tuple[ParamSpec, ...] = SYSTEM.params(servo_loop.LOOP_PARAMS, BASIN_PARAMS)
