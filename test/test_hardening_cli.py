@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 from conftest import REPO_ROOT
-from juggler_bringup import cli, launcher, options, ros_environment
 from juggler_core.errors import ParameterError
+
+from juggler_bringup import cli, launcher, options, ros_environment
 
 JUGGLER = Path(sys.executable).with_name("juggler")
 

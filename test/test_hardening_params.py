@@ -14,10 +14,10 @@ import math
 
 import pytest
 import rclpy
-from juggler_bringup import graph_params, systems
 from juggler_core.params import ParamSpec
 from juggler_core.ros.parameters import NodeParameters
 
+from juggler_bringup import graph_params, systems
 from juggler_core import registry
 
 

@@ -175,7 +175,8 @@ class MirrorLawNode(Node):
             except CdrError:
                 self.bad_estimates += 1
             else:
-                core.estimate(stamp, position[self._axes], velocity[self._axes], received)
+                core.estimate(stamp, position[self._axes], velocity[self._axes], received,
+                              now_ns=now)
         if self._joint_states.take_latest() is not None:
             core.joint_states(now)
         if not core.engaged:

@@ -12,9 +12,10 @@ for the same ticks (docs/conventions.md, "Runtime parts"):
    reference that is not finite is never given out: the tick holds the safe-pose ramp instead.
 
 Estimates are checked on the way in (:meth:`ControllerTick.estimate`): a non-finite value, a
-ball farther than ``max_ball_distance`` from the origin or faster than ``max_ball_speed`` is
-refused and counted, and is no estimate for the watchdog (safe pose, then resume when valid
-estimates return).
+ball farther than ``max_ball_distance`` from the origin or faster than ``max_ball_speed``, or
+(given the tick's time) a stamp more than :data:`MAX_ESTIMATE_LEAD_NS` ahead of it, is refused
+and counted, and is no estimate for the watchdog (safe pose, then resume when valid estimates
+return): an estimate for a far future would stay "fresh" for the watchdog until then.
 
 Times are integer nanoseconds on one clock; vectors are in the system's coordinates (the
 vertical last). :meth:`ControllerTick.tick` is one tick; :meth:`ControllerTick.plan` is the
@@ -53,6 +54,10 @@ TICK_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("max_ball_speed", "float", 50.0, "a ball estimate faster than this is refused",
               "m/s", minimum=0.0, maximum=1000.0, exclusive_minimum=True),
 )
+
+#: How far ahead of the tick an estimate may be stamped [ns]: the vision node predicts at most
+#: its ``prediction_horizon`` (≤ 1 s) past the exposure.
+MAX_ESTIMATE_LEAD_NS = 1_500_000_000
 
 #: Why the tick is not tracking (``TickState.reason``).
 NO_ESTIMATE_YET = "no ball estimate yet"
@@ -156,10 +161,12 @@ class ControllerTick:
 
     # -- inputs --------------------------------------------------------------------------
     def estimate(self, stamp_ns: int, position: FloatArray, velocity: FloatArray,
-                 received_ns: int) -> bool:
-        """A ball estimate for ``stamp_ns`` (system coordinates); False when refused."""
+                 received_ns: int, now_ns: int | None = None) -> bool:
+        """A ball estimate for ``stamp_ns`` (system coordinates), taken at the tick ``now_ns``
+        (None: not checked); False when refused."""
         s = self.settings
-        if not valid_ball(position, velocity, s.max_ball_distance, s.max_ball_speed):
+        if not valid_ball(position, velocity, s.max_ball_distance, s.max_ball_speed) or (
+                now_ns is not None and stamp_ns - now_ns > MAX_ESTIMATE_LEAD_NS):
             self.estimates_refused += 1
             return False
         self.estimate_stamp_ns = int(stamp_ns)

@@ -47,12 +47,17 @@ from rclpy.node import Node
 
 from juggler_sim import exposure
 from juggler_sim.camera_publisher import StereoPublisher
-from juggler_sim.cameras import RIG_PARAMS, CameraRigConfig, StereoRig
+from juggler_sim.cameras import RIG_PARAMS, SCENE_REACH, CameraRigConfig, StereoRig
 
 NODE_NAME = "camera_node"
 WAIT_TIMEOUT_NS = 50_000_000  # the render thread checks its stop flag at least this often
 PADDLES_KEPT = 8  # paddle outlines waiting for their ball trigger
 WAIT_GUARD_NS = 100_000  # the trigger wait ends this long before the instant; a sleep does the rest
+#: A trigger for an instant farther ahead than this is refused: the sim sends them at most two
+#: servo periods early, and the renderer would wait for it, leaving every other frame behind.
+MAX_TRIGGER_LEAD_NS = 100_000_000
+#: A paddle outline with more vertices is refused (the sim's has 4).
+MAX_OUTLINE_VERTICES = 64
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", "int", 0, "seed of the rig's random generator (noise, jitter, drops; "
@@ -106,6 +111,7 @@ class CameraNode(Node):
         self.skipped_triggers = 0
         self.corrections = 0
         self.late_corrections = 0
+        self.refused_triggers = 0  # non-finite, absurd, or for an instant far ahead
         self._published_ns = -1  # the instant of the last frame sent
         self._later: list[PointStamped] = []  # triggers of later instants, taken while waiting
         self._arrivals: deque[int] = deque(maxlen=1000)  # trigger taken - exposure [ns]
@@ -165,14 +171,28 @@ class CameraNode(Node):
     def _take_paddles(self) -> None:
         while (taken := self._paddles.take()) is not None:
             outline = taken[0]
-            self._outlines[exposure.stamp_ns_of(outline)] = exposure.polygon_of(outline)
+            polygon = exposure.polygon_of(outline)
+            if polygon is not None and not (len(polygon) <= MAX_OUTLINE_VERTICES
+                                            and _in_scene(polygon)):
+                self.refused_triggers += 1
+                continue
+            self._outlines[exposure.stamp_ns_of(outline)] = polygon
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 
     def _take_all_balls(self) -> list[PointStamped]:
+        """The triggers waiting, those that cannot be rendered refused and counted: a ball
+        that is not finite or outside the scene, an instant more than
+        :data:`MAX_TRIGGER_LEAD_NS` ahead."""
         triggers = []
+        horizon = self.get_clock().now().nanoseconds + MAX_TRIGGER_LEAD_NS
         while (taken := self._balls.take()) is not None:
-            triggers.append(taken[0])
+            trigger = taken[0]
+            if exposure.stamp_ns_of(trigger) > horizon or not _in_scene(
+                    exposure.ball_of(trigger)):
+                self.refused_triggers += 1
+                continue
+            triggers.append(trigger)
         return triggers
 
     def _take_balls(self) -> None:
@@ -247,6 +267,7 @@ class CameraNode(Node):
                 "frames": self.frames, "dropped_images": self.dropped_images,
                 "skipped_triggers": self.skipped_triggers, "corrections": self.corrections,
                 "late_corrections": self.late_corrections,
+                "refused_triggers": self.refused_triggers,
                 "trigger_after_exposure_p50_ms": _percentile(arrivals, 50),
                 "trigger_after_exposure_p99_ms": _percentile(arrivals, 99),
                 "render_p50_ms": _percentile(renders, 50),
@@ -262,6 +283,11 @@ class CameraNode(Node):
                                     "stereo")
         now_ns = self.get_clock().now().nanoseconds
         self._diagnostics.publish(diagnostics.diagnostic_array(stamps.to_msg(now_ns), [status]))
+
+
+def _in_scene(points: np.ndarray) -> bool:
+    """Finite, and within SCENE_REACH of the world's origin (every coordinate) [m]."""
+    return bool(np.all(np.isfinite(points)) and np.all(np.abs(points) <= SCENE_REACH))
 
 
 def _percentile(values: np.ndarray, q: float) -> float:

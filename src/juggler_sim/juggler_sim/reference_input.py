@@ -3,8 +3,10 @@
 What ``sim_node`` does with ``joint_references`` at every servo tick, and what the in-process
 runners do with the controller tick's references (docs/conventions.md, "Runtime parts"):
 
-- a reference (stamp, position, velocity) is **checked**: not finite, or outside the joint
-  limits, it is refused and counted (the controller never sends one; a broken driver might);
+- a reference (stamp, position, velocity) is **checked**: not finite, outside the joint
+  limits, or (given the tick's time) stamped more than :data:`MAX_DIFFERENCE_GAP_NS` ahead
+  of it, it is refused and counted (the controller never sends one; a broken driver might:
+  a reference for a far future would be extrapolated back over that time, and stay fresh);
 - its **acceleration** (the servo's feed-forward) is the median of the last three finite
   differences of the velocity between consecutive references no more than
   :data:`MAX_DIFFERENCE_GAP_NS` apart: a mirror-law reference's velocity jumps at an impact,
@@ -110,11 +112,14 @@ class ReferenceInput:
                     and np.all(position >= self.lower - LIMIT_TOLERANCE)
                     and np.all(position <= self.upper + LIMIT_TOLERANCE))
 
-    def update(self, stamp_ns: int, position: FloatArray, velocity: FloatArray) -> bool:
-        """A received reference for the deadline ``stamp_ns``; False when refused."""
+    def update(self, stamp_ns: int, position: FloatArray, velocity: FloatArray,
+               now_ns: int | None = None) -> bool:
+        """A received reference for the deadline ``stamp_ns``, taken at the tick ``now_ns``
+        (None: not checked); False when refused."""
         position = np.asarray(position, dtype=float)
         velocity = np.asarray(velocity, dtype=float)
-        if not self.valid(position, velocity):
+        if not self.valid(position, velocity) or (
+                now_ns is not None and stamp_ns - now_ns > MAX_DIFFERENCE_GAP_NS):
             self.refused += 1
             return False
         self.state = _updated(self.state, int(stamp_ns), position, velocity)

@@ -172,7 +172,7 @@ class SimNode(Node):
         self._last_tick_ns = now
         state = self._world.joint_state
         self._fill_joint_state(now, state)  # the state at now; sent after the trigger below
-        self._take_references()
+        self._take_references(now)
         reference = self._reference.at(now, state.position)
         for period in range(periods):
             start = self._world.time
@@ -218,7 +218,7 @@ class SimNode(Node):
         msg.velocity = state.velocity.tolist()
         msg.effort = state.effort.tolist()
 
-    def _take_references(self) -> None:
+    def _take_references(self, now: int) -> None:
         taken = self._references.take_latest()
         if taken is None:
             return
@@ -232,7 +232,8 @@ class SimNode(Node):
             self._ignored += 1
             return
         self._reference.update(stamps.from_msg(msg.header.stamp),
-                               np.asarray(msg.position)[order], np.asarray(msg.velocity)[order])
+                               np.asarray(msg.position)[order], np.asarray(msg.velocity)[order],
+                               now_ns=now)
 
     def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
         stamp = stamps.to_msg(stamp_ns)

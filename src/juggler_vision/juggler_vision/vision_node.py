@@ -133,6 +133,8 @@ class VisionNode(Node):
         self._infos: list[CameraInfoData | None] = [None, None]
         self.bad_frames = 0
         self.uncalibrated = 0
+        self.refused_infos = 0  # CameraInfos that are not finite or give no image
+        self.refused_estimates = 0  # estimates not published: not finite
         self._processed: deque[float] = deque(maxlen=600)  # monotonic times of pairs
         self._durations: deque[float] = deque(maxlen=600)  # processing time per pair [s]
         self._last_bad_log = 0.0
@@ -181,6 +183,9 @@ class VisionNode(Node):
 
     def _on_info(self, side: int, message: CameraInfo) -> None:
         info = CameraInfoData.from_message(message)
+        if not _usable_info(info):  # never a calibration from NaN or an empty image
+            self.refused_infos += 1
+            return
         if info != self._infos[side]:
             self._infos[side] = info
             self._update_geometry()
@@ -317,7 +322,10 @@ class VisionNode(Node):
         horizon = float(self._values["prediction_horizon"])
         estimate = self._tracker.estimate(exposure + horizon)
         if estimate is not None:  # the estimate first: the controller is waiting for it
-            self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+            if _finite_estimate(estimate):
+                self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+            else:
+                self.refused_estimates += 1
         if result.measurement is not None and result.measurement.finite:
             self._publish_detection(stamp_ns, result.measurement.position)
         self._durations.append(time.perf_counter() - started)
@@ -368,6 +376,8 @@ class VisionNode(Node):
             "outliers": counters.rejected,
             "nonfinite": counters.nonfinite,
             "bad_frames": self.bad_frames,
+            "refused_camera_infos": self.refused_infos,
+            "refused_estimates": self.refused_estimates,
             "missing_images": tracker.missing_images,
             "unpaired_images": self._pairer.unpaired,
             "skipped_pairs": self.skipped_pairs,
@@ -388,6 +398,21 @@ class VisionNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=0.5)
         self._publish_diagnostics()
+
+
+#: Largest image side a CameraInfo may give [px].
+MAX_IMAGE_SIDE = 65535
+
+
+def _usable_info(info: CameraInfoData) -> bool:
+    """Finite intrinsics, rectification and projection, and a non-empty image."""
+    return (0 < info.width <= MAX_IMAGE_SIDE and 0 < info.height <= MAX_IMAGE_SIDE
+            and bool(np.all(np.isfinite(info.k + info.r + info.p))))
+
+
+def _finite_estimate(estimate: Any) -> bool:
+    return bool(np.all(np.isfinite(estimate.position)) and np.all(np.isfinite(
+        estimate.velocity)) and np.all(np.isfinite(estimate.covariance)))
 
 
 def _unused(_message: Any) -> None:  # the executor never runs the camera subscriptions
