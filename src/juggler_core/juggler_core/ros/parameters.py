@@ -14,7 +14,8 @@ there becomes ``SetParametersResult(successful=False, reason=...)``).
 Integers given for a float parameter (``restitution: 1`` in a YAML file, or an integer through
 the parameter service) are accepted as floats. A float spec whose default is ``None``
 (optional, derived when absent) is declared unset with dynamic typing, so that
-``get_parameters`` answers it (type NOT_SET) and a number can be set later.
+``get_parameters`` answers it (type NOT_SET) and a number can be set later; a request to set
+any parameter to NOT_SET is refused (rclpy would undeclare it).
 """
 
 from __future__ import annotations
@@ -203,6 +204,13 @@ class NodeParameters:
     def _on_set(self, parameters: list[Parameter]) -> SetParametersResult:
         if not any(p.name in self._table for p in parameters):
             return SetParametersResult(successful=True)
+        for parameter in parameters:
+            if parameter.name in self._table and parameter.type_ == Parameter.Type.NOT_SET:
+                # rclpy would undeclare it: get_parameters could no longer answer it
+                reason = (f"parameter '{parameter.name}': cannot be unset at run time (set a "
+                          "value; an optional one is derived only when absent at start)")
+                self._node.get_logger().warning(f"refused: {reason}")
+                return SetParametersResult(successful=False, reason=reason)
         try:
             values = self._candidate(parameters)
             built = self._validate(dict(values))
