@@ -23,6 +23,7 @@ import pytest
 import yaml
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+
 from juggler_bringup import cli, launcher, systems
 
 SYSTEMS = ("line", "planar", "spatial")
@@ -67,7 +68,7 @@ def in_range(draw, name: str) -> str:
         return str(getattr(spec, "default", "1"))
     low, high = float(spec.minimum), float(spec.maximum)
     if spec.kind == "int":
-        return str(draw(st.integers(int(math.ceil(low)), int(high))))
+        return str(draw(st.integers(math.ceil(low), int(high))))
     number = st.floats(low, high)
     if spec.kind == "vector":
         return ",".join(repr(draw(number)) for _ in range(spec.length or 1))

@@ -15,8 +15,9 @@ from juggler_bringup.systems import spatial
 from juggler_control.tick import MAX_ESTIMATE_LEAD_NS, NO_ESTIMATE, ControllerTick, TickSettings
 from juggler_core.camera_model import CameraInfoData
 from juggler_core.params import resolve
-from juggler_sim import camera_node
 from juggler_sim.reference_input import MAX_DIFFERENCE_GAP_NS, ReferenceInput
+
+from juggler_sim import camera_node
 from juggler_vision import vision_node
 
 PERIOD_NS = 1_000_000

@@ -18,10 +18,11 @@ import pytest
 from graph_harness import Probe, Processes, domain
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from juggler_bringup import graph_params, launcher
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
 from rclpy.parameter import Parameter
+
+from juggler_bringup import graph_params, launcher
 
 pytestmark = pytest.mark.ros
 

@@ -330,16 +330,24 @@ class FramePairer:
     when the other side holds an image whose stamp is within ``tolerance_ns``, both are
     returned as ``(stamp_ns, left, right)`` (the left stamp) and every older image still
     waiting is discarded (counted in ``unpaired``: its partner was lost). At most ``depth``
-    images wait per side.
+    images wait per side, and none stamped more than ``max_span_ns`` away from the newest
+    arrival (an image with a wrong stamp, far ahead, would otherwise wait for ever and, once
+    ``depth`` of them wait, push every new image out at once).
     """
 
-    def __init__(self, tolerance_ns: int, depth: int = 4) -> None:
+    def __init__(self, tolerance_ns: int, depth: int = 4,
+                 max_span_ns: int = 1_000_000_000) -> None:
         self.tolerance_ns = int(tolerance_ns)
         self.depth = depth
+        self.max_span_ns = int(max_span_ns)
         self._pending: tuple[dict[int, object], dict[int, object]] = ({}, {})
         self.unpaired = 0
 
     def add(self, side: int, stamp_ns: int, image: object) -> tuple[int, object, object] | None:
+        for pending in self._pending:
+            for stamp in [s for s in pending if abs(s - stamp_ns) > self.max_span_ns]:
+                del pending[stamp]
+                self.unpaired += 1
         other = self._pending[1 - side]
         match = min(other, key=lambda s: abs(s - stamp_ns), default=None)
         if match is not None and abs(match - stamp_ns) <= self.tolerance_ns:

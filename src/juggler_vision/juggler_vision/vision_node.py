@@ -62,6 +62,10 @@ from juggler_vision.triangulation import StereoGeometry
 NODE_NAME = "vision_node"
 UNKNOWN_ROTATION_VARIANCE = 1e6
 WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least this often
+#: An image stamped farther ahead of the node's clock than this is refused (an exposure is in
+#: the past; the margin covers clocks of two computers): the filter would take it as the
+#: newest time, and every real frame after it as out of order.
+MAX_IMAGE_LEAD_NS = 500_000_000
 #: A pair whose size differs from the calibration waits this long for its CameraInfos (the
 #: camera publishes them right after the images): the node follows a rig's new image size.
 RECALIBRATION_WAIT_NS = 50_000_000
@@ -293,6 +297,11 @@ class VisionNode(Node):
             view = parse_image_cdr(data)
         except BadImageError as error:
             self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
+            return None
+        ahead = view.stamp_ns - self.get_clock().now().nanoseconds
+        if ahead > MAX_IMAGE_LEAD_NS:
+            self._bad(f"{'left' if side == 0 else 'right'} image refused: stamped "
+                      f"{ahead * 1e-9:.3g} s in the future")
             return None
         try:
             image = view.mono8()
