@@ -13,6 +13,8 @@ ROS_AUTOMATIC_DISCOVERY_RANGE come from the environment (the test's).
 from __future__ import annotations
 
 import argparse
+import copy
+import faulthandler
 import json
 import sys
 import time
@@ -24,9 +26,19 @@ from juggler_core.ros import qos
 from juggler_core.spatial_arm import JOINT_NAMES
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
 FUZZ = "fuzz"
+
+
+def _deep(profile: QoSProfile) -> QoSProfile:
+    """``profile`` (what the nodes' subscriptions need to match) with a history that holds
+    every message of a run: a full history of unacknowledged samples would block a reliable
+    writer (up to its max_blocking_time per message) and throttle the fuzz."""
+    deep = copy.copy(profile)
+    deep.depth = 5000
+    return deep
 NASTY = np.array([np.nan, np.inf, -np.inf, 1e308, -1e308, 1e6, -1e6, 1e3, 0.0, 0.5, -0.5])
 FLOAT32_NASTY = np.array([np.nan, np.inf, -np.inf, 3e38, -3e38, 1e6, 0.0, 0.5, -0.5])
 
@@ -37,21 +49,21 @@ class Fuzzer:
     def __init__(self, node: Node, seed: int = 15) -> None:
         self.rng = np.random.default_rng(seed)
         self.publishers = {
-            "ball/state": node.create_publisher(Odometry, "ball/state", qos.BALL_STATE),
+            "ball/state": node.create_publisher(Odometry, "ball/state", _deep(qos.BALL_STATE)),
             "joint_references": node.create_publisher(JointState, "joint_references",
-                                                      qos.SERVO_PUBLISH),
+                                                      _deep(qos.SERVO_PUBLISH)),
             "joint_states": node.create_publisher(JointState, "joint_states",
-                                                  qos.SERVO_PUBLISH),
+                                                  _deep(qos.SERVO_PUBLISH)),
             "sim/exposure/ball": node.create_publisher(PointStamped, "sim/exposure/ball",
-                                                       qos.EXPOSURE),
+                                                       _deep(qos.EXPOSURE)),
             "sim/exposure/paddle": node.create_publisher(PolygonStamped, "sim/exposure/paddle",
-                                                         qos.EXPOSURE),
+                                                         _deep(qos.EXPOSURE)),
         }
         for side in ("left", "right"):
             self.publishers[f"camera/{side}/image_raw"] = node.create_publisher(
-                Image, f"camera/{side}/image_raw", qos.SENSOR_IMAGE)
+                Image, f"camera/{side}/image_raw", _deep(qos.SENSOR_IMAGE))
             self.publishers[f"camera/{side}/camera_info"] = node.create_publisher(
-                CameraInfo, f"camera/{side}/camera_info", qos.SENSOR_IMAGE)
+                CameraInfo, f"camera/{side}/camera_info", _deep(qos.SENSOR_IMAGE))
         self.sent = dict.fromkeys(self.publishers, 0)
         self._offsets: dict[int, int] = {}
 
@@ -161,23 +173,31 @@ def main() -> int:
     parser.add_argument("--count", type=int, default=2000)
     parser.add_argument("--period", type=float, default=0.0005, help="pause between sends [s]")
     args = parser.parse_args()
+    faulthandler.dump_traceback_later(60, repeat=True)  # where it is, should it ever hang
     rclpy.init(args=[])
     node = rclpy.create_node("message_fuzzer")
     try:
+        began = time.monotonic()
         fuzzer = Fuzzer(node, args.seed)
         messages = fuzzer.build(args.count)
+        built = time.monotonic()
         deadline = time.monotonic() + 10.0  # until every topic has its subscribers
         while time.monotonic() < deadline and not all(
                 publisher.get_subscription_count() > 0 for publisher in fuzzer.publishers.values()):
             time.sleep(0.05)
         time.sleep(0.5)
         started = time.monotonic()
+        matched = {topic: publisher.get_subscription_count()
+                   for topic, publisher in fuzzer.publishers.items()}
         for topic, message in messages:
             if time.monotonic() - started >= args.duration:
                 break
             fuzzer.send(topic, message)
             time.sleep(args.period)
+        sent_s = time.monotonic() - started
         time.sleep(0.5)  # reliable messages still on their way
+        print(json.dumps({"build_s": built - began, "wait_s": started - built,
+                          "send_s": sent_s, "subscribers": matched}), file=sys.stderr)
         print(json.dumps(fuzzer.sent))
     finally:
         node.destroy_node()

@@ -32,7 +32,7 @@ from geometry_msgs.msg import PointStamped, PolygonStamped
 from graph_harness import Probe, Processes, domain
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
-from rclpy.qos import QoSProfile
+from rclpy.qos import QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, JointState
 from visualization_msgs.msg import MarkerArray
@@ -76,19 +76,22 @@ def _numbers(message) -> np.ndarray:
     raise TypeError(type(message))
 
 
-OUTPUTS: dict[str, tuple[type, QoSProfile]] = {
-    "joint_references": (JointState, qos.SERVO_LATEST),  # best effort: the probe keeps up
-    "joint_states": (JointState, qos.SERVO_LATEST),
-    "ball/state": (Odometry, qos.BALL_STATE),
-    "ball/detection": (PointStamped, qos.BALL_STATE),
-    "ball/ground_truth": (Odometry, qos.SERVO_LATEST),
-    "impacts": (Odometry, qos.EVENTS),
-    "ball/apex": (PointStamped, qos.EVENTS),
-    "sim/exposure/ball": (PointStamped, qos.EXPOSURE),
-    "sim/exposure/paddle": (PolygonStamped, qos.EXPOSURE),
-    "camera/left/camera_info": (CameraInfo, qos.SENSOR_IMAGE),
-    "camera/right/camera_info": (CameraInfo, qos.SENSOR_IMAGE),
-    "markers": (MarkerArray, qos.MARKERS),
+#: The probe reads every output best effort: a reader that falls behind must never hold up a
+#: reliable writer (the nodes', or the fuzzer's on the same topic) for its acknowledgements.
+WATCH = QoSProfile(depth=200, reliability=ReliabilityPolicy.BEST_EFFORT)
+OUTPUTS: dict[str, type] = {
+    "joint_references": JointState,
+    "joint_states": JointState,
+    "ball/state": Odometry,
+    "ball/detection": PointStamped,
+    "ball/ground_truth": Odometry,
+    "impacts": Odometry,
+    "ball/apex": PointStamped,
+    "sim/exposure/ball": PointStamped,
+    "sim/exposure/paddle": PolygonStamped,
+    "camera/left/camera_info": CameraInfo,
+    "camera/right/camera_info": CameraInfo,
+    "markers": MarkerArray,
 }
 
 
@@ -100,8 +103,8 @@ class RawRecorder:
     def __init__(self, probe: Probe) -> None:
         self._lock = threading.Lock()
         self._data: dict[str, list[tuple[float, bytes]]] = {topic: [] for topic in OUTPUTS}
-        for topic, (msg_type, profile) in OUTPUTS.items():
-            probe.node.create_subscription(msg_type, topic, self._keeper(topic), profile,
+        for topic, msg_type in OUTPUTS.items():
+            probe.node.create_subscription(msg_type, topic, self._keeper(topic), WATCH,
                                            raw=True)
 
     def _keeper(self, topic: str):
@@ -115,7 +118,7 @@ class RawRecorder:
         [s]; those marked as the fuzz's left out)."""
         with self._lock:
             raw = [data for received, data in self._data[topic] if since <= received <= until]
-        messages = [deserialize_message(data, OUTPUTS[topic][0]) for data in raw]
+        messages = [deserialize_message(data, OUTPUTS[topic]) for data in raw]
         return [m for m in messages if _frame(m) != FUZZ]
 
 
@@ -123,6 +126,18 @@ def _frame(message) -> str:
     if isinstance(message, MarkerArray):
         return message.markers[0].header.frame_id if message.markers else ""
     return message.header.frame_id
+
+
+def _normal_scheduling(folder: Path) -> Path:
+    """A params file putting every node on normal scheduling: with the graph's SCHED_FIFO
+    threads (config: 19-21) the test's probe and fuzzer, on normal scheduling, would get only
+    what they leave of a loaded machine. What is tested here is the input checks, not timing."""
+    path = folder / "normal_scheduling.yaml"
+    path.write_text("/**:\n  ros__parameters:\n    servo_priority: 0\n"
+                    "camera_node:\n  ros__parameters:\n    priority: 0\n    render_priority: 0\n"
+                    "vision_node:\n  ros__parameters:\n    priority: 0\n"
+                    "    processing_priority: 0\n")
+    return path
 
 
 def _status(probe: Probe, name: str) -> dict[str, str]:
@@ -145,10 +160,10 @@ def test_garbage_on_every_input_spreads_nowhere_and_the_juggle_resumes(tmp_path)
     probe = Probe(domain_id)
     try:
         recorder = RawRecorder(probe)
-        probe.record(PointStamped, "ball/apex", qos.EVENTS,
+        probe.record(PointStamped, "ball/apex", WATCH,
                      keep=lambda m: (m.header.frame_id == FUZZ, m.point.z))
         probe.record(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        for spec in launcher.graph_plan("spatial").nodes:
+        for spec in launcher.graph_plan("spatial", params=[_normal_scheduling(tmp_path)]).nodes:
             processes.start(spec.name, spec.command())
 
         def logs() -> str:
@@ -163,14 +178,17 @@ def test_garbage_on_every_input_spreads_nowhere_and_the_juggle_resumes(tmp_path)
         assert probe.wait_for(lambda: len(apexes(0.0)) >= 3, 60.0), logs()
         before = {name: _counter(probe, *keys) for name, keys in COUNTERS.items()}
         started = time.monotonic()
-        fuzzer = subprocess.run(  # its own process: the probe's recording cannot starve it
-            [sys.executable, str(Path(__file__).with_name("message_fuzzer.py")),
-             "--duration", str(FUZZ_S), "--seed", "15"],
-            env=processes.env, capture_output=True, text=True, timeout=150)
+        try:  # its own process: the probe's recording cannot starve it
+            fuzzer = subprocess.run(
+                [sys.executable, str(Path(__file__).with_name("message_fuzzer.py")),
+                 "--duration", str(FUZZ_S), "--seed", "15"],
+                env=processes.env, capture_output=True, text=True, timeout=150)
+        except subprocess.TimeoutExpired as timeout:
+            pytest.fail(f"the fuzzer hung:\n{timeout.stderr}")
         ended = time.monotonic()
         assert fuzzer.returncode == 0, fuzzer.stderr[-3000:]
         sent = json.loads(fuzzer.stdout.strip().splitlines()[-1])
-        assert all(count > 50 for count in sent.values()), sent
+        assert all(count > 50 for count in sent.values()), (sent, fuzzer.stderr[-2000:])
         for name in processes.children:
             assert processes.children[name].poll() is None, f"{name} died\n{logs()}"
 
