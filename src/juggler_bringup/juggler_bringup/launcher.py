@@ -462,6 +462,15 @@ class SignalsToStop:
             signal.signal(sig, handler)
 
 
+#: Per status (the part after ``NODE: ``), the counters of inputs a node refused.
+REFUSAL_COUNTERS = {
+    "watchdog": ("refused_estimates", "bad_estimates"),
+    "references": ("refused_references", "ignored_messages"),
+    "tracker": ("bad_frames", "refused_camera_infos", "refused_estimates"),
+    "cameras": ("refused_triggers",),
+}
+
+
 class SummaryCollector:
     """The run's figures, from what the graph publishes (its own rclpy context and thread).
 
@@ -547,6 +556,9 @@ class SummaryCollector:
                 for key, value in values.items():
                     if key.endswith("_ms"):
                         figures[f"{node}_{key}"] = float(value)
+            for key in REFUSAL_COUNTERS.get(part, ()):  # bad input, refused at a node's edge
+                if key in values:
+                    figures[f"{node}_{key}"] = int(float(values[key]))
         return figures
 
 
@@ -565,6 +577,12 @@ def format_summary(figures: Mapping[str, Any]) -> list[str]:
             jitter = figures.get(f"{node}_jitter_p99_ms", 0.0)
             lines.append(f"{node} servo rate: {rate:.1f} Hz, {delivered:.2f} % of periods "
                          f"delivered, p99 jitter {jitter:.3f} ms")
+    refused = {key: value for key, value in figures.items()
+               if key.split("_node_", 1)[-1] in {c for cs in REFUSAL_COUNTERS.values()
+                                                  for c in cs} and value}
+    if refused:
+        lines.append("refused inputs: " + ", ".join(f"{key} {value}"
+                                                    for key, value in sorted(refused.items())))
     if "estimate_to_reference_p99_ms" in figures:
         total = figures.get("exposure_to_reference_p99_ms")
         lines.append(f"latency p99: exposure to estimate "
