@@ -18,6 +18,12 @@ its summary node, the sim, camera, vision, mirror-law and recorder nodes) and re
 - the machine's load average (1 min) at the start, its mean over the samples and at the end:
   the machine is shared, say what load a figure was measured under.
 
+Scheduling: by default every node runs on **normal scheduling** (a params file sets the
+config's SCHED_FIFO priorities to 0). On one core the servo loops cannot hold 1 kHz, so with
+their real-time priorities they are always runnable and starve every thread below them: in a
+60 s trial with the config's priorities the recorder (priority 17) wrote none of the
+/joint_references and 3 % of the /joint_states. ``--realtime`` keeps the config's priorities.
+
 ``bench/bench_soak.py`` (``make bench``) runs the same for 5 minutes. Not part of ``make test``.
 Every process runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, on the session's
 ROS_DOMAIN_ID + 54; the launcher is stopped (SIGINT, then SIGKILL) if it overruns.
@@ -87,19 +93,44 @@ def _rss_figures(samples: dict[str, list[tuple[float, float]]], after_s: float) 
     return figures
 
 
+NORMAL_SCHEDULING = """/**:
+  ros__parameters:
+    servo_priority: 0
+camera_node:
+  ros__parameters:
+    priority: 0
+    render_priority: 0
+vision_node:
+  ros__parameters:
+    priority: 0
+    processing_priority: 0
+recorder:
+  ros__parameters:
+    priority: 0
+"""
+
+
 def soak(duration_s: float, cpu: int = 0, sample_s: float = 10.0,
-         keep_series: bool = False) -> dict:
-    """One soak run (see the module docstring); flat figures, units in the keys."""
+         keep_series: bool = False, bag_dir: str | None = None,
+         realtime: bool = False) -> dict:
+    """One soak run (see the module docstring); flat figures, units in the keys. The bag is
+    written into ``bag_dir`` (kept) or a temporary folder (removed). Without ``realtime``
+    every node runs on normal scheduling (see the module docstring)."""
     base = int(os.environ.get("ROS_DOMAIN_ID", "0"))
     domain_id = 1 + (base + DOMAIN_OFFSET) % 100  # 1..100: never the default domain 0
     env = launcher.environment(domain_id=domain_id)
     figures: dict = {"duration_s": duration_s, "pinned_cpu": cpu, "ros_domain_id": domain_id,
                      "cpus": os.cpu_count(), "load_average_1min_start": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory(prefix="juggler_soak_") as folder:
-        bag = Path(folder) / "soak.mcap"
+        bag = Path(bag_dir or folder) / f"soak_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
         command = ["taskset", "-c", str(cpu), sys.executable, "-m", "juggler_bringup.cli",
                    "launch", "spatial", "--duration", f"{duration_s:g}", "--record", str(bag),
                    "--record-exclude", EXCLUDE, "--json"]
+        if not realtime:
+            scheduling = Path(folder) / "normal_scheduling.yaml"
+            scheduling.write_text(NORMAL_SCHEDULING)
+            command += ["--params", str(scheduling)]
+        figures["scheduling"] = "SCHED_FIFO (config)" if realtime else "normal"
         process = subprocess.Popen(command, env=env, cwd=REPO, stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True, start_new_session=True)
         lines: list[str] = []
@@ -166,7 +197,8 @@ def soak(duration_s: float, cpu: int = 0, sample_s: float = 10.0,
                                         for name, s in samples.items()}
         figures["bag_size_mb"] = round(bag.stat().st_size / 2**20, 1) if bag.exists() else 0
         if bag.exists() and window_start_ns is not None:
-            loss = _loss_per_topic()(bag, window_start_ns)
+            loss = {k: v for k, v in _loss_per_topic()(bag, window_start_ns).items()
+                    if not re.fullmatch(EXCLUDE.replace("/", "_").strip("_") + ".*", k)}
             lost = {k: v for k, v in loss.items() if k.endswith("_lost")}
             published = sum(v for k, v in loss.items() if k.endswith("_published")
                             and isinstance(v, int))
@@ -187,9 +219,14 @@ def main() -> int:
     parser.add_argument("--sample", type=float, default=10.0, metavar="S",
                         help="RSS sampling period")
     parser.add_argument("--out", default=str(HERE / "results" / "soak_hour.json"))
+    parser.add_argument("--bag-dir", default=None, help="keep the bag in this folder")
+    parser.add_argument("--realtime", action="store_true",
+                        help="keep the config's SCHED_FIFO priorities (on one core the servo "
+                        "loops then starve the recorder)")
     args = parser.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    figures = soak(args.duration, args.cpu, args.sample, keep_series=True)
+    figures = soak(args.duration, args.cpu, args.sample, keep_series=True,
+                   bag_dir=args.bag_dir, realtime=args.realtime)
     Path(args.out).write_text(json.dumps(figures, indent=1) + "\n")
     shown = {k: v for k, v in figures.items() if k != "rss_series_mb"}
     json.dump(shown, sys.stdout, indent=1)
