@@ -176,6 +176,11 @@ def test_launch_params_and_record_paths(capsys, no_start, tmp_path):
     assert "cannot write" in _one_line_error(capsys, ["launch", "--record", "/proc/x.mcap"])
     assert "'record-exclude'" in _one_line_error(
         capsys, ["launch", "--record", str(tmp_path / "ok.mcap"), "--record-exclude", "(("])
+    recorder = tmp_path / "recorder.yaml"
+    recorder.write_text("recorder:\n  ros__parameters:\n    priority: 200\n")
+    line = _one_line_error(capsys, ["launch", "--record", str(tmp_path / "ok.mcap"),
+                                    "--params", str(recorder)])
+    assert "'priority'" in line and "recorder" in line
 
 
 def test_a_good_launch_configuration_reaches_the_launcher(capsys, no_start, tmp_path):
