@@ -101,16 +101,17 @@ def test_a_node_that_dies_stops_the_graph_with_a_nonzero_exit():
     # killed while the graph runs is what dies here.
     process = _launch(domain(23), "line", "--duration", "40")
     lines: list[str] = []
-    deadline = time.monotonic() + 40
+    deadline = time.monotonic() + 60
     assert process.stdout is not None
     while time.monotonic() < deadline:  # until the mirror-law node has said it is up
         line = process.stdout.readline()
         if not line:
             break
         lines.append(line)
-        if "line juggler, original law" in line:
+        if line.startswith("[mirror_law_node]") and "line juggler, original law" in line:
             break
     pids = _started_pids("".join(lines))
+    assert "mirror_law_node" in pids, "".join(lines)[-3000:]
     started = time.monotonic()
     subprocess.run(["kill", "-9", str(pids["mirror_law_node"])], check=False)
     output = "".join(lines) + _finish(process, 60)

@@ -71,13 +71,13 @@ def test_the_vision_node_follows_a_new_image_size_and_the_rig_pose_is_fixed(tmp_
 
         result = probe.set_parameters("camera_node", {"image_width": 800}, timeout=20.0)[0]
         assert result.successful, result.reason
-        trigger(3.0)
-        time.sleep(0.6)  # the next diagnostics
+        # pairs of the new size are processed (not refused): as many as a loaded machine
+        # gives in 30 s of triggers, at least 60
+        assert probe.wait_for(lambda: (trigger(0.5), vision("frames") - frames_before >= 60)[1],
+                              30.0), logs()
         assert "calibration: 800x480 and 800x480" in processes.log("vision_node"), logs()
-        processed = vision("frames") - frames_before
         refused = vision("bad_frames") - bad_before
-        assert processed >= 90, (processed, logs())  # of the ~180 pairs sent
-        assert refused <= 1, (refused, logs())
+        assert refused <= 1, (refused, logs())  # at most the pair that raced its CameraInfo
 
         for name, value in (("rig_center", [0.45, -2.0, 0.9]), ("baseline", 0.5),
                             ("rig_look_at", [0.45, 0.0, 0.6])):

@@ -62,6 +62,34 @@ values = st.one_of(
 )
 
 
+def plausible(spec) -> st.SearchStrategy:
+    """A value of ``spec``'s ROS type inside its range (some are refused all the same: by a
+    cross-check, or by being read-only), so that the fuzz reaches the nodes' own checks."""
+    if spec.kind == "bool":
+        return st.booleans()
+    if spec.kind == "str":
+        return st.sampled_from(spec.choices or (spec.default or "",))
+    low = -1e3 if spec.minimum is None else float(spec.minimum)
+    high = 1e3 if spec.maximum is None else float(spec.maximum)
+    if spec.kind == "int":
+        return st.integers(math.ceil(low), math.floor(min(high, 2**62)))
+    number = st.floats(low, high)
+    if spec.kind == "vector":
+        return st.lists(number, min_size=spec.length or 1, max_size=spec.length or 1)
+    return number
+
+
+@st.composite
+def request_items(draw, table: dict) -> tuple[str, object]:
+    """(name, value): a declared name with a plausible value, or anything at all."""
+    choice = draw(st.integers(0, 3))
+    if choice < 2:
+        name = draw(st.sampled_from(sorted(table)))
+        return name, draw(plausible(table[name]))
+    name = draw(st.one_of(st.sampled_from(sorted(table)), st.text(min_size=1, max_size=12)))
+    return name, draw(values)
+
+
 @pytest.fixture(scope="module")
 def nodes(tmp_path_factory):
     domain_id = domain(61)
@@ -131,8 +159,6 @@ def test_random_parameter_requests_are_refused_with_a_reason_or_accepted(nodes, 
     processes, services = nodes
     service = services[node]
     declared = sorted(TABLES[node])
-    names = st.one_of(st.sampled_from(declared), st.sampled_from(declared),
-                      st.text(min_size=1, max_size=12))
     before = dict(zip(READ_ONLY[node], service.get(list(READ_ONLY[node])),
                       strict=True))
     outcomes = {"accepted": 0, "refused": 0}
@@ -145,8 +171,9 @@ def test_random_parameter_requests_are_refused_with_a_reason_or_accepted(nodes, 
         assert service.get(["kappa0", "kappa1"]) == [None, 0.04]
 
     @FUZZ
-    @given(request=st.dictionaries(names, values, min_size=1, max_size=3))
-    def fuzz(request):
+    @given(items=st.lists(request_items(TABLES[node]), min_size=1, max_size=3))
+    def fuzz(items):
+        request = dict(items)
         try:
             results = service.set(request)
         except (TypeError, ValueError, OverflowError):
