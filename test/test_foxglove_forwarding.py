@@ -4,7 +4,7 @@ the image rate limit."""
 from __future__ import annotations
 
 import pytest
-from juggler_bringup.bag.schemas import SchemaLibrary
+from juggler_bag.schemas import SchemaLibrary
 from juggler_core.errors import BagError, ParameterError
 from juggler_foxglove.forwarding import (
     ChannelTable,

@@ -8,7 +8,7 @@
   <license>Apache-2.0</license>
 
   <exec_depend>juggler_core</exec_depend>
-  <exec_depend>juggler_bringup</exec_depend>
+  <exec_depend>juggler_bag</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <!-- foxglove-sdk (PyPI) has no rosdep key yet: pip install "foxglove-sdk>=0.30,<0.31" -->
 

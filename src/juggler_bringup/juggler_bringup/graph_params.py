@@ -38,7 +38,7 @@ from juggler_core.params import ParamSpec, read_params_sections, section_applies
 
 from juggler_core import registry
 
-#: The recorder node's own parameter (juggler_bringup.bag.recorder: ``priority``, read-only).
+#: The recorder node's own parameter (juggler_bag.recorder: ``priority``, read-only).
 RECORDER_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("priority", "int", 0, "SCHED_FIFO priority of the recorder's taking thread (0: "
               "normal scheduling; read-only)", minimum=0, maximum=99),

@@ -197,8 +197,8 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                               ros_arguments=arguments("sim_node", files, settings)))
     if record is not None:
         exclude = () if record_exclude is None else ("--exclude", record_exclude)
-        nodes.insert(0, NodeSpec("recorder", "juggler_bringup.bag.recorder_node",
-                                 "recorder_node", "juggler_bringup",
+        nodes.insert(0, NodeSpec("recorder", "juggler_bag.recorder_node",
+                                 "recorder_node", "juggler_bag",
                                  arguments=("--all", *exclude, "-o", str(record)),
                                  # graph.yaml's recorder section: its `priority`
                                  ros_arguments=arguments("recorder", files, overrides)))
@@ -545,7 +545,8 @@ class SummaryCollector:
                 figures["sim_impacts"] = int(values.get("impacts", 0))
             elif part == "servo loop":
                 for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed",
-                            "early_ticks"):
+                            "early_ticks", "tick_cpu_mean_us", "tick_cpu_p50_us",
+                            "tick_cpu_p99_us"):
                     if key in values:
                         figures[f"{node}_{key}"] = float(values[key])
             elif part == "latency":

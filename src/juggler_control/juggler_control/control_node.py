@@ -3,7 +3,10 @@
 Subscribes ``ball/state`` (nav_msgs/Odometry, the vision node's estimate, stamped with the
 time it is for) and ``joint_states`` (sensor_msgs/JointState, from the arm); publishes
 ``joint_references`` (sensor_msgs/JointState: name, position, velocity; stamp = the tick) and
-``/diagnostics``. Topic names are relative: remap them with ``--ros-args -r``.
+``/diagnostics``, and ``~/estimate_used`` (sensor_msgs/TimeReference: header.stamp = the first
+tick whose reference uses an estimate, time_ref = that estimate's stamp; one event per
+estimate, what ``juggler recheck`` needs to run the recorded ticks again). Topic names are
+relative: remap them with ``--ros-args -r``.
 
 Every tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_rate`` in its own
 thread, taking the subscriptions' newest samples itself) runs the controller tick of
@@ -32,14 +35,19 @@ from typing import Any
 import numpy as np
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import CdrError, odometry_state
+from juggler_core.ros.cdr import (
+    CdrError,
+    JointStateCdr,
+    odometry_state,
+    time_reference_cdr,
+)
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
-from sensor_msgs.msg import JointState
+from sensor_msgs.msg import JointState, TimeReference
 
 from juggler_control.tick import TICK_PARAMS, ControllerTick, TickSettings
 from juggler_core import registry
@@ -64,6 +72,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     *TICK_PARAMS,
 )
 READ_ONLY = ("system", "servo_rate", "servo_priority", "early_update")
+#: Ticks between two looks at ``joint_states`` (the watchdog's timeout is ~200 ticks).
+JOINT_STATE_CHECK_TICKS = 10
+#: ``source`` of the ``~/estimate_used`` events.
+ESTIMATE_SOURCE = "ball/state"
 
 
 def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
@@ -72,8 +84,10 @@ def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
 
 
 def check_parameters(system: registry.System, values: dict[str, Any]) -> Any:
-    """The node's validation of a full parameter set (the registry's: the controller with
-    its start checked); the controller, or ParameterError naming the parameter."""
+    """The node's validation of a full parameter set (the tick's settings, and the
+    registry's: the controller with its start checked); the controller, or ParameterError
+    naming the parameter."""
+    TickSettings.from_params(values, 1.0 / float(values["servo_rate"]))
     return system.make_controller(values, str(values["law"]))
 
 
@@ -131,12 +145,15 @@ class MirrorLawNode(Node):
         # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
                                                 qos.SERVO_LATEST, raw=True)
+        self._joint_check = JOINT_STATE_CHECK_TICKS  # look at the first tick
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
+        self._estimate_used = self.create_publisher(TimeReference, "~/estimate_used",
+                                                    qos.EVENTS)
         self._diagnostics = self.create_publisher(
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
-        self._message = JointState()
-        self._message.name = list(self._system.joint_names)
+        # references go out as hand-built CDR (juggler_core.ros.cdr): the servo path's cost
+        self._encoder = JointStateCdr(self._system.joint_names, with_effort=False)
         self._estimate_waiter = SubscriptionWaiter(self, [self._estimates.subscription])
         # wake on a new estimate (docs/interfaces.md, "Timing")
         waiter = self._estimate_arrived if values["early_update"] else None
@@ -149,11 +166,12 @@ class MirrorLawNode(Node):
         self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         self.get_logger().info(
             f"{self._system.name} juggler, {values['law']} law, {rate:g} Hz, joints "
-            f"{', '.join(self._message.name)}")
+            f"{', '.join(self._system.joint_names)}")
 
     # -- parameters --------------------------------------------------------------------------
     def _build(self, values: dict[str, Any]) -> Any:
-        """The registry's validation of the law's parameters: the controller they make."""
+        """The registry's validation of the law's parameters: the controller they make (and
+        the tick's settings, checked)."""
         return check_parameters(self._system, values)
 
     def _apply(self, values: dict[str, Any], controller: Any) -> None:
@@ -177,8 +195,13 @@ class MirrorLawNode(Node):
             else:
                 core.estimate(stamp, position[self._axes], velocity[self._axes], received,
                               now_ns=now)
-        if self._joint_states.take_latest() is not None:
-            core.joint_states(now)
+        # the watchdog needs to know only that joint states arrive (its timeout is hundreds of
+        # ticks): look every JOINT_STATE_CHECK_TICKS ticks, the queue keeps the newest
+        self._joint_check += 1
+        if self._joint_check >= JOINT_STATE_CHECK_TICKS:
+            self._joint_check = 0
+            if self._joint_states.take_latest() is not None:
+                core.joint_states(now)
         if not core.engaged:
             # Not engaged before the first estimate: the arm holds where it is (a driver holds
             # its position when references stop), and the sim releases no ball before
@@ -186,13 +209,13 @@ class MirrorLawNode(Node):
             return
         with self._lock:
             position, velocity = core.tick(now)
-        message = self._message
-        stamps.to_msg(now, message.header.stamp)
-        message.position = position.tolist()
-        message.velocity = velocity.tolist()
-        self._publisher.publish(message)
+        self._publisher.publish(self._encoder.encode(now, position, velocity))
         if core.state.tracking and not core.estimate_used:
             core.estimate_used = True
+            # which estimate the references from this tick on use (docs/interfaces.md): what
+            # an offline recheck of a bag needs to run these ticks again (juggler recheck)
+            self._estimate_used.publish(time_reference_cdr(now, core.estimate_stamp_ns,
+                                                           ESTIMATE_SOURCE))
             published = time.time_ns()
             self._latency.add(core.estimate_received_ns - core.estimate_stamp_ns,
                               published - core.estimate_received_ns)

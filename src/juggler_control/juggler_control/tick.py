@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 from typing import Any, NamedTuple
 
 import numpy as np
+from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from numpy.typing import NDArray
 
@@ -58,6 +59,8 @@ TICK_PARAMS: tuple[ParamSpec, ...] = (
 #: How far ahead of the tick an estimate may be stamped [ns]: the vision node predicts at most
 #: its ``prediction_horizon`` (≤ 1 s) past the exposure.
 MAX_ESTIMATE_LEAD_NS = 1_500_000_000
+#: The shortest joint-state timeout [s] (joint states are looked at every few servo ticks).
+MIN_JOINT_STATE_TIMEOUT = 0.05
 
 #: Why the tick is not tracking (``TickState.reason``).
 NO_ESTIMATE_YET = "no ball estimate yet"
@@ -86,7 +89,16 @@ class TickSettings:
 
     @classmethod
     def from_params(cls, values: Mapping[str, Any], period_s: float) -> TickSettings:
-        """From resolved values of :data:`TICK_PARAMS` and the servo period [s]."""
+        """From resolved values of :data:`TICK_PARAMS` and the servo period [s].
+
+        Raises:
+            ParameterError: a joint-state timeout shorter than MIN_JOINT_STATE_TIMEOUT (the
+                node looks at joint states every few ticks) and not 0 (off).
+        """
+        joint_timeout = float(values["joint_state_timeout"])
+        if 0.0 < joint_timeout < MIN_JOINT_STATE_TIMEOUT:
+            raise ParameterError("joint_state_timeout", f"{joint_timeout:g} s: must be 0 (off) "
+                                 f"or at least {MIN_JOINT_STATE_TIMEOUT:g} s")
         return cls(period_s=period_s,
                    estimate_timeout_ns=round(float(values["estimate_timeout"]) * 1e9),
                    joint_state_timeout_ns=round(float(values["joint_state_timeout"]) * 1e9),
@@ -121,8 +133,8 @@ class TickPlan(NamedTuple):
 def valid_ball(position: FloatArray, velocity: FloatArray, max_distance: float,
                max_speed: float) -> bool:
     """Finite, no farther than ``max_distance`` [m] and no faster than ``max_speed`` [m/s]."""
-    distance = math.sqrt(sum(float(x) * float(x) for x in position))
-    speed = math.sqrt(sum(float(x) * float(x) for x in velocity))
+    distance = math.sqrt(sum(x * x for x in map(float, position)))
+    speed = math.sqrt(sum(x * x for x in map(float, velocity)))
     # NaN fails both comparisons; inf fails the bound
     return distance <= max_distance and speed <= max_speed
 
@@ -156,6 +168,7 @@ class ControllerTick:
         self.gravity = float(controller.gravity)
         self.lower, self.upper = (np.asarray(limit, dtype=float)
                                   for limit in controller.joint_limits)
+        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
         self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
                             self.lower, self.upper)
 
@@ -173,6 +186,9 @@ class ControllerTick:
         self.estimate_received_ns = int(received_ns)
         self.ball_position = np.asarray(position, dtype=float)
         self.ball_velocity = np.asarray(velocity, dtype=float)
+        # the same, in plain floats for the tick
+        self._ball_position = self.ball_position.tolist()
+        self._ball_velocity = self.ball_velocity.tolist()
         self.estimate_used = False
         return True
 
@@ -200,17 +216,36 @@ class ControllerTick:
         return ""
 
     def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
-        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``."""
+        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``.
+
+        The tracking path runs in plain floats (the law too: juggler_core.elementwise), in
+        the same operations as :meth:`plan`'s numpy, so the two agree to round-off."""
         reason = self.watchdog(now_ns, self.estimate_stamp_ns)
         if reason:
             self.state = self._safe_step(self.state, reason)
-        else:
-            elapsed = (now_ns - self.estimate_stamp_ns) * 1e-9
-            position, velocity = ballistics.flight(self.ball_position, self.ball_velocity,
-                                                   elapsed, self.gravity)
-            reference = self.controller.reference(position, velocity)
-            self.state = self._tracked(self.state, np.asarray(reference.position, dtype=float),
-                                       np.asarray(reference.velocity, dtype=float))
+            return self.state.position, self.state.velocity
+        t = (now_ns - self.estimate_stamp_ns) * 1e-9
+        # (3), component by component as juggler_core.ballistics.flight: b + ḃ t + ½ a t²
+        accelerations = [0.0] * (len(self._ball_position) - 1) + [-self.gravity]
+        position = [b + v * t + 0.5 * a * t * t for b, v, a in
+                    zip(self._ball_position, self._ball_velocity, accelerations, strict=True)]
+        velocity = [v + a * t for v, a in zip(self._ball_velocity, accelerations, strict=True)]
+        reference = self.controller.reference(position, velocity)
+        target, rate = reference.position.tolist(), reference.velocity.tolist()
+        if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
+            ramp = self._safe_step(self.state, NOT_FINITE)
+            self.state = replace(ramp, non_finite_ticks=self.state.non_finite_ticks + 1)
+            return self.state.position, self.state.velocity
+        clipped = False
+        for index, (low, high) in enumerate(self._limits):
+            value = target[index]
+            if value < low or value > high:
+                target[index] = low if value < low else high
+                rate[index] = 0.0
+                clipped = True
+        state = self.state
+        self.state = TickState(np.array(target), np.array(rate), True, "", state.safe_entries,
+                               state.clipped_ticks + clipped, state.non_finite_ticks)
         return self.state.position, self.state.velocity
 
     def _safe_step(self, state: TickState, reason: str) -> TickState:

@@ -7,7 +7,7 @@ A foxglove-sdk WebSocket server (``foxglove.start_server``) on ``address`` (loop
 told otherwise). Every ``discovery_period`` the node lists the graph's topics
 (``get_topic_names_and_types``) and advertises one channel per topic, message encoding ``cdr``,
 with the type's ``ros2msg`` schema as rosbag2 writes it
-(:class:`juggler_bringup.bag.schemas.SchemaLibrary`): Foxglove decodes the bytes itself.
+(:class:`juggler_bag.schemas.SchemaLibrary`): Foxglove decodes the bytes itself.
 
 Subscriptions follow the clients. When a channel gets its first client (the server listener's
 ``on_subscribe``), the node creates a raw DDS subscription (``raw=True``, the
@@ -104,7 +104,7 @@ class FoxgloveBridge(Node):
         self._params = NodeParameters(self, BRIDGE_PARAMS, _check, read_only=("address",))
         self._values = self._params.values
         self._params.on_change(self._changed)
-        from juggler_bringup.bag.schemas import SchemaLibrary
+        from juggler_bag.schemas import SchemaLibrary
 
         self._table = ChannelTable(SchemaLibrary().definition)
         self._counts = SubscriberCounts()
@@ -191,7 +191,7 @@ class FoxgloveBridge(Node):
                 self._unwatch(topic)
 
     def _watch(self, topic: str) -> None:
-        from juggler_bringup.bag.recorder import import_message_type
+        from juggler_bag.recorder import import_message_type
 
         spec = self._table.channels[topic]
         try:

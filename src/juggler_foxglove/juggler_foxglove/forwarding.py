@@ -78,7 +78,7 @@ class ChannelTable:
 
     Args:
         schema: ``type_name -> definition`` with ``.encoding`` and ``.text`` (the rosbag2-style
-            schema of :class:`juggler_bringup.bag.schemas.SchemaLibrary`); raising a
+            schema of :class:`juggler_bag.schemas.SchemaLibrary`); raising a
             :class:`JugglerError` means the type is not installed, and the topic is skipped.
 
     :meth:`update` takes the list ``get_topic_names_and_types()`` returns and gives the channels

@@ -67,9 +67,8 @@ def plan_from_args(args: argparse.Namespace) -> launcher.GraphPlan:
     if args.record_exclude is not None and args.record is None:
         raise ParameterError("record-exclude", "needs --record")
     if args.record is not None:
-        if importlib.util.find_spec("juggler_bringup.bag.recorder_node") is None:
-            raise ParameterError("record", "the recorder node (juggler_bringup.bag) is not "
-                                 "installed")
+        if importlib.util.find_spec("juggler_bag.recorder_node") is None:
+            raise ParameterError("record", "the recorder node (juggler_bag) is not installed")
         launcher.check_record_path(args.record)
     return launcher.graph_plan(args.system, args.law, args.params, args.record,
                                sim=not args.no_sim, overrides=parse_assignments(args.set),

@@ -128,8 +128,14 @@ def parse_qos_yaml(text: str | None) -> tuple[OfferedQos, ...]:
         return ()
     if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
         raise BagError("offered_qos_profiles is not a YAML list of mappings")
-    return tuple(
-        OfferedQos(
+    try:
+        return tuple(_offered(entry) for entry in entries)
+    except (TypeError, ValueError, OverflowError) as error:
+        raise BagError(f"offered_qos_profiles has a malformed value: {error}") from None
+
+
+def _offered(entry: dict) -> OfferedQos:
+    return OfferedQos(
             history=_policy(entry, "history", HISTORY_UNKNOWN),
             depth=int(entry.get("depth", 0)),
             reliability=_policy(entry, "reliability", RELIABILITY_RELIABLE),
@@ -141,8 +147,6 @@ def parse_qos_yaml(text: str | None) -> tuple[OfferedQos, ...]:
             avoid_ros_namespace_conventions=bool(entry.get("avoid_ros_namespace_conventions",
                                                            False)),
         )
-        for entry in entries
-    )
 
 
 def playback_qos(profiles: Iterable[OfferedQos]) -> OfferedQos:
@@ -168,3 +172,49 @@ def playback_qos(profiles: Iterable[OfferedQos]) -> OfferedQos:
                           first.liveliness_lease_duration_ns,
                           first.avoid_ros_namespace_conventions)
     return default
+
+
+def parse_qos_overrides(text: str, source: str = "QoS overrides") -> dict[str, OfferedQos]:
+    """A rosbag2 ``--qos-profile-overrides-path`` file: ``{topic: {history, depth,
+    reliability, durability, deadline, lifespan, liveliness, liveliness_lease_duration,
+    avoid_ros_namespace_conventions}}`` (policy names or RMW integers, durations as
+    ``{sec, nsec}``). Unset keys: keep last 10, reliable, volatile, infinite durations.
+    BagError naming ``source`` on malformed text."""
+    try:
+        entries = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise BagError(f"{source} is not valid YAML: {error}") from None
+    if entries is None:
+        return {}
+    if not isinstance(entries, dict) or not all(isinstance(v, dict) for v in entries.values()):
+        raise BagError(f"{source}: expected a mapping of topic names to QoS mappings")
+    known = {"history", "depth", "reliability", "durability", "deadline", "lifespan",
+             "liveliness", "liveliness_lease_duration", "avoid_ros_namespace_conventions"}
+    overrides = {}
+    for topic, entry in entries.items():
+        unknown = sorted(set(entry) - known)
+        if unknown:
+            raise BagError(f"{source}: {topic}: unknown QoS keys {', '.join(unknown)}")
+        try:
+            qos = _offered({"history": "keep_last", "depth": 10, **entry})
+        except (TypeError, ValueError, OverflowError) as error:
+            raise BagError(f"{source}: {topic}: {error}") from None
+        except BagError as error:
+            raise BagError(f"{source}: {topic}: {error}") from None
+        if qos.history == 1 and qos.depth < 1:
+            raise BagError(f"{source}: {topic}: keep_last needs a depth >= 1")
+        overrides[str(topic)] = qos
+    return overrides
+
+
+def read_qos_overrides(path: str | None) -> dict[str, OfferedQos]:
+    """:func:`parse_qos_overrides` of a file (``{}`` for None); BagError when unreadable."""
+    if not path:
+        return {}
+    try:
+        with open(path, encoding="utf-8") as stream:
+            text = stream.read()
+    except (OSError, UnicodeDecodeError) as error:
+        raise BagError(f"cannot read the QoS overrides {path}: "
+                       f"{getattr(error, 'strerror', None) or error}") from None
+    return parse_qos_overrides(text, path)
