@@ -78,6 +78,19 @@ JOINT_STATE_CHECK_TICKS = 10
 ESTIMATE_SOURCE = "ball/state"
 
 
+def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
+    """The node's whole table for ``system``: its own, then the law's (physics, law, start)."""
+    return registry.merge_tables(NODE_PARAMS, system.law_params())
+
+
+def check_parameters(system: registry.System, values: dict[str, Any]) -> Any:
+    """The node's validation of a full parameter set (the tick's settings, and the
+    registry's: the controller with its start checked); the controller, or ParameterError
+    naming the parameter."""
+    TickSettings.from_params(values, 1.0 / float(values["servo_rate"]))
+    return system.make_controller(values, str(values["law"]))
+
+
 class _Latency:
     """Ring buffers of the two halves of the exposure → reference latency [ns]."""
 
@@ -113,8 +126,8 @@ class MirrorLawNode(Node):
         requested = str(self.get_parameter("system").value)
         self.undeclare_parameter("system")
         self._system = registry.get(requested)
-        specs = registry.merge_tables(NODE_PARAMS, self._system.law_params())
-        self._params = NodeParameters(self, specs, self._build, read_only=READ_ONLY)
+        self._params = NodeParameters(self, parameter_table(self._system), self._build,
+                                      read_only=READ_ONLY)
         values = self._params.values
         self._stamps = stamps.StampClock(self.get_clock())
         rate = float(values["servo_rate"])
@@ -159,8 +172,7 @@ class MirrorLawNode(Node):
     def _build(self, values: dict[str, Any]) -> Any:
         """The registry's validation of the law's parameters: the controller they make (and
         the tick's settings, checked)."""
-        TickSettings.from_params(values, 1.0 / float(values["servo_rate"]))
-        return self._system.make_controller(values, str(values["law"]))
+        return check_parameters(self._system, values)
 
     def _apply(self, values: dict[str, Any], controller: Any) -> None:
         with self._lock:
@@ -181,7 +193,8 @@ class MirrorLawNode(Node):
             except CdrError:
                 self.bad_estimates += 1
             else:
-                core.estimate(stamp, position[self._axes], velocity[self._axes], received)
+                core.estimate(stamp, position[self._axes], velocity[self._axes], received,
+                              now_ns=now)
         # the watchdog needs to know only that joint states arrive (its timeout is hundreds of
         # ticks): look every JOINT_STATE_CHECK_TICKS ticks, the queue keeps the newest
         self._joint_check += 1

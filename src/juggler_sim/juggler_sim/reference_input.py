@@ -3,8 +3,10 @@
 What ``sim_node`` does with ``joint_references`` at every servo tick, and what the in-process
 runners do with the controller tick's references (docs/conventions.md, "Runtime parts"):
 
-- a reference (stamp, position, velocity) is **checked**: not finite, or outside the joint
-  limits, it is refused and counted (the controller never sends one; a broken driver might);
+- a reference (stamp, position, velocity) is **checked**: not finite, outside the joint
+  limits, or (given the tick's time) stamped more than :data:`MAX_DIFFERENCE_GAP_NS` ahead
+  of it, it is refused and counted (the controller never sends one; a broken driver might:
+  a reference for a far future would be extrapolated back over that time, and stay fresh);
 - its **acceleration** (the servo's feed-forward) is the median of the last three finite
   differences of the velocity between consecutive references no more than
   :data:`MAX_DIFFERENCE_GAP_NS` apart: a mirror-law reference's velocity jumps at an impact,
@@ -123,12 +125,15 @@ class ReferenceInput:
                                                                  strict=True))
                 and all(map(math.isfinite, velocity)))
 
-    def update(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike) -> bool:
-        """A received reference for the deadline ``stamp_ns``; False when refused."""
+    def update(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike,
+               now_ns: int | None = None) -> bool:
+        """A received reference for the deadline ``stamp_ns``, taken at the tick ``now_ns``
+        (None: not checked); False when refused."""
         position = [float(q) for q in position]
         velocity = [float(v) for v in velocity]
         if len(position) != len(self._bounds) or len(velocity) != len(self._bounds) or \
-                not self.valid(position, velocity):
+                not self.valid(position, velocity) or (
+                    now_ns is not None and stamp_ns - now_ns > MAX_DIFFERENCE_GAP_NS):
             self.refused += 1
             return False
         state = self.state

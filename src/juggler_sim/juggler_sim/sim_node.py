@@ -79,6 +79,18 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
 READ_ONLY = ("system", "servo_rate", "servo_priority", "cameras_enabled", "seed")
 
 
+def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
+    """The node's whole table for ``system``: its own, the world's, the exposure clock's."""
+    return registry.merge_tables(NODE_PARAMS, system.world_params(),
+                                 sim_parts.exposure_params())
+
+
+def check_parameters(system: registry.System, values: dict[str, Any]) -> Any:
+    """The node's validation of a full parameter set (the registry's: the world's
+    configuration, its start checked); ParameterError naming the parameter."""
+    return system.world_config(values, "servo")
+
+
 class SimNode(Node):
     """Declares parameters, converts messages, steps the world in a paced loop."""
 
@@ -88,11 +100,9 @@ class SimNode(Node):
         requested = str(self.get_parameter("system").value)
         self.undeclare_parameter("system")
         self._system = registry.get(requested)
-        specs = registry.merge_tables(NODE_PARAMS, self._system.world_params(),
-                                      sim_parts.exposure_params())
         self._params = NodeParameters(
-            self, specs, lambda values: self._system.world_config(values, "servo"),
-            read_only=READ_ONLY)
+            self, parameter_table(self._system),
+            lambda values: check_parameters(self._system, values), read_only=READ_ONLY)
         values = self._params.values
         self._params.on_change(self._apply)
         self._values = values
@@ -167,7 +177,7 @@ class SimNode(Node):
         state = self._world.joint_state
         # the state at now, sent after the trigger below (hand-built CDR: the servo path)
         joint_states = self._joint_cdr.encode(now, state.position, state.velocity, state.effort)
-        self._take_references()
+        self._take_references(now)
         reference = self._reference.at(now, state.position)
         for period in range(periods):
             start = self._world.time
@@ -215,7 +225,7 @@ class SimNode(Node):
         """The paddle's corners now, for an exposure (computed only when one is due)."""
         return self._world.outline()[0]
 
-    def _take_references(self) -> None:
+    def _take_references(self, now: int) -> None:
         taken = self._references.take_latest()
         if taken is None:
             return
@@ -232,7 +242,7 @@ class SimNode(Node):
             self._ignored += 1
             return
         self._reference.update(stamp, [position[i] for i in order],
-                               [velocity[i] for i in order])
+                               [velocity[i] for i in order], now_ns=now)
 
     def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
         stamp = stamps.to_msg(stamp_ns)

@@ -70,6 +70,13 @@ from juggler_vision.triangulation import StereoGeometry
 NODE_NAME = "vision_node"
 UNKNOWN_ROTATION_VARIANCE = 1e6
 WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least this often
+#: An image stamped farther ahead of the node's clock than this is refused (an exposure is in
+#: the past; the margin covers clocks of two computers): the filter would take it as the
+#: newest time, and every real frame after it as out of order.
+MAX_IMAGE_LEAD_NS = 500_000_000
+#: A pair whose size differs from the calibration waits this long for its CameraInfos (the
+#: camera publishes them right after the images): the node follows a rig's new image size.
+RECALIBRATION_WAIT_NS = 50_000_000
 
 # fmt: off
 NODE_PARAMS: tuple[ParamSpec, ...] = (
@@ -77,10 +84,11 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               "(the planar incline's g·sin(incline)) (fixed at start)",
               choices=registry.names()),
     ParamSpec("rig_position", "vector", (0.15, -2.4, 0.9),
-              "position of the rig's reference (left optical) frame in the world", "m", length=3),
+              "position of the rig's reference (left optical) frame in the world", "m",
+              -100.0, 100.0, length=3),
     ParamSpec("rig_orientation", "vector", (-0.7564082538787267, 0.0, 0.0, 0.6540998039016185),
-              "orientation of the rig's reference frame in the world, quaternion x, y, z, w", "",
-              length=4),
+              "orientation of the rig's reference frame in the world, unit quaternion x, y, z, w",
+              "", -1.0, 1.0, length=4),
     ParamSpec("pair_tolerance", "float", 0.002,
               "left and right stamps closer than this are one stereo pair", "s", 0.0, 0.1),
     ParamSpec("prediction_horizon", "float", 0.0,
@@ -155,6 +163,8 @@ class VisionNode(Node):
         self._infos: list[CameraInfoData | None] = [None, None]
         self.bad_frames = 0
         self.uncalibrated = 0
+        self.refused_infos = 0  # CameraInfos that are not finite or give no image
+        self.refused_estimates = 0  # estimates not published: not finite
         self._processed: deque[float] = deque(maxlen=600)  # monotonic times of pairs
         self._durations: deque[float] = deque(maxlen=600)  # processing time per pair [s]
         self._last_bad_log = 0.0
@@ -214,6 +224,9 @@ class VisionNode(Node):
 
     def _on_info(self, side: int, message: CameraInfo) -> None:
         info = CameraInfoData.from_message(message)
+        if not _usable_info(info):  # never a calibration from NaN or an empty image
+            self.refused_infos += 1
+            return
         if info != self._infos[side]:
             self._infos[side] = info
             self._update_geometry()
@@ -248,6 +261,7 @@ class VisionNode(Node):
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"camera thread: no real-time priority {priority}")
         waiter = SubscriptionWaiter(self, self._images + self._info_subscriptions)
+        self._info_waiter = SubscriptionWaiter(self, self._info_subscriptions)
         try:
             self._loop(waiter)
         except Exception as error:  # reported like an executor failure: the process exits 1
@@ -265,6 +279,8 @@ class VisionNode(Node):
                 for side in (0, 1):
                     if ready[side]:
                         newest = self._take_images(side, newest)
+                if newest is not None and not self._fits(newest):
+                    self._recalibrate()  # a new image size: its CameraInfos come next
                 if newest is not None and self._tracker.geometry is not None:
                     self._process(*newest)
                     newest = None
@@ -273,6 +289,26 @@ class VisionNode(Node):
                         self._take_infos(side)
                 if newest is not None:  # the first pair: its calibration came with it
                     self._process(*newest)
+
+    def _fits(self, pair: tuple) -> bool:
+        """Whether both images of ``pair`` (stamp, left, right) have the calibrated size."""
+        geometry = self._tracker.geometry
+        if geometry is None:
+            return True
+        return all(image is None or image.shape == (view.height, view.width)
+                   for image, view in zip(pair[1:], geometry.views, strict=True))
+
+    def _recalibrate(self) -> None:
+        """Take the CameraInfos that follow a pair of a new size (waiting for them at most
+        :data:`RECALIBRATION_WAIT_NS`), so that the pair is processed with its calibration."""
+        deadline = time.monotonic_ns() + RECALIBRATION_WAIT_NS
+        pending = [True, True]
+        while any(pending) and (left := deadline - time.monotonic_ns()) > 0:
+            ready = self._info_waiter.wait(left)
+            for side in (0, 1):
+                if ready[side]:
+                    self._take_infos(side)
+                    pending[side] = False
 
     def _take_infos(self, side: int) -> None:
         subscription = self._info_subscriptions[side]
@@ -298,6 +334,11 @@ class VisionNode(Node):
             view = parse_image_cdr(data)
         except BadImageError as error:
             self._bad(f"{'left' if side == 0 else 'right'} image refused: {error.reason}")
+            return None
+        ahead = view.stamp_ns - self.get_clock().now().nanoseconds
+        if ahead > MAX_IMAGE_LEAD_NS:
+            self._bad(f"{'left' if side == 0 else 'right'} image refused: stamped "
+                      f"{ahead * 1e-9:.3g} s in the future")
             return None
         try:
             image = view.mono8()
@@ -333,7 +374,10 @@ class VisionNode(Node):
         horizon = float(self._values["prediction_horizon"])
         estimate = self._tracker.estimate(exposure + horizon)
         if estimate is not None:  # the estimate first: the controller is waiting for it
-            self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+            if _finite_estimate(estimate):
+                self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+            else:
+                self.refused_estimates += 1
         if result.measurement is not None and result.measurement.finite:
             self._publish_detection(stamp_ns, result.measurement.position)
         self._durations.append(time.perf_counter() - started)
@@ -408,6 +452,8 @@ class VisionNode(Node):
             "outliers": counters.rejected,
             "nonfinite": counters.nonfinite,
             "bad_frames": self.bad_frames,
+            "refused_camera_infos": self.refused_infos,
+            "refused_estimates": self.refused_estimates,
             "missing_images": tracker.missing_images,
             "unpaired_images": self._pairer.unpaired,
             "skipped_pairs": self.skipped_pairs,
@@ -468,6 +514,21 @@ class VisionNode(Node):
         if self._thread.is_alive():
             self._thread.join(timeout=0.5)
         self._publish_diagnostics()
+
+
+#: Largest image side a CameraInfo may give [px].
+MAX_IMAGE_SIDE = 65535
+
+
+def _usable_info(info: CameraInfoData) -> bool:
+    """Finite intrinsics, rectification and projection, and a non-empty image."""
+    return (0 < info.width <= MAX_IMAGE_SIDE and 0 < info.height <= MAX_IMAGE_SIDE
+            and bool(np.all(np.isfinite(info.k + info.r + info.p))))
+
+
+def _finite_estimate(estimate: Any) -> bool:
+    return bool(np.all(np.isfinite(estimate.position)) and np.all(np.isfinite(
+        estimate.velocity)) and np.all(np.isfinite(estimate.covariance)))
 
 
 def _unused(_message: Any) -> None:  # the executor never runs the camera subscriptions

@@ -27,5 +27,6 @@ PLANAR_BASIN_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("basin_impacts", "int", 60, "basin: impacts juggled from each start", "",
               minimum=SETTLED, maximum=100000),
     ParamSpec("basin_tolerance", "float", 0.001, "basin: settled when the apexes are this "
-              "close to the fixed point's apex", "m", minimum=0.0, exclusive_minimum=True),
+              "close to the fixed point's apex", "m", minimum=0.0, maximum=1.0,
+              exclusive_minimum=True),
 )
