@@ -34,3 +34,10 @@ def default_kappa0(restitution_coefficient: float) -> float:
     with it.
     """
     return (1.0 - restitution_coefficient) / (1.0 + restitution_coefficient)
+
+
+def bounce_period(height: float, gravity: float) -> float:
+    """T = 2 √(2 H / γ) [s]: impact to impact of a ball that rises H [m] above the level where
+    it is hit and falls back to it (time of flight (7) with ḃ⁺ = √(2 γ H)). The common
+    period of the two-juggle's orbits (docs/two_juggle.md)."""
+    return 2.0 * (2.0 * height / gravity) ** 0.5

@@ -26,16 +26,19 @@ def as_xyz(vector: ArrayLike) -> list[float]:
 
 @dataclass(frozen=True)
 class Impact:
-    """One impact: when, where, how the ball left, and the apex of the flight that follows."""
+    """One impact: when, where, how the ball left, and the apex of the flight that follows;
+    ``ball_index`` says which ball (0 in one-ball runs)."""
 
     time: float
     ball_position: tuple[float, ...]
     velocity_out: tuple[float, ...]
     apex: tuple[float, ...]
+    ball_index: int = 0
 
     def to_json(self) -> dict[str, Any]:
         return {
             "t": self.time,
+            "ball_index": self.ball_index,
             "ball": as_xyz(self.ball_position),
             "velocity_out": as_xyz(self.velocity_out),
             "apex": as_xyz(self.apex),

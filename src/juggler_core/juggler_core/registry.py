@@ -33,13 +33,13 @@ import importlib.util
 import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import ModuleType
 from typing import Any
 
 import numpy as np
 
-from juggler_core import physics
+from juggler_core import ballistics, physics
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec, check_choice
 from juggler_core.planar_kinematics import (
@@ -69,13 +69,39 @@ def merge_tables(*tables: Iterable[ParamSpec]) -> tuple[ParamSpec, ...]:
     return tuple(merged.values())
 
 
-def _module(path: str) -> ModuleType:
-    """Import ``path``; a clear error when its package is not installed (a real arm has no
-    ``juggler_sim``), any other import error is a bug and propagates."""
+def _module(path: str) -> Any:
+    """Import ``path`` (``package.module``, or ``package.module:NAME`` for an object of that
+    module with the same attributes); a clear error when its package is not installed (a real
+    arm has no ``juggler_sim``), any other import error is a bug and propagates."""
+    path, _, attribute = path.partition(":")
     package = path.split(".", 1)[0]
     if importlib.util.find_spec(package) is None:
         raise ParameterError("system", f"needs the package {package}, which is not installed")
-    return importlib.import_module(path)
+    module = importlib.import_module(path)
+    return getattr(module, attribute) if attribute else module
+
+
+@dataclass(frozen=True)
+class Balls:
+    """How a system juggles several balls at once (docs/two_juggle.md): its multi-ball law and
+    world factories (``module:NAME`` paths, see :func:`_module`) and its start.
+
+    Attributes:
+        count: the number of balls.
+        control_module, world_module: the multi-ball law's and world's factories (the same
+            attributes as a system's modules: ``LAW_PARAMS``, ``controller_from_params``;
+            ``WORLD_PARAMS``, ``world_config``, ``make_world``).
+        start: the start table (ball 0 as in the one-ball system, then the others).
+        start_state: values -> (positions, velocities), the balls' states stacked, shape
+            ``(count · d,)`` each (ball 0's components first).
+    """
+
+    count: int
+    control_module: str
+    world_module: str
+    start: tuple[ParamSpec, ...]
+    start_state: Callable[[Mapping[str, Any]], tuple[FloatArray, FloatArray]]
+    start_check: Callable[[Mapping[str, Any]], None] = field(default=lambda values: None)
 
 
 @dataclass(frozen=True)
@@ -96,6 +122,8 @@ class System:
         vertical_gravity: values -> γ, the ball's acceleration along the system's vertical
             [m/s²] (the planar incline's g·sin(incline)).
         start_check: values -> None, a system's own refusals of a start (ParameterError).
+        balls: how many balls this entry juggles (1, or the count of :meth:`with_balls`).
+        variants: the multi-ball forms it offers (:class:`Balls`).
     """
 
     name: str
@@ -110,6 +138,27 @@ class System:
     start_state: Callable[[Mapping[str, Any]], tuple[FloatArray, FloatArray]]
     vertical_gravity: Callable[[Mapping[str, Any]], float]
     start_check: Callable[[Mapping[str, Any]], None] = field(default=lambda values: None)
+    balls: int = 1
+    variants: tuple[Balls, ...] = ()
+
+    def with_balls(self, count: int) -> System:
+        """The same system juggling ``count`` balls: its law, world and start replaced by the
+        multi-ball ones (name, joints, axes and physics kept).
+
+        Raises:
+            ParameterError: ``balls``: the system offers no such count.
+        """
+        if count == self.balls:
+            return self
+        for variant in self.variants:
+            if variant.count == count:
+                return replace(self, balls=count, control_module=variant.control_module,
+                               world_module=variant.world_module, start=variant.start,
+                               start_state=variant.start_state,
+                               start_check=variant.start_check, variants=())
+        offered = ", ".join(str(n) for n in (1, *(v.count for v in self.variants)))
+        raise ParameterError("balls", f"{count} is not offered by {self.name} (it juggles "
+                             f"{offered})")
 
     # -- parameter tables -------------------------------------------------------------------
     def law_params(self) -> tuple[ParamSpec, ...]:
@@ -147,12 +196,15 @@ class System:
         user turns (``kappa0`` is refused by its own range)."""
         self.start_check(values)
         position, velocity = self.start_state(values)
-        gain = float(controller.gain(position, velocity))
-        if not -1.0 < gain < 1.0:
-            raise ParameterError(
-                "kappa1", f"the mirror gain at the start k(w0) = kappa0 + kappa1 (η* - η0) = "
-                f"{gain:.4g} is outside (-1, 1) (the robot must stay below the ball and move "
-                "slower than it)")
+        # one gain per ball (a multi-ball law gives each ball's)
+        gains = np.atleast_1d(np.asarray(controller.gain(position, velocity), dtype=float))
+        for index, gain in enumerate(gains.tolist()):
+            if not -1.0 < gain < 1.0:
+                ball = f" of ball {index}" if len(gains) > 1 else ""
+                raise ParameterError(
+                    "kappa1", f"the mirror gain{ball} at the start k(w0) = kappa0 + kappa1 "
+                    f"(η* - η0) = {gain:.4g} is outside (-1, 1) (the robot must stay below the "
+                    "ball and move slower than it)")
 
     def world_config(self, values: Mapping[str, Any], tracking: str) -> Any:
         """The world's frozen configuration (ParameterError on bad values)."""
@@ -201,12 +253,84 @@ def _vertical(values: Mapping[str, Any]) -> float:
     return float(values["gravity"])
 
 
+def _shoulder(values: Mapping[str, Any]) -> float:
+    return float(values["shoulder_height"])
+
+
 def _incline(values: Mapping[str, Any]) -> float:
     return incline_gravity(float(values["gravity"]), float(values["incline"]))
 
 
 #: How far a start may be from the robot's base [m]: farther is a typo, not a juggle.
 START_REACH = 100.0
+
+
+# --- the two-juggle's starts (docs/two_juggle.md) ---------------------------------------------
+
+INITIAL_PHASE = ParamSpec(
+    "initial_phase", "float", 0.25, "ball 1 passes second_position at t = initial_phase × its "
+    "bounce period from there (wrapped into (-½, ½] periods): with both balls starting at rest "
+    "at the same height, the relative phase of their first impacts", "", minimum=0.0,
+    maximum=1.0)
+
+
+def _second_ball(dimension: int, position: tuple[float, ...]) -> tuple[ParamSpec, ...]:
+    axes = ("x", "z") if dimension == 2 else ("x", "y", "z")
+    return (
+        ParamSpec("second_position", "vector", position, "where ball 1 is at t = initial_phase "
+                  f"× its period ({', '.join(axes)}); its first apex when second_velocity is "
+                  "horizontal", "m", length=dimension, minimum=-START_REACH, maximum=START_REACH),
+        ParamSpec("second_velocity", "vector", (0.0,) * dimension, "ball 1's velocity there "
+                  f"({', '.join(axes)})", "m/s", length=dimension, minimum=-100.0, maximum=100.0),
+        INITIAL_PHASE)
+
+
+def _second_ball_delay(values: Mapping[str, Any], level: float, gravity: float) -> float:
+    """When ball 1 passes second_position [s]: initial_phase × its bounce period from there
+    (physics.bounce_period above ``level`` [m]), wrapped into (-½, ½] periods."""
+    height = float(values["second_position"][-1]) + float(values["second_velocity"][-1]) ** 2 \
+        / (2.0 * gravity) - level
+    if not height > 0.0:
+        raise ParameterError("second_position", f"ball 1's apex is not above the level where "
+                             f"it is hit ({level:g} m)")
+    phase = float(values["initial_phase"])
+    return (phase if phase <= 0.5 else phase - 1.0) * physics.bounce_period(height, gravity)
+
+
+def _two_ball_start(level: Callable[[Mapping[str, Any]], float],
+                    gravity: Callable[[Mapping[str, Any]], float]
+                    ) -> Callable[[Mapping[str, Any]], tuple[FloatArray, FloatArray]]:
+    """The two balls' start, stacked (ball 0 then ball 1): ball 0 at initial_position, ball 1
+    flown back by its delay from (second_position, second_velocity) (3)."""
+    def start(values: Mapping[str, Any]) -> tuple[FloatArray, FloatArray]:
+        first_p, first_v = _vector_start(values)
+        g = gravity(values)
+        delay = _second_ball_delay(values, level(values), g)
+        second_p, second_v = ballistics.flight(np.array(values["second_position"], dtype=float),
+                                               np.array(values["second_velocity"], dtype=float),
+                                               -delay, g)
+        return np.concatenate([first_p, second_p]), np.concatenate([first_v, second_v])
+    return start
+
+
+def _two_ball_start_check(level: Callable[[Mapping[str, Any]], float],
+                          gravity: Callable[[Mapping[str, Any]], float], dimension: int,
+                          ) -> Callable[[Mapping[str, Any]], None]:
+    start = _two_ball_start(level, gravity)
+
+    def check(values: Mapping[str, Any]) -> None:
+        positions, _ = start(values)
+        for index in range(2):
+            position = positions[index * dimension:(index + 1) * dimension]
+            name = "initial_position" if index == 0 else "second_position"
+            if not position[-1] > level(values):
+                raise ParameterError(name if index == 0 else "initial_phase",
+                                     f"ball {index} would start at or below the level where it "
+                                     f"is hit ({level(values):g} m)")
+            if dimension == 3 and math.hypot(position[0], position[1]) < 1e-3:
+                raise ParameterError(name, f"ball {index} starts on the base's axis, where its "
+                                     "azimuth is undefined")
+    return check
 
 LINE = System(
     name="line", summary="the gedanken juggler: a ball and a robot on a vertical line (§2)",
@@ -232,7 +356,18 @@ PLANAR = System(
            ParamSpec("initial_velocity", "vector", (0.0, 0.0), "each ball's start velocity "
                      "(x, z)", "m/s", length=2, minimum=-100.0, maximum=100.0)),
     control_module="juggler_control.planar_law", world_module="juggler_sim.planar",
-    start_state=_vector_start, vertical_gravity=_incline)
+    start_state=_vector_start, vertical_gravity=_incline,
+    variants=(Balls(
+        2, control_module="juggler_control.two_ball_law:PLANAR",
+        world_module="juggler_sim.multi_ball:PLANAR",
+        start=(ParamSpec("initial_position", "vector", (0.3, 0.6), "where ball 0 starts (x "
+                         "along the incline's horizontal, z up the incline)", "m", length=2,
+                         minimum=-START_REACH, maximum=START_REACH),
+               ParamSpec("initial_velocity", "vector", (0.0, 0.0), "ball 0's start velocity "
+                         "(x, z)", "m/s", length=2, minimum=-100.0, maximum=100.0),
+               *_second_ball(2, (0.55, 0.45))),
+        start_state=_two_ball_start(lambda values: 0.0, _incline),
+        start_check=_two_ball_start_check(lambda values: 0.0, _incline, 2)),))
 
 SPATIAL = System(
     name="spatial", summary="a three-joint arm with a paddle, batting a ball in 3-D (§3.1.2)",
@@ -244,7 +379,19 @@ SPATIAL = System(
            ParamSpec("initial_velocity", "vector", (0.0, 0.0, 0.0), "each ball's start "
                      "velocity (x, y, z)", "m/s", length=3, minimum=-100.0, maximum=100.0)),
     control_module="juggler_control.spatial_law", world_module="juggler_sim.spatial",
-    start_state=_vector_start, vertical_gravity=_vertical, start_check=_spatial_start_check)
+    start_state=_vector_start, vertical_gravity=_vertical, start_check=_spatial_start_check,
+    variants=(Balls(
+        2, control_module="juggler_control.two_ball_law:SPATIAL",
+        world_module="juggler_sim.multi_ball:SPATIAL",
+        start=(ParamSpec("initial_position", "vector", (0.4777, -0.1478, 0.85), "where ball 0 "
+                         "starts (x, y, z), world frame (the default is 5 cm above its default "
+                         "target apex)", "m", length=3, minimum=-START_REACH,
+                         maximum=START_REACH),
+               ParamSpec("initial_velocity", "vector", (0.0, 0.0, 0.0), "ball 0's start "
+                         "velocity (x, y, z)", "m/s", length=3, minimum=-100.0, maximum=100.0),
+               *_second_ball(3, (0.4777, 0.1478, 0.75))),
+        start_state=_two_ball_start(_shoulder, _vertical),
+        start_check=_two_ball_start_check(_shoulder, _vertical, 3)),))
 
 SYSTEMS: dict[str, System] = {system.name: system for system in (LINE, PLANAR, SPATIAL)}
 
@@ -254,11 +401,12 @@ def names() -> tuple[str, ...]:
     return tuple(SYSTEMS)
 
 
-def get(name: str) -> System:
-    """The system called ``name``.
+def get(name: str, balls: int = 1) -> System:
+    """The system called ``name``, juggling ``balls`` balls (:meth:`System.with_balls`).
 
     Raises:
-        ParameterError: ``system``: 'NAME' is not one of line, planar, spatial.
+        ParameterError: ``system``: 'NAME' is not one of line, planar, spatial; ``balls``: a
+            count the system does not offer.
     """
     check_choice("system", name, SYSTEMS)
-    return SYSTEMS[name]
+    return SYSTEMS[name].with_balls(balls)

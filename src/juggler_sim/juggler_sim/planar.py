@@ -246,10 +246,20 @@ class PlanarWorld:
 
     def step(self, reference: JointReference) -> list[Impact]:
         """Hold the servo's effort for one period; move ball and bar; return the new impacts."""
-        c = self.config
         acceleration = float(self.servo.command(
             reference.position, reference.velocity, reference.acceleration)[0])
-        q0, rate0 = float(self.servo.position[0]), float(self.servo.velocity[0])
+        new = self.ball_period(float(self.servo.position[0]), float(self.servo.velocity[0]),
+                               acceleration)
+        self.servo.advance(self.period)
+        self.time += self.period
+        self.record(new)
+        return new
+
+    def ball_period(self, q0: float, rate0: float, acceleration: float) -> list[Impact]:
+        """The ball's part of a period: the bar's angle is q0 + rate0 t + ½ acceleration t²
+        [rad] over it; the ball flies to the period's end, hit where it crosses the bar
+        (exactly). Returns the impacts; the servo and the time are not advanced."""
+        c = self.config
         elapsed, new, start = 0.0, [], 0.0
         while not self.dropped and len(new) < 2 * SHORT_FLIGHTS_TO_REST:
             angle = q0 + rate0 * elapsed + 0.5 * acceleration * elapsed**2
@@ -275,8 +285,12 @@ class PlanarWorld:
                                       self.ball_velocity, c.gravity))
             start = 1e-12
         self._fly(self.period - elapsed)
-        self.servo.advance(self.period)
-        self.time += self.period
+        return new
+
+    def record(self, new: list[Impact]) -> None:
+        """After a period (the time advanced): keep ``new`` impacts, check each apex and the
+        bounds (a ball lost, the bar at its limit)."""
+        c = self.config
         for impact in new:
             last = self.impacts[-1].time if self.impacts else 0.0
             self._short_flights = (self._short_flights + 1

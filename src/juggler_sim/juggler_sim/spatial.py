@@ -262,6 +262,25 @@ class SpatialWorld:
         acceleration = np.asarray(acceleration, dtype=float)
         count = len(position)
         self._hold = None
+        plan = self.joint_plan(position, velocity, acceleration)
+        last, ball, gap_end = self.first_event(plan)
+        self.impacts = []
+        if last > 0:
+            # Periods without events: commit them in one go.
+            self.commit_joints(plan, last)
+            self.commit_flight(last, ball, gap_end)
+        if last == count:
+            return count
+        # The period with the event, through the exact single-period path.
+        self.step(JointReference(position[last], velocity[last], acceleration[last]))
+        return last + 1
+
+    def joint_plan(self, position: FloatArray, velocity: FloatArray,
+                   acceleration: FloatArray) -> tuple[FloatArray, ...]:
+        """The joints over m periods with one reference per period (arrays ``(m, 3)``), as
+        :meth:`step` would move them if nothing happened: (start positions, rates,
+        accelerations, efforts, saturated ``(m,)``, end positions)."""
+        count = len(position)
         if self.config.tracking == "servo":
             starts, rates, accels, efforts, saturated = servo_periods(
                 self.config.servo, self.servo.position, self.servo.velocity, position,
@@ -272,6 +291,15 @@ class SpatialWorld:
             saturated = np.zeros(count, dtype=bool)
         dt = self.period
         ends = starts + rates * dt + 0.5 * accels * dt**2
+        return starts, rates, accels, efforts, saturated, ends
+
+    def first_event(self, plan: tuple[FloatArray, ...]) -> tuple[int, FloatArray, FloatArray]:
+        """The first of the planned periods with an event for this ball (an impact, a loss, a
+        joint limit; ``m`` when none), its free flight at the period ends ``(m + 1, 3)`` and
+        the gaps at the ends ``(m,)``."""
+        starts, _, _, _, _, ends = plan
+        count = len(starts)
+        dt = self.period
         times = dt * np.arange(count + 1)
         ball, _ = ballistics.flight(self.ball_position, self.ball_velocity, times,
                                     self.config.gravity)
@@ -291,25 +319,27 @@ class SpatialWorld:
         event |= np.hypot(ball[1:, 0], ball[1:, 1]) > self.config.workspace_radius
         event |= ball[1:, 2] > self.config.workspace_height
         hits = np.flatnonzero(event)
-        last = int(hits[0]) if len(hits) else count
-        self.impacts = []
-        if last > 0:
-            # Periods without events: commit them in one go.
-            self.servo.position = ends[last - 1].copy()
-            self.servo.velocity = rates[last - 1] + accels[last - 1] * dt
-            self.servo.acceleration = accels[last - 1].copy()
-            self.servo.effort = efforts[last - 1].copy()
-            self.servo.saturated = bool(saturated[last - 1])
-            self.ball_position = ball[last].copy()
-            self.ball_velocity = self.ball_velocity + ballistics.gravity_vector(
-                self.config.gravity, 3) * times[last]
-            self.time += last * dt
-            self._gap = float(gap_end[last - 1])
-        if last == count:
-            return count
-        # The period with the event, through the exact single-period path.
-        self.step(JointReference(position[last], velocity[last], acceleration[last]))
-        return last + 1
+        return (int(hits[0]) if len(hits) else count), ball, gap_end
+
+    def commit_joints(self, plan: tuple[FloatArray, ...], last: int) -> None:
+        """The servo at the end of the first ``last`` (> 0) planned periods."""
+        _, rates, accels, efforts, saturated, ends = plan
+        dt = self.period
+        self.servo.position = ends[last - 1].copy()
+        self.servo.velocity = rates[last - 1] + accels[last - 1] * dt
+        self.servo.acceleration = accels[last - 1].copy()
+        self.servo.effort = efforts[last - 1].copy()
+        self.servo.saturated = bool(saturated[last - 1])
+
+    def commit_flight(self, last: int, ball: FloatArray, gap_end: FloatArray) -> None:
+        """The ball (and the time) at the end of the first ``last`` (> 0) planned periods of
+        free flight (:meth:`first_event`'s flight and gaps)."""
+        dt = self.period
+        self.ball_position = ball[last].copy()
+        self.ball_velocity = self.ball_velocity + ballistics.gravity_vector(
+            self.config.gravity, 3) * (dt * last)
+        self.time += last * dt
+        self._gap = float(gap_end[last - 1])
 
     def advance(self, position: ArrayLike, velocity: ArrayLike,
                 acceleration: ArrayLike) -> tuple[int, list[Impact]]:
@@ -444,6 +474,18 @@ class SpatialWorld:
 
     def _advance_period(self) -> None:
         """Move ball and joints one period with the held joint acceleration; exact impacts."""
+        time0 = self.time
+        self.ball_period()
+        self.servo.advance(self.period)
+        self.time = time0 + self.period
+        self._gap = self._gap_now()
+        self._check_bounds()
+
+    def ball_period(self) -> None:
+        """The ball's part of a period, the joints moving with their held acceleration: it
+        flies to the period's end and is hit where it crosses the paddle (exactly; the impacts
+        go to ``impacts``). The servo is not advanced; ``time`` is the impact's when there is
+        one (the caller sets the period's end)."""
         c = self.config
         dt = self.period
         h = c.arm.shoulder_height
@@ -479,10 +521,6 @@ class SpatialWorld:
             self.ball_position = np.array([p0[0] + w0[0] * dt + 0.0, p0[1] + w0[1] * dt + 0.0,
                                            p0[2] + w0[2] * dt + 0.5 * -gravity * dt * dt])
             self.ball_velocity = np.array([w0[0] + 0.0, w0[1] + 0.0, w0[2] + -gravity * dt])
-        s.advance(dt)
-        self.time = time0 + dt
-        self._gap = self._gap_now()
-        self._check_bounds()
 
     def _approaching(self, joint_position: FloatArray, joint_velocity: FloatArray) -> bool:
         """Whether the ball moves towards the paddle's face at its current position."""
