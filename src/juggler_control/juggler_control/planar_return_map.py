@@ -63,8 +63,12 @@ def fixed_point(config: PlanarLawConfig) -> FloatArray | None:
     return np.array([config.apex_x, height, 0.0])
 
 
-def closed_form_return_map(config: PlanarLawConfig, states: ArrayLike) -> ApexMap:
+def closed_form_return_map(config: PlanarLawConfig, states: ArrayLike,
+                           gain_offset: ArrayLike = 0.0) -> ApexMap:
     """(18)-(21) for the modified law (15), derived in docs/planar_juggler.md, vectorised.
+
+    ``gain_offset`` [-] (broadcasting with the states' batch shape) is added to k: the
+    two-juggle's phase term (docs/two_juggle.md); 0 for the one-ball law.
 
     Steps (all closed form): k = κ0 + κ1 γ (h* - Z); λ = κ10 (X - x*) + κ11 U; τ from (16)
     ½ γ τ² + λ U τ - (Z - λ X) = 0; impact point p = (X + U τ, λ (X + U τ)); normal
@@ -76,7 +80,7 @@ def closed_form_return_map(config: PlanarLawConfig, states: ArrayLike) -> ApexMa
     x, z, u = w[..., 0], w[..., 1], w[..., 2]
     gamma, alpha = c.gravity, c.restitution
     # (5) at the apex: η = γ Z.
-    k = c.kappa0 + c.kappa1 * gamma * (c.apex_height - z)
+    k = c.kappa0 + c.kappa1 * gamma * (c.apex_height - z) + np.asarray(gain_offset, dtype=float)
     # (15): the PD term at the apex, tan φ = λ.
     slope = c.kappa10 * (x - c.apex_x) + c.kappa11 * u
     # (16): b_z(τ) = λ b_x(τ)  ⇔  ½ γ τ² + λ U τ - (Z - λ X) = 0, the descending root.
