@@ -46,11 +46,20 @@ class MultiBallLoop:
 
     @classmethod
     def build(cls, system: System, values: Mapping[str, Any], law: str, seed: int,
-              tracking: str = "servo", controller: Any = None) -> MultiBallLoop:
+              tracking: str = "servo", controller: Any = None,
+              start: tuple[np.ndarray, np.ndarray] | None = None) -> MultiBallLoop:
         """The world at the start (the robot at the safe pose) and the parts, from resolved
-        values of a multi-ball system's table (``system.params(LOOP_PARAMS)``)."""
+        values of a multi-ball system's table (``system.params(LOOP_PARAMS)``). ``start``:
+        stacked ball states to start from instead of the table's, the robot then on the law's
+        reference there (a juggle in progress)."""
         controller = controller or system.make_controller(values, law)
-        world = system.make_world(values, tracking, controller.safe_pose().position)
+        if start is None:
+            world = system.make_world(values, tracking, controller.safe_pose().position)
+        else:
+            reference = controller.reference(*start)
+            world = system.world_factory().make_world(
+                system.world_config(values, tracking), start[0], start[1], reference.position,
+                reference.velocity)
         period = world.period
         settings = replace(TickSettings.from_params(values, period), joint_state_timeout_ns=0)
         lower, upper = controller.joint_limits
@@ -90,11 +99,12 @@ class MultiBallLoop:
 
 def run(system: System, values: Mapping[str, Any], law: str, impacts: int | None,
         duration: float | None, seed: int, tracking: str = "servo",
-        controller: Any = None) -> tuple[LoopRun, Any]:
+        controller: Any = None, start: tuple[np.ndarray, np.ndarray] | None = None
+        ) -> tuple[LoopRun, Any]:
     """Juggle until ``impacts`` impacts (of all balls) or ``duration`` simulated seconds
     (without a duration: at most 10 + 5 s per impact, else lost, "no impact for too long").
-    Returns the run and the controller."""
-    loop = MultiBallLoop.build(system, values, law, seed, tracking, controller)
+    Returns the run and the controller. ``start``: see :meth:`MultiBallLoop.build`."""
+    loop = MultiBallLoop.build(system, values, law, seed, tracking, controller, start)
     world = loop.world
     limit = duration if duration is not None else 10.0 + 5.0 * float(impacts or 50)
     wanted = math.inf if impacts is None else impacts
@@ -113,13 +123,16 @@ def run(system: System, values: Mapping[str, Any], law: str, impacts: int | None
 
 
 def run_exact(system: System, values: Mapping[str, Any], law: str, impacts: int | None,
-              duration: float | None, controller: Any = None) -> tuple[LoopRun, Any]:
+              duration: float | None, controller: Any = None,
+              start: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[LoopRun, Any]:
     """Ideal tracking on the law itself (the robot on the multi-ball law of the true states at
-    every instant, :meth:`MultiBallWorld.advance_exact`), impact by impact."""
+    every instant, :meth:`MultiBallWorld.advance_exact`), impact by impact; ``start``: stacked
+    ball states instead of the table's."""
     controller = controller or system.make_controller(values, law)
-    position, velocity = system.start_state(values)
+    position, velocity = system.start_state(values) if start is None else start
     reference = controller.reference(position, velocity)
-    world = system.make_world(values, "ideal", reference.position, reference.velocity)
+    world = system.world_factory().make_world(system.world_config(values, "ideal"), position,
+                                              velocity, reference.position, reference.velocity)
     limit = duration if duration is not None else 10.0 + 5.0 * float(impacts or 50)
     wanted = impacts if impacts is not None else math.inf
     records: list[Impact] = []

@@ -54,6 +54,12 @@ def add_law_option(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--law", default=None, help="mirror law: original | modified")
 
 
+def add_balls_option(parser: argparse.ArgumentParser) -> None:
+    """``--balls N`` (default 1): juggle N balls at once (the two-juggle, N = 2)."""
+    parser.add_argument("--balls", type=int, default=1,
+                        help="balls juggled at once (2: the two-juggle, docs/two_juggle.md)")
+
+
 def add_tracking_option(parser: argparse.ArgumentParser, help_text: str | None = None) -> None:
     """``--tracking ideal|servo`` (default ``ideal``)."""
     parser.add_argument("--tracking", choices=TRACKINGS, default="ideal", help=help_text)
@@ -66,11 +72,12 @@ def add_run_options(parser: argparse.ArgumentParser,
     parser.add_argument("--json", action="store_true", help=json_help)
 
 
-def load_analysis(system_name: str, analysis: str,
-                  what: str | None = None) -> tuple[ModuleType, Callable[..., Any]]:
-    """The system module and its ``analysis`` function; a clear error if it has none
-    (``'NAME' has no WHAT``, ``what`` defaulting to ``"ANALYSIS analysis"``)."""
-    system = systems.load(system_name)
+def load_analysis(system_name: str, analysis: str, what: str | None = None,
+                  balls: int = 1) -> tuple[ModuleType, Callable[..., Any]]:
+    """The system module (its runner for ``balls`` balls) and its ``analysis`` function; a
+    clear error if it has none (``'NAME' has no WHAT``, ``what`` defaulting to ``"ANALYSIS
+    analysis"``)."""
+    system = systems.load(system_name, balls)
     function = getattr(system, analysis, None)
     if function is None:
         raise ParameterError("system", f"'{system_name}' has no {what or analysis + ' analysis'}")

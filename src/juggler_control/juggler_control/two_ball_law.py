@@ -158,10 +158,7 @@ def with_gain_offset(law: Any) -> Any:
 
 def smooth_step(x: Any, maths: Maths) -> tuple[Any, Any, Any]:
     """S(x) = 10x³ - 15x⁴ + 6x⁵ of x clipped into [0, 1], and S', S'' (zero outside)."""
-    if maths is SCALAR:
-        x = min(max(x, 0.0), 1.0)
-    else:
-        x = np.clip(x, 0.0, 1.0)
+    x = min(max(x, 0.0), 1.0) if maths is SCALAR else np.clip(x, 0.0, 1.0)
     step = x * x * x * (10.0 + x * (-15.0 + 6.0 * x))
     slope = 30.0 * x * x * (1.0 - x) * (1.0 - x)
     curvature = 60.0 * x * (1.0 - x) * (1.0 - 2.0 * x)
@@ -391,7 +388,7 @@ def _without(table: tuple[ParamSpec, ...], name: str) -> tuple[ParamSpec, ...]:
     return tuple(spec for spec in table if spec.name != name)
 
 
-PLANAR = TwoBallLaws(_without(planar_law.LAW_PARAMS, "apex_x") + (PLANAR_TARGETS,)
-                     + TWO_BALL_PARAMS, _planar)
-SPATIAL = TwoBallLaws(_without(spatial_law.LAW_PARAMS, "apex_azimuth") + (SPATIAL_TARGETS,)
-                      + TWO_BALL_PARAMS, _spatial)
+PLANAR = TwoBallLaws((*_without(planar_law.LAW_PARAMS, "apex_x"), PLANAR_TARGETS,
+                      *TWO_BALL_PARAMS), _planar)
+SPATIAL = TwoBallLaws((*_without(spatial_law.LAW_PARAMS, "apex_azimuth"), SPATIAL_TARGETS,
+                       *TWO_BALL_PARAMS), _spatial)

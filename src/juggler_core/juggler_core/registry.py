@@ -34,7 +34,6 @@ import itertools
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field, replace
-from types import ModuleType
 from typing import Any
 
 import numpy as np
@@ -210,6 +209,11 @@ class System:
         """The world's frozen configuration (ParameterError on bad values)."""
         check_choice("tracking", tracking, TRACKINGS)
         return _module(self.world_module).world_config(values, tracking)
+
+    def world_factory(self) -> Any:
+        """The world module (or multi-ball factory): ``world_config``, ``make_world(config,
+        ball_position, ball_velocity, joint_position, joint_velocity)`` for any state."""
+        return _module(self.world_module)
 
     def make_world(self, values: Mapping[str, Any], tracking: str,
                    joint_position: FloatArray | None = None,

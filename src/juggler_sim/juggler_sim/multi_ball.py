@@ -26,7 +26,6 @@ from typing import Any
 import numpy as np
 from juggler_core.joints import JointReference, JointState
 from juggler_core.params import ParamSpec
-from juggler_core.planar_kinematics import bar_normal, bar_point_velocity
 from juggler_core.records import Impact
 from juggler_core.spatial_arm import paddle_gap, paddle_gap_scalar
 from numpy.typing import ArrayLike, NDArray

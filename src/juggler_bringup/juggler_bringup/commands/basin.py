@@ -30,6 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grid", type=int, default=21, help="grid points per axis")
     parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
                         help="ideal: the robot exactly on the law; servo: PD + FF servo")
+    options.add_balls_option(parser)
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the basin plot")
     options.add_run_options(parser)
 
@@ -71,7 +72,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = options.load_analysis(args.system, "basin")
+    system, analysis = options.load_analysis(args.system, "basin", balls=args.balls)
     law = options.resolve_law(system, args.law)
     if not 2 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 2 and 400")

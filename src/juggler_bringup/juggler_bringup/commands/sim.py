@@ -17,6 +17,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                 "reference; servo: a PD + feed-forward servo at servo_rate "
                                 "tracks it")
     options.add_law_option(parser)
+    options.add_balls_option(parser)
     length = parser.add_mutually_exclusive_group()
     length.add_argument("--impacts", type=int, default=None, help="stop after N impacts")
     length.add_argument("--duration", type=float, default=None, help="stop after S seconds")
@@ -24,7 +25,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    system = systems.load(args.system)
+    system = systems.load(args.system, args.balls)
     law = options.resolve_law(system, args.law)
     if args.impacts is not None and args.impacts < 1:
         raise ParameterError("impacts", "must be at least 1")
@@ -43,5 +44,7 @@ def run(args: argparse.Namespace) -> int:
         tail = heights[-min(len(heights), 10):]
         print(f"apex height: last {heights[-1]:.6f} m, mean of last {len(tail)} "
               f"{tail.mean():.6f} m, spread {tail.std():.2e} m")
+    for line in getattr(result, "summary_lines", list)():
+        print(line)
     print("ball lost: " + (result.reason if result.dropped else "no"))
     return 0

@@ -27,6 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
     options.add_law_option(parser)
     parser.add_argument("--grid", type=int, default=41, help="grid points per gain axis")
+    options.add_balls_option(parser)
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the region plot")
     options.add_run_options(parser)
 
@@ -64,7 +65,7 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    system, analysis = options.load_analysis(args.system, "stability")
+    system, analysis = options.load_analysis(args.system, "stability", balls=args.balls)
     law = options.resolve_law(system, args.law)
     if not 3 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 3 and 400")

@@ -5,7 +5,9 @@ A system module defines:
 - ``NAME``: the system's name on the command line (``line``, ``planar``, ``spatial``);
 - ``LAWS``: the mirror laws it offers, the default first;
 - ``PARAMS``: its :class:`~juggler_core.params.ParamSpec` table;
-- ``simulate(values, tracking, law, impacts, duration, seed) -> RunResult``.
+- ``simulate(values, tracking, law, impacts, duration, seed) -> RunResult``;
+- optionally ``BALLS``: ``{count: runner}``, the system juggling that many balls (an object
+  with the same attributes, ``juggler sim NAME --balls 2``).
 
 Analysis sub-commands (``bifurcation``, ``stability``, ``basin``, ``experiment``) look for
 functions of the same name in the system module.
@@ -16,7 +18,7 @@ from __future__ import annotations
 import importlib
 import pkgutil
 from collections.abc import Callable, Iterable
-from types import ModuleType
+from typing import Any
 
 import numpy as np
 from juggler_core.errors import ParameterError
@@ -30,10 +32,19 @@ def names() -> list[str]:
     )
 
 
-def load(name: str) -> ModuleType:
-    """The system module called ``name``; a clear error for an unknown one."""
+def load(name: str, balls: int = 1) -> Any:
+    """The system module called ``name``; a clear error for an unknown one. With ``balls`` > 1
+    the module's runner for that many balls (``BALLS[balls]``, the same attributes: the
+    two-juggle's :class:`~juggler_bringup.systems._two_ball.TwoBallRunner`)."""
     check_choice("system", name, names())
-    return importlib.import_module(f"{__name__}.{name}")
+    module = importlib.import_module(f"{__name__}.{name}")
+    if balls == 1:
+        return module
+    runner = getattr(module, "BALLS", {}).get(balls)
+    if runner is None:
+        offered = ", ".join(str(n) for n in (1, *getattr(module, "BALLS", {})))
+        raise ParameterError("balls", f"{balls} is not offered by {name} (it juggles {offered})")
+    return runner
 
 
 def sweep_grid(specs: Iterable[ParamSpec], system: str, param: str, start: float, stop: float,

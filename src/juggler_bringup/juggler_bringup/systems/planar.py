@@ -19,7 +19,7 @@ from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import RunResult
 
 from juggler_bringup import servo_loop
-from juggler_bringup.systems import _planar_basin, sweep_grid
+from juggler_bringup.systems import _planar_basin, _two_ball, sweep_grid
 from juggler_control import planar_law
 from juggler_control import planar_return_map as rm
 from juggler_control import planar_stability as ps
@@ -36,6 +36,21 @@ LOOP_PARAMS: tuple[ParamSpec, ...] = tuple(
     replace(spec, default=0.05) if spec.name == "noise_correlation_time" else spec
     for spec in servo_loop.LOOP_PARAMS)
 PARAMS: tuple[ParamSpec, ...] = SYSTEM.params(LOOP_PARAMS, _planar_basin.BASIN_PARAMS)
+
+
+def _apex_state(apex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(position, velocity) of apex coordinates (b̄_x, b̄_z, ḃ̄_x)."""
+    return np.array([apex[0], apex[1]]), np.array([apex[2], 0.0])
+
+
+def _apex_coordinates(impact: Any) -> np.ndarray:
+    """(b̄_x, b̄_z, ḃ̄_x) of the flight after an impact."""
+    return np.array([impact.apex[0], impact.apex[1], impact.velocity_out[0]])
+
+
+#: The two-juggle (docs/two_juggle.md): ``juggler sim planar --balls 2``.
+BALLS = {2: _two_ball.TwoBallRunner(SYSTEM.with_balls(2), LOOP_PARAMS, _apex_state,
+                                    _apex_coordinates)}
 
 
 def configs(values: Mapping[str, Any]) -> tuple[planar_law.PlanarLawConfig,

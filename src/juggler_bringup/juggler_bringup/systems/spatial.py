@@ -25,6 +25,7 @@ from juggler_core.params import ParamSpec, check_choice
 from juggler_core.records import Impact, RunResult
 
 from juggler_bringup import servo_loop
+from juggler_bringup.systems import _two_ball
 from juggler_control import spatial_law
 from juggler_control import spatial_return_map as rm
 from juggler_core import registry
@@ -46,6 +47,16 @@ BASIN_PARAMS: tuple[ParamSpec, ...] = (
 )
 
 PARAMS: tuple[ParamSpec, ...] = SYSTEM.params(servo_loop.LOOP_PARAMS, BASIN_PARAMS)
+
+
+def _apex_coordinates(impact: Impact) -> np.ndarray:
+    """(b̄_x, b̄_y, b̄_z, ḃ̄_x, ḃ̄_y) of the flight after an impact."""
+    return np.array([*impact.apex, impact.velocity_out[0], impact.velocity_out[1]])
+
+
+#: The two-juggle (docs/two_juggle.md): ``juggler sim spatial --balls 2``.
+BALLS = {2: _two_ball.TwoBallRunner(SYSTEM.with_balls(2), servo_loop.LOOP_PARAMS,
+                                    rm.apex_state, _apex_coordinates)}
 
 
 def _check(tracking: str, law: str) -> None:
