@@ -296,10 +296,10 @@ class TwoBallMirrorLaw:
             return self._ball_reference(0, p0, v0, offsets[0])
         if maths is SCALAR and sigma == 1.0:
             return self._ball_reference(1, p1, v1, offsets[1])
+        if maths is not SCALAR:
+            return self._blend_batch(p0, v0, p1, v1, offsets, sigma, rate, accel)
         first = self._ball_reference(0, p0, v0, offsets[0])
         second = self._ball_reference(1, p1, v1, offsets[1])
-        if maths is not SCALAR:
-            sigma, rate, accel = (np.asarray(x)[..., np.newaxis] for x in (sigma, rate, accel))
         gap = second.position - first.position
         gap_rate = second.velocity - first.velocity
         return JointReference(
@@ -307,6 +307,36 @@ class TwoBallMirrorLaw:
             first.velocity + sigma * gap_rate + rate * gap,
             first.acceleration + sigma * (second.acceleration - first.acceleration)
             + 2.0 * rate * gap_rate + accel * gap)
+
+    def _blend_batch(self, p0: FloatArray, v0: FloatArray, p1: FloatArray, v1: FloatArray,
+                     offsets: tuple[Any, Any], sigma: FloatArray, rate: FloatArray,
+                     accel: FloatArray) -> JointReference:
+        """The blend of a batch, each ball's law evaluated only on the rows that weigh it."""
+        shape = np.shape(sigma)
+        rows = int(np.prod(shape))
+        sigma, rate, accel = (np.reshape(x, (rows, 1)) for x in (sigma, rate, accel))
+        states = [np.reshape(x, (rows, -1)) for x in (p0, v0, p1, v1)]
+        offsets = [np.broadcast_to(offset, shape).reshape(rows) for offset in offsets]
+        n = len(self.joint_names)
+        parts = []
+        for ball, used in ((0, sigma[:, 0] < 1.0), (1, sigma[:, 0] > 0.0)):
+            part = [np.zeros((rows, n)) for _ in range(3)]
+            if np.any(used):
+                found = self._ball_reference(ball, states[2 * ball][used],
+                                             states[2 * ball + 1][used], offsets[ball][used])
+                for whole, value in zip(part, found, strict=True):
+                    whole[used] = value
+            parts.append(part)
+        (q0, w0, a0), (q1, w1, a1) = parts
+        gap, gap_rate = q1 - q0, w1 - w0
+        # where a weight is 0 its law's rows are zeros: the blend is taken row by row
+        position = np.where(sigma >= 1.0, q1, np.where(sigma <= 0.0, q0, q0 + sigma * gap))
+        velocity = np.where(sigma >= 1.0, w1, np.where(
+            sigma <= 0.0, w0, w0 + sigma * gap_rate + rate * gap))
+        acceleration = np.where(sigma >= 1.0, a1, np.where(
+            sigma <= 0.0, a0, a0 + sigma * (a1 - a0) + 2.0 * rate * gap_rate + accel * gap))
+        return JointReference(*(x.reshape(*shape, n) for x in (position, velocity,
+                                                               acceleration)))
 
     def gain(self, ball_position: Any, ball_velocity: Any) -> FloatArray:
         """(5') of each ball [-], shape ``(..., 2)``."""

@@ -27,7 +27,7 @@ def as_xyz(vector: ArrayLike) -> list[float]:
 @dataclass(frozen=True)
 class Impact:
     """One impact: when, where, how the ball left, and the apex of the flight that follows;
-    ``ball_index`` says which ball (0 in one-ball runs)."""
+    ``ball_index`` says which ball (0 in one-ball runs, whose JSON leaves it out)."""
 
     time: float
     ball_position: tuple[float, ...]
@@ -35,10 +35,11 @@ class Impact:
     apex: tuple[float, ...]
     ball_index: int = 0
 
-    def to_json(self) -> dict[str, Any]:
-        return {
-            "t": self.time,
-            "ball_index": self.ball_index,
+    def to_json(self, with_ball_index: bool = False) -> dict[str, Any]:
+        record: dict[str, Any] = {"t": self.time}
+        if with_ball_index:
+            record["ball_index"] = self.ball_index
+        return record | {
             "ball": as_xyz(self.ball_position),
             "velocity_out": as_xyz(self.velocity_out),
             "apex": as_xyz(self.apex),

@@ -327,7 +327,7 @@ def _two_ball_start_check(level: Callable[[Mapping[str, Any]], float],
         for index in range(2):
             position = positions[index * dimension:(index + 1) * dimension]
             name = "initial_position" if index == 0 else "second_position"
-            if not position[-1] > level(values):
+            if not position[-1] > level(values) + 1e-6:  # not on it either (round-off)
                 raise ParameterError(name if index == 0 else "initial_phase",
                                      f"ball {index} would start at or below the level where it "
                                      f"is hit ({level(values):g} m)")

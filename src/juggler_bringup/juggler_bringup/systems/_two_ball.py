@@ -74,7 +74,8 @@ class TwoBallRunResult(RunResult):
 
     def to_json(self) -> dict[str, Any]:
         record = super().to_json()
-        record.update(balls=2, phase_target=self.phase_target, period=self.period,
+        record.update(impacts=[impact.to_json(with_ball_index=True) for impact in self.impacts],
+                      balls=2, phase_target=self.phase_target, period=self.period,
                       relative_phase=self.relative_phase)
         return record
 
