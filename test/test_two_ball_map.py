@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from juggler_bringup.systems import planar, spatial
-from juggler_control import two_ball_map as tbm
 from juggler_core.params import resolve
+
+from juggler_control import two_ball_map as tbm
 
 RUNNERS = {"planar": planar.BALLS[2], "spatial": spatial.BALLS[2]}
 

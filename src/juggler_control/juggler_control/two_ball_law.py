@@ -384,7 +384,7 @@ PLANAR_TARGETS = ParamSpec(
     "ball 0 and ball 1 (each along the bar)", "m", length=BALLS, minimum=0.0, maximum=20.0,
     exclusive_minimum=True)
 SPATIAL_TARGETS = ParamSpec(
-    "ball_apex_azimuth", "vector", (-0.3, 0.3), "target azimuths of the apexes of ball 0 and "
+    "ball_apex_azimuth", "vector", (-0.25, 0.25), "target azimuths of the apexes of ball 0 and "
     "ball 1 (at apex_radius and apex_height)", "rad", length=BALLS, minimum=-math.pi,
     maximum=math.pi)
 

@@ -387,13 +387,13 @@ SPATIAL = System(
     variants=(Balls(
         2, control_module="juggler_control.two_ball_law:SPATIAL",
         world_module="juggler_sim.multi_ball:SPATIAL",
-        start=(ParamSpec("initial_position", "vector", (0.4777, -0.1478, 0.85), "where ball 0 "
+        start=(ParamSpec("initial_position", "vector", (0.4845, -0.1237, 0.85), "where ball 0 "
                          "starts (x, y, z), world frame (the default is 5 cm above its default "
                          "target apex)", "m", length=3, minimum=-START_REACH,
                          maximum=START_REACH),
                ParamSpec("initial_velocity", "vector", (0.0, 0.0, 0.0), "ball 0's start "
                          "velocity (x, y, z)", "m/s", length=3, minimum=-100.0, maximum=100.0),
-               *_second_ball(3, (0.4777, 0.1478, 0.75))),
+               *_second_ball(3, (0.4845, 0.1237, 0.75))),
         start_state=_two_ball_start(_shoulder, _vertical),
         start_check=_two_ball_start_check(_shoulder, _vertical, 3)),))
 
