@@ -178,8 +178,9 @@ def test_the_two_ball_loop_makes_the_references_the_nodes_make(name, overrides):
         np.testing.assert_allclose(applied.acceleration, acceleration, rtol=0, atol=1e-9)
 
 
-def test_the_spatial_worlds_batched_advance_is_its_period_steps():
-    runner = RUNNERS["spatial"]
+@pytest.mark.parametrize("name", RUNNERS)
+def test_the_worlds_batched_advance_is_their_period_steps(name):
+    runner = RUNNERS[name]
     values = resolve(runner.PARAMS)
     two = runner.SYSTEM.make_controller(values, "modified")
     fast, slow = (runner.SYSTEM.make_world(values, "servo", two.safe_pose().position)
@@ -191,7 +192,7 @@ def test_the_spatial_worlds_batched_advance_is_its_period_steps():
         # the law on the balls' free flight over the batch (what the ticks would see)
         times = fast.period * np.arange(count)
         flown = [ballistics.flight(fast.ball_positions[i], fast.ball_velocities[i], times,
-                                   fast.config.gravity) for i in (0, 1)]
+                                   two.gravity) for i in (0, 1)]
         reference = two.reference(np.concatenate([flown[0][0], flown[1][0]], axis=-1),
                                   np.concatenate([flown[0][1], flown[1][1]], axis=-1))
         advanced, impacts = fast.advance(*reference)

@@ -312,6 +312,10 @@ class TwoBallMirrorLaw:
                      offsets: tuple[Any, Any], sigma: FloatArray, rate: FloatArray,
                      accel: FloatArray) -> JointReference:
         """The blend of a batch, each ball's law evaluated only on the rows that weigh it."""
+        if np.all(sigma <= 0.0):  # the whole batch on one ball: its law alone
+            return self._ball_reference(0, p0, v0, offsets[0])
+        if np.all(sigma >= 1.0):
+            return self._ball_reference(1, p1, v1, offsets[1])
         shape = np.shape(sigma)
         rows = int(np.prod(shape))
         sigma, rate, accel = (np.reshape(x, (rows, 1)) for x in (sigma, rate, accel))

@@ -33,6 +33,7 @@ from scipy.optimize import brentq
 
 from juggler_core import ballistics
 from juggler_sim import planar, spatial
+from juggler_sim.spatial_servo import servo_periods
 
 FloatArray = NDArray[np.float64]
 #: Longest spacing of the gap samples along a free flight in exact ideal mode [s].
@@ -110,8 +111,18 @@ class MultiBallWorld:
         return self.balls[0].outline()
 
     def horizon(self, most: int) -> int:
-        """Periods worth planning at once: up to the first ball's descent near its impact."""
-        return min(ball.horizon(most) for ball in self.balls)
+        """Periods (1 to ``most``) worth planning at once: until the first ball has come down
+        to ``_margin`` above its hit level (a ball rising from an impact counts from its
+        return there, not from now), at least the one-ball worlds' minimum."""
+        gravity, level, margin = self._gravity, self._hit_level, self._margin
+        descent = math.inf
+        for ball in self.balls:
+            height = float(ball.ball_position[-1]) - level - margin
+            rate = float(ball.ball_velocity[-1])
+            squared = rate * rate + 2.0 * gravity * height
+            time = (rate + math.sqrt(squared)) / gravity if squared > 0.0 else 0.0
+            descent = min(descent, time if rate > 0.0 or height > 0.0 else 0.0)
+        return max(1, min(most, max(self._least, int(descent / self.period))))
 
     def _tagged(self, index: int, impacts: list[Impact]) -> list[Impact]:
         return [replace(impact, ball_index=index) for impact in impacts]
@@ -198,6 +209,9 @@ class MultiBallWorld:
 
     # system hooks ----------------------------------------------------------------------------
     _gravity: float
+    _hit_level: float  # where the balls are hit [m]; _margin above it the horizon ends [m]
+    _margin: float
+    _least: int  # the fewest periods planned at once
 
     def _floor_time(self, position: FloatArray, velocity: FloatArray) -> float:
         raise NotImplementedError
@@ -227,7 +241,8 @@ class MultiBallPlanarWorld(MultiBallWorld):
         super().__init__([planar.PlanarWorld(config, p, v, bar_angle, bar_rate)
                           for p, v in zip(positions, velocities, strict=True)])
         self.config = config
-        self._gravity = config.gravity
+        # as PlanarWorld.horizon: 10 cm above the pivot's level, at least 8 periods
+        self._gravity, self._hit_level, self._margin, self._least = config.gravity, 0.0, 0.1, 8
 
     def step(self, reference: JointReference) -> list[Impact]:
         """One servo period (the bar's effort held), every ball's impacts solved exactly."""
@@ -242,6 +257,71 @@ class MultiBallPlanarWorld(MultiBallWorld):
             ball.record(impacts)
             new.extend(self._tagged(index, impacts))
         return self._keep(new)
+
+    def advance(self, position: ArrayLike, velocity: ArrayLike, acceleration: ArrayLike
+                ) -> tuple[int, list[Impact]]:
+        """Up to m periods (arrays ``(m, 1)``), stopping after the first with an impact or a
+        loss. The bar's servo is planned over the periods at once (juggler_sim.spatial_servo,
+        the recursion of JointServo), the balls fly free through the periods where no
+        crossing is possible (PlanarWorld's bound, for every ball), and a period where one
+        may be is stepped exactly (:meth:`step`). The same as m :meth:`step` calls."""
+        position = np.asarray(position, dtype=float).reshape(-1, 1)
+        velocity = np.asarray(velocity, dtype=float).reshape(-1, 1)
+        acceleration = np.asarray(acceleration, dtype=float).reshape(-1, 1)
+        count, done = len(position), 0
+        dt = self.period
+        while done < count:
+            plan = servo_periods(self.config.servo, self.servo.position, self.servo.velocity,
+                                 position[done:], velocity[done:], acceleration[done:], 0.0)
+            free = self._free_periods(plan)
+            if free > 0:
+                last = free - 1
+                start, rate = plan.start_position[last], plan.start_velocity[last]
+                accel = plan.acceleration[last]
+                # JointServo.advance's operations
+                self.servo.position = start + rate * dt + 0.5 * accel * dt**2
+                self.servo.velocity = rate + accel * dt
+                self.servo.acceleration = accel.copy()
+                self.servo.effort = plan.effort[last].copy()
+                self.servo.saturated = bool(plan.saturated[last])
+                for ball in self.balls:
+                    ball.ball_position, ball.ball_velocity = ballistics.flight(
+                        ball.ball_position, ball.ball_velocity, free * dt, self._gravity)
+                    ball.time += free * dt
+                done += free
+            if done == count:
+                return count, []
+            new = self.step(JointReference(position[done], velocity[done], acceleration[done]))
+            done += 1
+            if new or self.dropped:
+                return done, new
+        return count, []
+
+    def _free_periods(self, plan: Any) -> int:
+        """How many of the planned periods, from the first, provably hold no event: no ball
+        can cross the bar's line in them (PlanarWorld._may_cross, vectorised), no ball falls
+        past the bar or leaves the workspace, the bar stays inside its limit."""
+        c = self.config
+        dt = self.period
+        count = len(plan.start_position)
+        angle = plan.start_position[:, 0]
+        rate = plan.start_velocity[:, 0]
+        accel = plan.acceleration[:, 0]
+        end_angle = angle + rate * dt + 0.5 * accel * dt**2
+        event = np.abs(end_angle) > c.joint_limit
+        times = dt * np.arange(count + 1)
+        for ball in self.balls:
+            p, v = ballistics.flight(ball.ball_position, ball.ball_velocity, times, c.gravity)
+            speed = np.hypot(v[:-1, 0], v[:-1, 1]) + c.gravity * dt
+            nearest = np.hypot(p[:-1, 0], p[:-1, 1]) - speed * dt
+            gap = np.arctan2(p[:-1, 1], p[:-1, 0]) - angle
+            with np.errstate(divide="ignore", invalid="ignore"):
+                bound = speed / nearest + np.abs(rate) + np.abs(accel) * dt
+            event |= (nearest <= 0.0) | (np.abs(gap) <= bound * dt)
+            event |= p[1:, 1] < -1.01 * c.bar_length
+            event |= np.abs(p[1:, 0]) > 10.0 * c.bar_length + 10.0
+        hits = np.flatnonzero(event)
+        return int(hits[0]) if len(hits) else count
 
     def _floor_time(self, position: FloatArray, velocity: FloatArray) -> float:
         floor = -1.01 * self.config.bar_length
@@ -288,7 +368,9 @@ class MultiBallSpatialWorld(MultiBallWorld):
         super().__init__([spatial.SpatialWorld(config, p, v, joint_position, joint_velocity)
                           for p, v in zip(positions, velocities, strict=True)])
         self.config = config
-        self._gravity = config.gravity
+        # as SpatialWorld.horizon: 5 cm above the shoulder, at least 16 periods
+        self._gravity, self._hit_level = config.gravity, config.arm.shoulder_height
+        self._margin, self._least = 0.05, 16
 
     def step(self, reference: JointReference | None) -> list[Impact]:
         """Exactly one servo period for the arm; every ball's impacts solved exactly."""
