@@ -125,3 +125,17 @@ def test_the_basin(capsys, tmp_path):
     assert main(["basin", "spatial", "--balls", "2", "--grid", "2", "--out", str(out),
                  "--set", "basin_impacts=30"]) == 0
     assert out.stat().st_size > 1000 and "converge" in capsys.readouterr().out
+
+
+def test_the_stability_command(capsys, tmp_path):
+    out = tmp_path / "stability.png"
+    assert main(["stability", "planar", "--balls", "2", "--law", "modified", "--grid", "7",
+                 "--out", str(out), "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["balls"] == 2 and result["stable"] and out.stat().st_size > 1000
+    summary = result["summary"]
+    assert summary["jacobian_max_difference"] < 1e-9
+    assert summary["closed_form_map_max_relative_difference"] < 1e-9
+    assert summary["jury_agrees_with_eigenvalues"]
+    panel = result["panels"][0]
+    assert np.array(panel["spectral_radius"]).shape == (7, 7)

@@ -24,6 +24,11 @@ mirror-law node never imports ``juggler_sim`` (a real arm replaces it) and this 
 neither. A control module provides ``LAW_PARAMS`` and ``controller_from_params(values, law)``;
 a world module ``WORLD_PARAMS``, ``world_config(values, tracking)`` and ``make_world(config,
 ball_position, ball_velocity, joint_position, joint_velocity)``.
+
+Several balls (the two-juggle, docs/two_juggle.md): an entry lists its multi-ball forms as
+:class:`Balls` variants; ``get(name, balls=2)`` (:meth:`System.with_balls`) is the same system
+with the multi-ball law, world and start in place of the one-ball ones (states stacked, ball
+0's components first), so every factory above works unchanged for it.
 """
 
 from __future__ import annotations

@@ -252,7 +252,10 @@ class PlanarWorld:
                                acceleration)
         self.servo.advance(self.period)
         self.time += self.period
-        self.record(new)
+        if new:
+            self.record(new)
+        else:  # most periods: only the bounds (record's last step), without a call more
+            self._check_bounds()
         return new
 
     def ball_period(self, q0: float, rate0: float, acceleration: float) -> list[Impact]:
