@@ -4,11 +4,15 @@
   keep last 1000) at a stepped rate for 2 s; a ``juggler record`` process records it; the
   figure is the highest rate whose messages were all recorded (loss is reported per rate).
   The recorder's CPU share is its utime+stime over the wall time of the 10 kHz step.
+  The same steps are run with the recorder of ``BASELINE_COMMIT`` (``before_*``, exported
+  with ``git archive``) in the same run.
 - Player timing: a synthetic bag (1 kHz /bench/fast + 200 Hz /bench/slow, 4 s) is played by
   ``juggler play`` while ``juggler record`` records the playback; the error of a message is
   its delay (received log_time minus recorded log_time) minus the median delay, i.e. how far
   the received spacing departs from the recorded one (p50/p99 of |error|); also the player's
   own lateness against its deadlines.
+- Reader: the kept lazy index path against mcap's ``iter_messages(log_time_order=True)`` on a
+  100k-message bag (per-message cost, longest pause between two messages; ratio).
 - ``juggler info`` on a ~1 GB bag (64 KiB messages, 768 KiB chunks) made once in a temporary
   directory: median wall time of ``bag_info`` (summary only), and of the CLI process.
 
@@ -35,8 +39,9 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(random.Random(os.getpid()).randrange(
 os.environ.setdefault("AMENT_PREFIX_PATH", sys.prefix)
 
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
-LOADGEN = [sys.executable, "-m", "juggler_bringup.bag.loadgen"]
+LOADGEN = [sys.executable, str(Path(__file__).resolve().parents[1] / "test" / "loadgen.py")]
 TICK = os.sysconf("SC_CLK_TCK")
+BASELINE_COMMIT = "553544e"  # main before the recorder's batching (juggler_bringup.bag)
 
 
 def _end(process: subprocess.Popen, timeout: float = 10.0) -> None:
@@ -54,13 +59,29 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICK
 
 
-def _record_step(directory: Path, rate: int) -> tuple[int, int, float, float]:
+def _baseline_cli(directory: Path) -> list[str] | None:
+    """``juggler`` of BASELINE_COMMIT (its recorder), exported with git archive; None without
+    git."""
+    repo = Path(__file__).resolve().parents[1]
+    try:
+        archive = subprocess.run(["git", "-C", str(repo), "archive", BASELINE_COMMIT,
+                                  "src/juggler_bringup"], capture_output=True, check=True,
+                                 timeout=60).stdout
+        subprocess.run(["tar", "-x", "-C", str(directory)], input=archive, check=True,
+                       timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return ["env", f"PYTHONPATH={directory / 'src' / 'juggler_bringup'}", *JUGGLER]
+
+
+def _record_step(directory: Path, rate: int, juggler: list[str] = JUGGLER
+                 ) -> tuple[int, int, float, float]:
     """(published, recorded, recorder CPU share, achieved publish rate [msg/s]) of one 2 s
-    flood at ``rate`` msg/s."""
-    from juggler_bringup.bag.reader import BagReader
+    flood at ``rate`` msg/s, recorded by ``juggler record``."""
+    from juggler_bag.reader import BagReader
 
     out = directory / f"cap_{rate}.mcap"
-    recorder = subprocess.Popen([*JUGGLER, "record", "/bench/js", "-o", str(out)],
+    recorder = subprocess.Popen([*juggler, "record", "/bench/js", "-o", str(out)],
                                 stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     load = None
     try:
@@ -89,10 +110,10 @@ def _record_step(directory: Path, rate: int) -> tuple[int, int, float, float]:
 
 
 def _player_timing(directory: Path) -> dict:
-    from juggler_bringup.bag.qos import OfferedQos
-    from juggler_bringup.bag.reader import BagReader
-    from juggler_bringup.bag.schemas import SchemaLibrary
-    from juggler_bringup.bag.writer import BagWriter
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.reader import BagReader
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
 
     source = directory / "timing.mcap"
     encode = SchemaLibrary().encoder("std_msgs/msg/Float64MultiArray")
@@ -135,10 +156,10 @@ def _player_timing(directory: Path) -> dict:
 
 
 def _info_on_large_bag(directory: Path, size: int = 1 << 30) -> dict:
-    from juggler_bringup.bag.info import bag_info
-    from juggler_bringup.bag.qos import OfferedQos
-    from juggler_bringup.bag.schemas import SchemaLibrary
-    from juggler_bringup.bag.writer import BagWriter
+    from juggler_bag.info import bag_info
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
 
     path = directory / "large.mcap"
     payload = SchemaLibrary().encoder("sensor_msgs/msg/CompressedImage")(
@@ -164,6 +185,59 @@ def _info_on_large_bag(directory: Path, size: int = 1 << 30) -> dict:
             "info_cli_process_ms": cli * 1e3, "info_bag_generation_s": generate}
 
 
+def _reader_paths(directory: Path, count: int = 100_000) -> dict:
+    """The reader's own lazy index path (kept) against mcap's ``iter_messages(log_time_order=
+    True)``: per-message cost (all topics, and one topic of five) and the longest pause
+    between two messages (a whole chunk parsed at once: a player's timing would show it).
+    Medians of three passes each, same bag, same run."""
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.reader import BagReader
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
+    from mcap.reader import make_reader
+
+    path = directory / "reader.mcap"
+    data = SchemaLibrary().encoder("sensor_msgs/msg/JointState")(
+        {"header": {"stamp": {"sec": 1, "nanosec": 0}, "frame_id": "w"}, "name": ["j"] * 6,
+         "position": [1.0] * 6, "velocity": [2.0] * 6, "effort": []})
+    with BagWriter(path) as bag:
+        for topic in ("/a", "/b"):
+            bag.add_topic(topic, "sensor_msgs/msg/JointState", [OfferedQos()])
+        for i in range(count):
+            t = 1_700_000_000 * 10**9 + i * 1_000_000
+            bag.write("/b" if i % 5 == 0 else "/a", data, t, t)
+
+    def timed(messages) -> tuple[float, float, int]:
+        started = last = time.perf_counter()
+        pause, n = 0.0, 0
+        for _ in messages:
+            now = time.perf_counter()
+            pause, last, n = max(pause, now - last), now, n + 1
+        return (time.perf_counter() - started) / max(1, n) * 1e6, pause * 1e3, n
+
+    figures = {}
+    for label, topics in (("all", None), ("one_of_five", ["/b"])):
+        ours, theirs = [], []
+        for _ in range(3):
+            with BagReader(path) as bag:
+                ours.append(timed(bag.messages(topics)))
+            with open(path, "rb") as stream:
+                theirs.append(timed(make_reader(stream, validate_crcs=True).iter_messages(
+                    topics=topics, log_time_order=True)))
+        assert ours[0][2] == theirs[0][2]
+        figures[f"reader_{label}_us_per_msg"] = statistics.median(r[0] for r in ours)
+        figures[f"reader_{label}_mcap_iter_messages_us_per_msg"] = statistics.median(
+            r[0] for r in theirs)
+        figures[f"reader_{label}_max_pause_ms"] = statistics.median(r[1] for r in ours)
+        figures[f"reader_{label}_mcap_iter_messages_max_pause_ms"] = statistics.median(
+            r[1] for r in theirs)
+        figures[f"reader_{label}_mcap_over_ours"] = (
+            figures[f"reader_{label}_mcap_iter_messages_us_per_msg"]
+            / figures[f"reader_{label}_us_per_msg"])
+    path.unlink()
+    return figures
+
+
 def run() -> dict:
     """All figures, flat, units in the keys."""
     figures: dict = {"ros_domain_id": int(os.environ["ROS_DOMAIN_ID"]),
@@ -183,6 +257,22 @@ def run() -> dict:
                 break
         # The highest step without loss (a lower bound: the publisher may saturate first).
         figures["recorder_zero_loss_capacity_msg_s"] = capacity
+        # The same steps with BASELINE_COMMIT's recorder, in the same run.
+        baseline = _baseline_cli(directory)
+        if baseline is not None:
+            capacity = 0
+            for rate in (5000, 10000, 15000, 20000, 25000, 30000, 40000):
+                (directory / "before").mkdir(exist_ok=True)
+                published, recorded, share, _ = _record_step(directory / "before", rate,
+                                                             baseline)
+                figures[f"before_recorder_loss_at_{rate}_msgs"] = published - recorded
+                if rate == 10000:
+                    figures["before_recorder_cpu_share_at_10k_msg_s_percent"] = 100.0 * share
+                if published and recorded == published:
+                    capacity = rate
+                else:
+                    break
+            figures["before_recorder_zero_loss_capacity_msg_s"] = capacity
         runs = []
         for i in range(3):  # medians of three runs
             (directory / f"play{i}").mkdir()
@@ -190,6 +280,7 @@ def run() -> dict:
         for key in runs[0]:
             figures[key] = statistics.median(r[key] for r in runs)
         figures.update(_info_on_large_bag(directory))
+        figures.update(_reader_paths(directory))
     # Player timing depends on the scheduler's wake-up latency: read it with the load.
     figures["load_average_1min_at_end"] = os.getloadavg()[0]
     return figures

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import select
 import signal
 import subprocess
@@ -11,20 +12,23 @@ from pathlib import Path
 
 import pytest
 import yaml
-from juggler_bringup.bag.loadgen import expected_index, make_message
-from juggler_bringup.bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
-from juggler_bringup.bag.reader import BagReader
-from juggler_bringup.bag.schemas import MessageDefinition, SchemaLibrary
-from juggler_bringup.bag.writer import BagWriter
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from juggler_bag.environment import prepare_ros_environment
+from juggler_bag.qos import RELIABILITY_BEST_EFFORT, OfferedQos, parse_qos_yaml
+from juggler_bag.reader import BagReader
+from juggler_bag.schemas import MessageDefinition, SchemaLibrary
+from juggler_bag.writer import BagWriter
+from loadgen import expected_index, make_message
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
+from real_bags import real_bag_params
 
 from juggler_bringup import cli
 
 pytestmark = pytest.mark.ros
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
-LOADGEN = [sys.executable, "-m", "juggler_bringup.bag.loadgen"]
-REAL_BAGS = sorted(Path("/work/shared/bags/rosbag2").glob("*.mcap"))
+LOADGEN = [sys.executable, str(Path(__file__).with_name("loadgen.py"))]
 TYPES = {"/rt/js": "sensor_msgs/msg/JointState", "/rt/str": "std_msgs/msg/String",
          "/rt/odom": "nav_msgs/msg/Odometry"}
 
@@ -55,15 +59,16 @@ def spawn():
         _end(process)
 
 
-def _wait_ready(process: subprocess.Popen, timeout: float = 30.0) -> None:
-    """Block until a recorder logs that it is recording (its node is up)."""
+def _wait_ready(process: subprocess.Popen, timeout: float = 30.0,
+                text: str = "recording to") -> None:
+    """Block until a recorder logs ``text`` (default: that it is recording, its node is up)."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         ready, _, _ = select.select([process.stderr], [], [], 0.2)
-        if ready and "recording to" in process.stderr.readline():
+        if ready and text in process.stderr.readline():
             return
         assert process.poll() is None, "the recorder exited"
-    raise AssertionError("the recorder did not start")
+    raise AssertionError(f"the recorder did not log '{text}'")
 
 
 def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
@@ -189,11 +194,8 @@ def test_sigkilled_recorder_leaves_a_readable_truncated_file(tmp_path, spawn, ca
 
 
 def _decoded_truncated(path: Path) -> list:
-    from mcap_ros2._dynamic import generate_dynamic
-
     with BagReader(path) as bag:
-        topic = bag.topics["/k/js"]
-        decode = generate_dynamic(topic.type, topic.schema_text)[topic.type]
+        decode = bag.decoder("/k/js")
         return [decode(m.data) for m in bag.messages()]
 
 
@@ -281,7 +283,7 @@ def test_play_timing_rate_and_every_play_flag(tmp_path, spawn):
 
 
 @pytest.mark.timeout(90)
-@pytest.mark.parametrize("bag", REAL_BAGS, ids=[b.name for b in REAL_BAGS])
+@pytest.mark.parametrize("bag", real_bag_params())
 def test_play_every_real_bag(bag, capsys):
     assert cli.main(["play", str(bag), "--rate", "20"]) == 0
     captured = capsys.readouterr()
@@ -292,3 +294,288 @@ def test_play_every_real_bag(bag, capsys):
                 assert "not installed" in captured.out or "hidden" in captured.out
             elif not name.endswith("/_service_event"):
                 assert f"{name}: {info.message_count} messages published" in captured.out
+
+
+@pytest.mark.timeout(120)
+def test_bad_play_and_record_values_are_one_line_errors(tmp_path, capsys):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    (tmp_path / "a_file").write_text("x")
+    cases = [["play", str(bag), "--start-offset", "nan"], ["play", str(bag), "--start-offset",
+                                                          "inf"],
+             ["play", str(bag), "--playback-duration", "inf"], ["play", str(bag), "--delay",
+                                                                "nan"],
+             ["play", str(bag), "--clock", "inf"], ["play", str(bag), "--rate", "-1"],
+             ["play", str(bag), "--remap", "/ball/state:=bad name!"],
+             ["play", str(tmp_path)], ["play", str(tmp_path / "missing.mcap")],
+             ["record", "/a", "--max-bag-duration", "inf"],
+             ["record", "/a", "--max-bag-size", "-5"],
+             ["record", "/a", "-o", str(tmp_path)],
+             ["record", "/a", "-o", str(tmp_path / "a_file" / "x.mcap")],
+             ["record", "/bad topic"], ["record", "--regex", "("]]
+    for argv in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "error:" in err and "Traceback" not in err, (argv, err)
+
+
+@pytest.mark.timeout(90)
+def test_play_reads_past_a_damaged_chunk_and_a_damaged_header(tmp_path, capsys):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    with open(bag, "rb") as stream:
+        chunks = sorted(make_reader(stream).get_summary().chunk_indexes,
+                        key=lambda c: c.chunk_start_offset)
+    data = bytearray(bag.read_bytes())
+    for k in range(16):  # the Header record
+        data[10 + k] ^= 0xFF
+    damaged = tmp_path / "damaged.mcap"
+    damaged.write_bytes(bytes(data))
+    assert cli.main(["play", str(damaged), "--rate", "50", "--topics", "/p/a"]) == 0
+    captured = capsys.readouterr()
+    assert "damaged Header record at byte 8" in captured.err
+    assert "/p/a: 200 messages published" in captured.out
+    if len(chunks) > 1:  # one chunk of 768 KiB holds the whole bag: damage its CRC field
+        pytest.fail("the test bag was expected to be one chunk")
+    crc_at = chunks[0].chunk_start_offset + 9 + 24
+    data[crc_at] ^= 0x01
+    damaged.write_bytes(bytes(data))
+    assert cli.main(["play", str(damaged), "--rate", "50", "--topics", "/p/a"]) == 2
+    err = capsys.readouterr().err
+    assert f"damaged chunk at byte {chunks[0].chunk_start_offset}" in err
+    assert err.splitlines()[-1].startswith("juggler play: error: nothing readable")
+
+
+@pytest.mark.timeout(90)
+def test_record_works_without_ament_prefix_path(tmp_path, spawn):
+    environment = {k: v for k, v in os.environ.items() if k != "AMENT_PREFIX_PATH"}
+    recorder = subprocess.Popen([*JUGGLER, "record", "/na/js", "-o", "na.mcap"], cwd=tmp_path,
+                                env=environment, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_ready(recorder)
+        load = spawn([*LOADGEN, "--topic", "/na/js", "sensor_msgs/msg/JointState", "--count",
+                      "200", "--rate", "400"])
+        load.communicate(timeout=40)
+        assert load.returncode == 0
+        time.sleep(0.3)
+    finally:
+        code, out, err = _stop(recorder)
+    assert code == 0 and "Traceback" not in err, err
+    assert "/na/js: 200 messages" in out  # (the note came before "recording to")
+    with BagReader(tmp_path / "na.mcap") as bag:
+        assert bag.indexed and bag.topics["/na/js"].message_count == 200
+        assert bag.topics["/na/js"].type_hash.startswith("RIHS01_")
+
+
+def test_the_environment_defaults_are_filled_in_and_noted():
+    environment: dict[str, str] = {}
+    notes = prepare_ros_environment(environment)
+    assert environment["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert environment["AMENT_PREFIX_PATH"] == sys.prefix and len(notes) == 2
+    kept = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "AMENT_PREFIX_PATH": "/opt/ros/jazzy"}
+    assert prepare_ros_environment(kept) == []
+    assert kept == {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+                    "AMENT_PREFIX_PATH": f"/opt/ros/jazzy{os.pathsep}{sys.prefix}"}
+
+
+@pytest.mark.timeout(300)
+@settings(max_examples=12, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(cut=st.floats(0.0, 1.0), flips=st.lists(st.tuples(st.floats(0.0, 1.0),
+                                                            st.integers(1, 255)), max_size=8))
+def test_fuzz_play_of_damaged_bags_warns_or_fails_with_one_line(tmp_path, capsys, cut, flips):
+    bag = tmp_path / "in.mcap"
+    if not bag.exists():
+        _play_bag(bag)
+    data = bytearray(bag.read_bytes())
+    for where, xor in flips:
+        data[min(len(data) - 1, int(where * len(data)))] ^= xor
+    damaged = tmp_path / "fuzz.mcap"
+    damaged.write_bytes(bytes(data[:max(1, int(cut * len(data)))] if cut < 0.95 else data))
+    capsys.readouterr()
+    code = cli.main(["play", str(damaged), "--rate", "100"])
+    err = capsys.readouterr().err
+    assert code in (0, 2) and "Traceback" not in err, err
+    if code == 2:
+        assert err.splitlines()[-1].startswith("juggler play: error:")
+
+
+@pytest.mark.timeout(120)
+def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, spawn):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "paused.mcap"], cwd=tmp_path)
+    _wait_ready(recorder)
+    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--start-paused",
+                    "--delay", "2", "--rate", "4"])
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("pause_test_client", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+
+        def call(name: str) -> object:
+            client = node.create_client(Trigger, f"/juggler_player/{name}")
+            assert client.wait_for_service(timeout_sec=30), name
+            future = client.call_async(Trigger.Request())
+            executor.spin_until_future_complete(future, timeout_sec=10)
+            node.destroy_client(client)
+            return future.result()
+
+        assert call("is_paused").success
+        _wait_ready(recorder, text="subscribed to /p/a")  # the recorder found the player
+        time.sleep(3.0)  # matched, past the delay: still paused, nothing published
+        assert _count(tmp_path / "paused.mcap", "/p/a") == 0
+        for _ in range(3):
+            assert call("play_next").success
+        assert call("is_paused").success
+        time.sleep(1.5)  # the recorder flushes its open chunk every second
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline and _count(tmp_path / "paused.mcap", "/p/a") < 3:
+            time.sleep(0.2)
+        assert call("resume").success and not call("is_paused").success
+        out, err = player.communicate(timeout=30)
+        assert player.returncode == 0, err
+        assert "/p/a: 200 messages published" in out
+    finally:
+        context.try_shutdown()
+    time.sleep(0.3)
+    assert _stop(recorder)[0] == 0
+    decoded = _decoded(tmp_path / "paused.mcap")
+    indices = [int(ros.data.split()[1]) for _, ros in decoded["/p/a"]]
+    assert indices == list(range(200))
+    times = [message.log_time for message, _ in decoded["/p/a"]]
+    assert times[3] - times[2] > 0.5e9  # the three steps, then a pause until resume
+    spacing_ms = (times[-1] - times[4]) / (len(times) - 5) / 1e6
+    assert 1.5 < spacing_ms < 4.0  # 10 ms in the bag, played at rate 4 after the resume
+
+
+@pytest.mark.timeout(120)
+def test_qos_profile_overrides_for_record_and_play(tmp_path, spawn, capsys):
+    from juggler_bag.qos import parse_qos_overrides
+    from juggler_core.errors import BagError
+
+    overrides = tmp_path / "qos.yaml"
+    overrides.write_text("/p/a:\n  reliability: best_effort\n  history: keep_last\n"
+                         "  depth: 5\n  deadline:\n    sec: 2\n    nsec: 0\n")
+    parsed = parse_qos_overrides(overrides.read_text())["/p/a"]
+    assert (parsed.reliability, parsed.depth, parsed.deadline_ns) == (2, 5, 2 * 10**9)
+    for bad in ("/p/a: [1, 2]", "/p/a:\n  reliability: sometimes", "/p/a:\n  colour: red",
+                "/p/a:\n  depth: many", ": ["):
+        with pytest.raises(BagError):
+            parse_qos_overrides(bad)
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "qos.mcap",
+                      "--qos-profile-overrides-path", str(overrides)], cwd=tmp_path)
+    _wait_ready(recorder)
+    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--delay", "2", "--rate",
+                    "4", "--qos-profile-overrides-path", str(overrides)])
+    _out, err = player.communicate(timeout=40)
+    assert player.returncode == 0, err
+    time.sleep(0.3)
+    code, _, err = _stop(recorder)
+    assert code == 0
+    assert "subscribed to /p/a (std_msgs/msg/String, keep last 5)" in err
+    with BagReader(tmp_path / "qos.mcap") as played:
+        offered = played.topics["/p/a"].offered_qos[0]
+        assert offered.reliability == RELIABILITY_BEST_EFFORT and offered.deadline_ns == 2e9
+        assert played.topics["/p/a"].message_count >= 150  # best effort, depth 5: may drop
+    assert cli.main(["play", str(bag), "--qos-profile-overrides-path",
+                     str(tmp_path / "none.yaml")]) == 2
+    assert "cannot read the QoS overrides" in capsys.readouterr().err
+
+
+@pytest.mark.timeout(120)
+def test_snapshot_mode_writes_the_buffer_only_when_asked(tmp_path, spawn):
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    recorder = spawn([*JUGGLER, "record", "/s/js", "-o", "snap.mcap", "--snapshot-mode",
+                      "--max-cache-size", "20000"], cwd=tmp_path)
+    _wait_ready(recorder)
+
+    def publish(count: int) -> None:
+        load = spawn([*LOADGEN, "--topic", "/s/js", "sensor_msgs/msg/JointState", "--count",
+                      str(count), "--rate", "500"])
+        load.communicate(timeout=40)
+        assert load.returncode == 0
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("snapshot_test_client", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = node.create_client(Trigger, "/juggler_recorder/snapshot")
+        assert client.wait_for_service(timeout_sec=30)
+        publish(400)  # ~100 bytes each: the 20 kB cache keeps the newest ~170
+        time.sleep(0.5)
+        assert _count(tmp_path / "snap.mcap", "/s/js") == 0  # nothing written yet
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=15)
+        answer = future.result()
+        assert answer.success, answer.message
+        written = int(answer.message.split()[0])
+        assert 100 < written < 400
+        publish(100)  # after the snapshot: buffered, never written
+    finally:
+        context.try_shutdown()
+    code, out, err = _stop(recorder)
+    assert code == 0, err
+    assert "snapshots: 1" in out
+    with BagReader(tmp_path / "snap.mcap") as bag:
+        assert bag.indexed and bag.topics["/s/js"].message_count == written
+    decoded = _decoded(tmp_path / "snap.mcap")["/s/js"]
+    indices = [expected_index("sensor_msgs/msg/JointState", ros) for _, ros in decoded]
+    assert indices == list(range(400 - written, 400))  # the newest, gap-free
+
+
+@pytest.mark.timeout(90)
+def test_a_recorder_that_fails_still_finishes_a_valid_bag(tmp_path, spawn, monkeypatch):
+    from juggler_bag.recorder import RecordOptions, record
+    from juggler_bag.select import TopicSelection
+    from juggler_core.errors import BagError
+
+    from juggler_bag import recorder as recorder_module
+
+    spawn([*LOADGEN, "--topic", "/f/js", "sensor_msgs/msg/JointState", "--count", "5000",
+           "--rate", "500", "--wait", "40"])
+
+    def failing_spin(self, stop, timeout=0.05):  # an unexpected error after 300 messages
+        taken, deadline = 0, time.monotonic() + 40
+        while taken < 300 and time.monotonic() < deadline:
+            taken += self.spin_once(timeout)
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(recorder_module.Recorder, "spin", failing_spin)
+    with pytest.raises(BagError, match=r"recorder failed: RuntimeError\('boom'\)"):
+        record(RecordOptions(output=str(tmp_path / "f.mcap"),
+                             selection=TopicSelection(("/f/js",))))
+    with BagReader(tmp_path / "f.mcap") as bag:  # complete: summary, index, every message
+        assert bag.indexed and not bag.truncated
+        assert bag.topics["/f/js"].message_count >= 300
+        assert len(list(bag.messages())) == bag.message_count
+
+
+@pytest.mark.timeout(60)
+def test_player_node_console_script_plays_and_refuses_bad_values(tmp_path):
+    bag = tmp_path / "in.mcap"
+    _play_bag(bag)
+    node = [sys.executable, "-m", "juggler_bag.player_node"]
+    done = subprocess.run([*node, str(bag), "--rate", "20", "--topics", "/p/a", "--ros-args",
+                           "-r", "__node:=bag_player"], capture_output=True, text=True,
+                          timeout=40)
+    assert done.returncode == 0, done.stderr
+    assert "/p/a: 200 messages published" in done.stdout
+    done = subprocess.run([*node, str(bag), "--delay", "nan"], capture_output=True, text=True,
+                          timeout=40)
+    assert done.returncode == 2 and done.stderr.count("\n") == 1
+    assert done.stderr.startswith("player_node: error: --delay must be a finite number")

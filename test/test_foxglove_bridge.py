@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 from graph_harness import REPO_ROOT, Probe, Processes, domain
-from juggler_bringup.bag.schemas import SchemaLibrary
+from juggler_bag.schemas import SchemaLibrary
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
 from sensor_msgs.msg import Image, JointState

@@ -82,6 +82,16 @@ def test_servo_tracking_converges_too(name, law):
     assert_converged(runner, result, values, 0.45, first_error=0.1)
 
 
+@pytest.mark.parametrize("name, law, phase_target, start", [
+    ("spatial", "original", 0.35, 0.45), ("spatial", "modified", 0.65, 0.55),
+    ("planar", "modified", 0.35, 0.2), ("planar", "original", 0.65, 0.8)])
+def test_servo_tracking_holds_the_ends_of_the_phase_range(name, law, phase_target, start):
+    runner = RUNNERS[name]
+    values = resolve(runner.PARAMS, {"phase_target": phase_target, "initial_phase": start})
+    result = runner.simulate(values, "servo", law, 100, None, 0)
+    assert_converged(runner, result, values, phase_target, first_error=0.02)
+
+
 def test_the_relative_phase_is_the_spacing_of_the_impacts():
     runner = RUNNERS["planar"]
     values = resolve(runner.PARAMS, {"phase_target": 0.4})
@@ -120,6 +130,7 @@ def test_the_basin(capsys, tmp_path):
     status = np.array(result["status"])
     assert status.shape == (3, 3)
     assert status[1, 1] == 2  # in phase 0.5, no apex error: converged
+    assert 0 <= result["settle"][1][1] <= 4  # at once (it starts on the fixed point)
     assert result["x"][1] == pytest.approx(0.5) and result["y"][1] == pytest.approx(0.0)
     out = tmp_path / "basin.png"
     assert main(["basin", "spatial", "--balls", "2", "--grid", "2", "--out", str(out),

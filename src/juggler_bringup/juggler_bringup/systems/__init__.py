@@ -9,8 +9,9 @@ A system module defines:
 - optionally ``BALLS``: ``{count: runner}``, the system juggling that many balls (an object
   with the same attributes, ``juggler sim NAME --balls 2``).
 
-Analysis sub-commands (``bifurcation``, ``stability``, ``basin``, ``experiment``) look for
-functions of the same name in the system module.
+The analyses (``basin``, ``bifurcation``, ``stability``, ``experiment``) live in
+:mod:`juggler_bringup.analysis` and call a system's ``run``/``simulate``; a system module
+imports from there only the parameters the analyses add (:mod:`juggler_bringup.analysis.params`).
 """
 
 from __future__ import annotations

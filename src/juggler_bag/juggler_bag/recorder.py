@@ -40,9 +40,11 @@ from pathlib import Path
 
 from juggler_core.errors import BagError
 
+from .environment import prepare_ros_environment
 from .qos import (
     DURABILITY_TRANSIENT_LOCAL,
     DURABILITY_VOLATILE,
+    INFINITE_NS,
     RELIABILITY_BEST_EFFORT,
     RELIABILITY_RELIABLE,
     OfferedQos,
@@ -61,7 +63,7 @@ def import_message_type(type_name: str) -> type:
         raise BagError(f"'{type_name}' is not a ROS 2 type name")
     try:
         return getattr(importlib.import_module(f"{parts[0]}.{parts[1]}"), parts[2])
-    except (ImportError, AttributeError):
+    except (ImportError, AttributeError, ValueError, TypeError):  # ValueError: a bad name
         raise BagError(f"type {type_name} is not installed") from None
 
 
@@ -73,6 +75,41 @@ def offered_from_endpoint(qos: object) -> OfferedQos:
         lifespan_ns=int(qos.lifespan.nanoseconds), liveliness=int(qos.liveliness),
         liveliness_lease_duration_ns=int(qos.liveliness_lease_duration.nanoseconds),
         avoid_ros_namespace_conventions=bool(qos.avoid_ros_namespace_conventions))
+
+
+def to_rclpy_qos(qos: OfferedQos) -> object:
+    """:class:`OfferedQos` -> rclpy ``QoSProfile`` (unknown policies -> defaults)."""
+    from rclpy.duration import Duration
+    from rclpy.qos import (
+        DurabilityPolicy,
+        HistoryPolicy,
+        LivelinessPolicy,
+        QoSProfile,
+        ReliabilityPolicy,
+    )
+
+    def duration(ns: int) -> Duration:
+        return Duration() if ns >= INFINITE_NS or ns <= 0 else Duration(nanoseconds=ns)
+
+    def policy(kind: type, value: int, default: object) -> object:
+        try:
+            return kind(value)
+        except ValueError:
+            return default
+
+    keep_all = qos.history == int(HistoryPolicy.KEEP_ALL)
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if keep_all else HistoryPolicy.KEEP_LAST,
+        depth=max(1, qos.depth),
+        reliability=policy(ReliabilityPolicy, qos.reliability if qos.reliability in (1, 2) else 1,
+                           ReliabilityPolicy.RELIABLE),
+        durability=policy(DurabilityPolicy, qos.durability if qos.durability in (1, 2) else 2,
+                          DurabilityPolicy.VOLATILE),
+        deadline=duration(qos.deadline_ns), lifespan=duration(qos.lifespan_ns),
+        liveliness=policy(LivelinessPolicy, qos.liveliness if qos.liveliness in (1, 3) else 0,
+                          LivelinessPolicy.SYSTEM_DEFAULT),
+        liveliness_lease_duration=duration(qos.liveliness_lease_duration_ns),
+        avoid_ros_namespace_conventions=qos.avoid_ros_namespace_conventions)
 
 
 def request_qos(offers: tuple[OfferedQos, ...], depth: int) -> object:
@@ -96,6 +133,13 @@ DEFAULT_QUEUE_BYTES = 256 * 1024 * 1024
 """Byte budget of the queue between the taking and the writer thread (~7 s of the spatial
 graph's ~36 MB/s)."""
 
+DEFAULT_POLL_PERIOD = 0.005
+"""Seconds the taking thread lets messages accumulate after a wake-up (see :class:`Recorder`)."""
+FLOOD_BATCH = 50
+"""A drain that took this many messages from one subscription means a flood: take again at
+once, without the poll-period sleep (50 per 5 ms = 10 kHz on one topic)."""
+
+
 class Recorder:
     """Records the selected topics of ``node``'s graph into ``writer``.
 
@@ -113,6 +157,16 @@ class Recorder:
         batch: at most this many messages taken from one subscription per wake-up.
         queue_bytes: byte budget of the queue to the writer thread; a message that does not
             fit is dropped and counted in :attr:`lost`.
+        poll_period: after a wake-up, the taking thread sleeps this long (s) and then drains
+            every subscription, so it wakes once per batch of messages rather than once per
+            message (0: take only what is ready, at once). Bounded by the subscriptions' depth
+            (1000 = 1 s of a 1 kHz topic) and by nothing else: the log time is DDS's. Skipped
+            while a topic floods (``FLOOD_BATCH`` messages in one drain).
+        qos_overrides: topic -> the subscription QoS to use instead of the one adapted to the
+            offers (``--qos-profile-overrides-path``).
+        snapshot_bytes: if > 0, snapshot mode (rosbag2 ``--snapshot-mode``): the newest
+            messages, at most this many bytes, are kept in memory and written only when
+            :meth:`snapshot` is called (the ``~/snapshot`` service of :func:`record`).
         priority: if > 0, the taking thread runs SCHED_FIFO at this priority (from its first
             :meth:`spin_once`). The writer thread keeps the scheduling of the thread that
             built the recorder (:func:`record` puts every thread at ``priority - 1``).
@@ -121,7 +175,10 @@ class Recorder:
     def __init__(self, node: object, writer: BagWriter, selection: TopicSelection, *,
                  discovery_period: float = 0.1, flush_interval: float = 1.0,
                  depth: int = 1000, batch: int = 500,
-                 queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0) -> None:
+                 queue_bytes: int = DEFAULT_QUEUE_BYTES, priority: int = 0,
+                 poll_period: float = DEFAULT_POLL_PERIOD,
+                 qos_overrides: dict[str, OfferedQos] | None = None,
+                 snapshot_bytes: int = 0) -> None:
         self._node = node
         self._writer = writer
         self._selection = selection
@@ -131,6 +188,15 @@ class Recorder:
         self._flush_interval = flush_interval
         self._queue_bytes = queue_bytes
         self._priority = priority
+        self._poll_period = poll_period
+        self._largest_take = 0  # most messages taken from one subscription in the last drain
+        self._qos_overrides = dict(qos_overrides or {})
+        self._snapshot_bytes = snapshot_bytes
+        self._ring: deque = deque()  # writer thread only
+        self._ring_bytes = 0
+        self._snapshot_requested = threading.Event()
+        self._snapshot_done = threading.Event()
+        self.snapshots: list[int] = []  # messages written per snapshot
         self._priority_applied = False
         self.realtime = False  # True once the taking thread runs SCHED_FIFO
         self._schemas = SchemaLibrary()
@@ -212,9 +278,15 @@ class Recorder:
             # The writer thread declares the topic before it meets the topic's first message.
             self._queue.append((None, self._add_topic, (name, type_name, offers, type_hash,
                                                         definition)))
-            qos = request_qos(offers, self._depth)
+            override = self._qos_overrides.get(name)
+            qos = to_rclpy_qos(override) if override else request_qos(offers, self._depth)
+            # A group no executor runs: an executor spinning this node for its services (the
+            # snapshot service) must never take the recorder's messages.
+            from juggler_core.ros.polled import NeverExecutedGroup
+
             self._subscriptions[name] = node.create_subscription(
-                msg_class, name, lambda _msg: None, qos, raw=True)
+                msg_class, name, lambda _msg: None, qos, raw=True,
+                callback_group=NeverExecutedGroup())
             self._wait_set = None
             node.get_logger().info(f"subscribed to {name} ({type_name}, keep last {qos.depth})")
 
@@ -261,9 +333,23 @@ class Recorder:
             wait_set.wait(int(timeout * 1e9))
         ready = set(wait_set.get_ready_entities("subscription"))
         taken = 0
-        for topic, subscription in subscriptions:
-            if subscription.handle.pointer in ready:
-                taken += self._take(topic, subscription)
+        if ready and self._poll_period > 0 and timeout > 0:
+            # Batch: let the next messages arrive too (DDS keeps them: keep last >= 1000), then
+            # drain every subscription. One wake-up per batch instead of one per message.
+            # Under a flood (the last drain took a large batch from one topic) no sleep: a
+            # late wake-up must not let a history overflow.
+            if self._largest_take < FLOOD_BATCH:
+                time.sleep(self._poll_period)
+            largest = 0
+            for topic, subscription in subscriptions:
+                count = self._take(topic, subscription)
+                taken += count
+                largest = max(largest, count)
+            self._largest_take = largest
+        else:
+            for topic, subscription in subscriptions:
+                if subscription.handle.pointer in ready:
+                    taken += self._take(topic, subscription)
         if len(self._lost) and sum(self._lost.values()) != self._lost_reported:
             self._report_loss()
         return taken
@@ -313,6 +399,7 @@ class Recorder:
         write = self._writer.write
         interval = self._flush_interval
         next_flush = time.monotonic() + interval
+        snapshot = self._snapshot_bytes > 0
         try:
             while True:
                 try:
@@ -320,7 +407,9 @@ class Recorder:
                 except IndexError:
                     if self._closing.is_set():
                         return  # closing is set after the last take: the queue is drained
-                    if interval > 0 and time.monotonic() >= next_flush:
+                    if snapshot and self._snapshot_requested.is_set():
+                        self._write_snapshot()
+                    if interval > 0 and time.monotonic() >= next_flush and not snapshot:
                         next_flush = time.monotonic() + interval
                         self._writer.flush()
                     time.sleep(0.005)
@@ -329,6 +418,9 @@ class Recorder:
                     data(*info)
                     continue
                 self._bytes_out += len(data)
+                if snapshot:
+                    self._keep(topic, data, info)
+                    continue
                 received = info.get("received_timestamp") or time.time_ns()
                 write(topic, data, received, info.get("source_timestamp") or received)
                 if interval > 0 and time.monotonic() >= next_flush:
@@ -340,6 +432,45 @@ class Recorder:
             self._fail(f"bag writer thread failed: {error!r}")
         self.unwritten = sum(1 for item in self._queue if item[0] is not None)
         self._queue.clear()
+
+    # -- snapshot mode -----------------------------------------------------------------------
+    def _keep(self, topic: str, data: bytes, info: dict) -> None:
+        """Snapshot mode: the newest messages, at most ``snapshot_bytes``, in memory."""
+        self._ring.append((topic, data, info))
+        self._ring_bytes += len(data)
+        while self._ring_bytes > self._snapshot_bytes and self._ring:
+            self._ring_bytes -= len(self._ring.popleft()[1])
+        if self._snapshot_requested.is_set():
+            self._write_snapshot()
+
+    def _write_snapshot(self) -> None:
+        written = len(self._ring)
+        write = self._writer.write
+        while self._ring:
+            topic, data, info = self._ring.popleft()
+            received = info.get("received_timestamp") or time.time_ns()
+            write(topic, data, received, info.get("source_timestamp") or received)
+        self._ring_bytes = 0
+        self._writer.flush()  # complete: the snapshot survives a SIGKILL from here on
+        self.snapshots.append(written)
+        self._snapshot_requested.clear()
+        self._snapshot_done.set()
+
+    def snapshot(self, timeout: float = 10.0) -> int | None:
+        """Snapshot mode: write the buffered messages to the bag; how many (None when not in
+        snapshot mode or when the writer did not answer within ``timeout`` s)."""
+        if self._snapshot_bytes <= 0 or self._stopped:
+            return None
+        self._snapshot_done.clear()
+        self._snapshot_requested.set()
+        if not self._snapshot_done.wait(timeout):
+            return None
+        return self.snapshots[-1]
+
+    @property
+    def snapshot_buffered(self) -> tuple[int, int]:
+        """Snapshot mode: (messages, bytes) held in memory now."""
+        return len(self._ring), self._ring_bytes
 
     def _fail(self, message: str) -> None:
         if self.error is None:
@@ -390,6 +521,9 @@ class RecordOptions:
     node_name: str = "juggler_recorder"
     priority: int = 0  # SCHED_FIFO of the taking thread (0: normal); ROS parameter `priority`
     queue_bytes: int = DEFAULT_QUEUE_BYTES
+    poll_period: float = DEFAULT_POLL_PERIOD
+    qos_overrides: dict[str, OfferedQos] = field(default_factory=dict)
+    snapshot_bytes: int = 0  # > 0: snapshot mode with this cache size
 
 
 def _priority_parameter(node: object, default: int) -> int:
@@ -405,6 +539,34 @@ def _priority_parameter(node: object, default: int) -> int:
     except Exception as error:  # a value out of range or of the wrong type
         raise BagError(f"parameter priority: {error}") from None
     return int(value)
+
+
+def _serve_snapshots(node: object, recorder: Recorder, context: object) -> threading.Event:
+    """The ``~/snapshot`` service (std_srvs/Trigger) on an executor thread of its own; clear
+    the returned event to stop it."""
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    def callback(_request: object, response: object) -> object:
+        written = recorder.snapshot()
+        response.success = written is not None
+        response.message = f"{written} messages written" if written is not None else \
+            "no snapshot (recorder stopping or writer busy)"
+        return response
+
+    node.create_service(Trigger, "~/snapshot", callback)
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    serving = threading.Event()
+    serving.set()
+
+    def serve() -> None:
+        while serving.is_set() and context.ok():
+            executor.spin_once(timeout_sec=0.05)
+        executor.shutdown(0.5)
+
+    threading.Thread(target=serve, name="snapshot_service", daemon=True).start()
+    return serving
 
 
 def default_output() -> str:
@@ -427,9 +589,11 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                        max_bag_duration=round(options.max_bag_duration * 1e9))
     writer.open()  # an unwritable path fails here, before ROS starts
 
+    notes = prepare_ros_environment()  # before rclpy and ament_index are used
     import rclpy
     from juggler_core.ros.qos import use_large_data_transport
     from juggler_core.ros.shm import remove_stale_files
+    from rclpy.impl.implementation_singleton import rclpy_implementation
 
     remove_stale_files()  # a dead run's DDS ports would stall this process's readers
     use_large_data_transport()  # before rclpy.init: room for a burst of images and 1 kHz topics
@@ -438,12 +602,15 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
                 for sig in (signal.SIGINT, signal.SIGTERM)}
     context = rclpy.Context()
     recorder = None
+    serving: threading.Event | None = None
     try:
         rclpy.init(args=ros_args, context=context,
                    signal_handler_options=rclpy.SignalHandlerOptions.NO)
         node = rclpy.create_node(options.node_name, context=context,
                                  start_parameter_services=False)
         logger = node.get_logger()
+        for note in notes:
+            logger.info(note)
         priority = _priority_parameter(node, options.priority)
         if priority > 0:  # middleware threads, this one and the writer thread it starts
             from juggler_core.ros.node_main import raise_process_priority
@@ -455,10 +622,24 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         recorder = Recorder(node, writer, options.selection,
                             discovery_period=options.discovery_period,
                             flush_interval=options.flush_interval,
-                            queue_bytes=options.queue_bytes, priority=priority)
+                            queue_bytes=options.queue_bytes, priority=priority,
+                            poll_period=options.poll_period,
+                            qos_overrides=options.qos_overrides,
+                            snapshot_bytes=options.snapshot_bytes)
         logger.info(f"recording to {Path(output).resolve()}"
                     + (f" (taking thread SCHED_FIFO {priority})" if priority > 0 else ""))
-        recorder.spin(stop)
+        if options.snapshot_bytes > 0:
+            serving = _serve_snapshots(node, recorder, context)
+            logger.info(f"snapshot mode: keeping the newest {options.snapshot_bytes} bytes; "
+                        f"call {node.get_fully_qualified_name()}/snapshot (std_srvs/Trigger) "
+                        "to write them")
+        try:
+            recorder.spin(stop)
+        except Exception as error:  # never lose what was recorded: finish the bag, one line
+            recorder.error = recorder.error or f"recorder failed: {error!r}"
+            logger.error(recorder.error)
+        if serving is not None:
+            serving.clear()
         recorder.stop()
         lost = recorder.lost
         lines = [f"{topic}: {count} messages"
@@ -468,6 +649,10 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
             lines.append(f"lost: {sum(lost.values())} messages (recorder queue full, "
                          f"{options.queue_bytes} bytes)")
         lines += [f"{topic}: skipped ({why})" for topic, why in sorted(recorder.skipped.items())]
+        if options.snapshot_bytes > 0:
+            held = recorder.snapshot_buffered[0]
+            lines.append(f"snapshots: {len(recorder.snapshots)} ({sum(recorder.snapshots)} "
+                         f"messages written); {held} buffered messages not snapshotted")
         lines.append("bag: " + ", ".join(str(p) for p in writer.paths))
         for line in lines:
             logger.info(line)
@@ -477,9 +662,17 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
         if recorder.error is not None:
             raise BagError(recorder.error)
         return 0
+    except rclpy.exceptions.ROSInterruptException:
+        return 0
+    except rclpy.exceptions.InvalidNodeNameException as error:
+        raise BagError(f"invalid node name: {error}") from None
+    except rclpy_implementation.RCLError as error:
+        raise BagError(f"ROS could not start: {str(error).splitlines()[0]}") from None
     finally:
         if recorder is None:
             writer.close()
+        elif not recorder.stopped or not writer.closed:
+            recorder.stop()
         context.try_shutdown()
         for sig, handler in previous.items():
             signal.signal(sig, handler)

@@ -218,6 +218,11 @@ class BagWriter:
 
     def _open_file(self) -> None:
         path = self._file_path()
+        if path.is_dir():
+            raise BagError(f"cannot create {path}: it is a directory (give a file name)")
+        blocking = next((parent for parent in path.parents if parent.exists()), None)
+        if blocking is not None and not blocking.is_dir():
+            raise BagError(f"cannot create {path}: {blocking} is a file, not a directory")
         try:
             path.parent.mkdir(parents=True, exist_ok=True)
             sink = _FileSink(path)
@@ -247,7 +252,7 @@ class BagWriter:
     def _start_file(self, path: Path) -> None:
         assert self._mcap is not None
         self._mcap.start(profile="ros2",
-                         library=f"juggler_bringup.bag (mcap-python {version('mcap')})")
+                         library=f"juggler_bag (mcap-python {version('mcap')})")
         self._mcap.add_metadata("rosbag2", {"serialized_metadata": serialized_metadata(
             path.name, [], {}, None, None, self._distro)})
 
