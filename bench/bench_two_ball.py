@@ -9,6 +9,7 @@ impacts per second (two-ball / one-ball).
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 from _timing import median_rate
@@ -18,6 +19,7 @@ from juggler_control.tick import ControllerTick, TickSettings
 from juggler_core.params import resolve
 
 from juggler_control import two_ball_map as tbm
+from juggler_core import ballistics
 
 NOISY = {"observation_rate": 60.0, "position_noise": 0.003, "velocity_noise": 0.03}
 
@@ -71,25 +73,42 @@ def run() -> dict:
     runner = spatial.BALLS[2]
     values = resolve(runner.PARAMS)
     law = runner.SYSTEM.make_controller(values, "modified")
-    settings = TickSettings.from_params(values, 1e-3)
-    p, v = runner.SYSTEM.start_state(values)
-    positions = (p[:3], p[3:])
-    velocities = (v[:3], v[3:])
+    # no joint states arrive here: no joint-state watchdog (else the tick ramps to its safe pose)
+    settings = replace(TickSettings.from_params(values, 1e-3), joint_state_timeout_ns=0)
+    half = law.config.period / 2.0
 
-    def two_estimates(tick, k, positions, velocities):
+    def on_orbit(fraction: float) -> tuple[tuple, tuple]:
+        """Both balls on their fixed orbits (phase 0.5), ball 0 hit ``fraction`` of the
+        interval ago: the states (ball 0, ball 1)."""
+        flown = [ballistics.flight(law.laws[ball].config.target_apex, np.zeros(3),
+                                   fraction * half - apex_time, law.gravity)
+                 for ball, apex_time in ((0, half), (1, 0.0))]
+        return (flown[0][0], flown[1][0]), (flown[0][1], flown[1][1])
+
+    def both_fresh(tick, k, positions, velocities):
         tick.estimate(k % 2, k * 1_000_000, positions[k % 2], velocities[k % 2], k * 1_000_000)
+        tick.estimate_stamps_ns = [k * 1_000_000] * 2  # both balls fresh, states as given
+
+    for label, fraction in (("one_law", 0.1), ("blending", 0.45)):
+        positions, velocities = on_orbit(fraction)
+        sigma = law.attention_on_second(np.concatenate(positions), np.concatenate(velocities))
+        assert (sigma == 0.0) if label == "one_law" else (0.0 < sigma < 1.0)
+        tick = MultiBallTick(law, settings)
+        both_fresh(tick, 0, positions, velocities)
+        both_fresh(tick, 1, positions, velocities)
+        figures[f"spatial_two_ball_tick_{label}_us"] = _tick_us(tick, both_fresh, positions,
+                                                                velocities)
+        assert tick.state.tracking
 
     def one_estimate(tick, k, positions, velocities):
         tick.estimate(k * 1_000_000, positions[0], velocities[0], k * 1_000_000)
 
-    two_tick = MultiBallTick(law, settings)
-    two_estimates(two_tick, 1, positions, velocities)
+    positions, velocities = on_orbit(0.1)
     one_tick = ControllerTick(spatial.make_controller(resolve(spatial.PARAMS), "modified"),
                               settings)
-    figures["spatial_two_ball_tick_us"] = _tick_us(two_tick, two_estimates, positions,
-                                                   velocities)
     figures["spatial_one_ball_tick_us"] = _tick_us(one_tick, one_estimate, positions,
                                                    velocities)
+    assert one_tick.state.tracking
 
     # the coupled map: closed form and measured on the simulation (one evaluation each)
     for name, module in (("planar", planar), ("spatial", spatial)):

@@ -63,8 +63,6 @@ class MultiBallTick(ControllerTick):
         self.estimate_stamps_ns = [-1] * self.balls
         self.estimate_received_ns = [-1] * self.balls
         self.joint_state_received_ns = -1
-        self.ball_positions = np.zeros((self.balls, self.dimension))
-        self.ball_velocities = np.zeros((self.balls, self.dimension))
         self._positions = [[0.0] * self.dimension for _ in range(self.balls)]
         self._velocities = [[0.0] * self.dimension for _ in range(self.balls)]
         self.estimates_refused = 0
@@ -80,11 +78,20 @@ class MultiBallTick(ControllerTick):
             return False
         self.estimate_stamps_ns[ball_index] = int(stamp_ns)
         self.estimate_received_ns[ball_index] = int(received_ns)
-        self.ball_positions[ball_index] = np.asarray(position, dtype=float)
-        self.ball_velocities[ball_index] = np.asarray(velocity, dtype=float)
-        self._positions[ball_index] = self.ball_positions[ball_index].tolist()
-        self._velocities[ball_index] = self.ball_velocities[ball_index].tolist()
+        # kept in plain floats for the tick
+        self._positions[ball_index] = np.asarray(position, dtype=float).tolist()
+        self._velocities[ball_index] = np.asarray(velocity, dtype=float).tolist()
         return True
+
+    @property
+    def ball_positions(self) -> FloatArray:
+        """Each ball's newest estimate's position ``(N, d)`` [m]."""
+        return np.array(self._positions)
+
+    @property
+    def ball_velocities(self) -> FloatArray:
+        """Each ball's newest estimate's velocity ``(N, d)`` [m/s]."""
+        return np.array(self._velocities)
 
     @property
     def estimate_stamp_ns(self) -> int:  # type: ignore[override]
@@ -106,13 +113,13 @@ class MultiBallTick(ControllerTick):
             return self.state.position, self.state.velocity
         position: list[float] = []
         velocity: list[float] = []
+        accelerations = self._accelerations
         for stamp, p, v in zip(self.estimate_stamps_ns, self._positions, self._velocities,
                                strict=True):
             t = (now_ns - stamp) * 1e-9
             # (3), component by component as juggler_core.ballistics.flight
-            position.extend(b + w * t + 0.5 * a * t * t
-                            for b, w, a in zip(p, v, self._accelerations, strict=True))
-            velocity.extend(w + a * t for w, a in zip(v, self._accelerations, strict=True))
+            position += [b + w * t + 0.5 * a * t * t for b, w, a in zip(p, v, accelerations)]
+            velocity += [w + a * t for w, a in zip(v, accelerations)]
         reference = self.controller.reference(position, velocity)
         target, rate = reference.position.tolist(), reference.velocity.tolist()
         if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
@@ -167,14 +174,12 @@ class MultiBallTick(ControllerTick):
 
     def _saved(self) -> tuple[Any, ...]:
         return (self.state, list(self.estimate_stamps_ns), list(self.estimate_received_ns),
-                self.ball_positions.copy(), self.ball_velocities.copy(),
                 [list(p) for p in self._positions], [list(v) for v in self._velocities],
                 self.estimates_refused)
 
     def _restore(self, saved: tuple[Any, ...]) -> None:
-        (self.state, self.estimate_stamps_ns, self.estimate_received_ns, self.ball_positions,
-         self.ball_velocities, self._positions, self._velocities,
-         self.estimates_refused) = saved
+        (self.state, self.estimate_stamps_ns, self.estimate_received_ns, self._positions,
+         self._velocities, self.estimates_refused) = saved
 
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
                    velocities: FloatArray) -> TickPlan:

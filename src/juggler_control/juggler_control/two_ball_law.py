@@ -261,15 +261,18 @@ class TwoBallMirrorLaw:
         """The balls' states (arrays ``(d,)`` or ``(..., d)``), the phase estimate, the gain
         offsets and the attention, from stacked states."""
         d = self.dimension
-        maths, p = split(ball_position, 2 * d)
-        _, v = split(ball_velocity, 2 * d)
+        if isinstance(ball_position, list) and isinstance(ball_velocity, list):
+            maths, p, v = SCALAR, ball_position, ball_velocity  # the tick's plain floats
+        else:
+            maths, p = split(ball_position, 2 * d)
+            _, v = split(ball_velocity, 2 * d)
         clocks_0 = self.clocks(maths, p[d - 1], v[d - 1])
         clocks_1 = self.clocks(maths, p[2 * d - 1], v[2 * d - 1])
         phase = self.phase_from_clocks(clocks_0[0], clocks_1[0])
         offset = self.config.phase_gain * self.phase_error(maths, phase)
         sigma = self.attention(maths, clocks_0, clocks_1)
         if maths is SCALAR:
-            states = (np.array(p[:d]), np.array(v[:d]), np.array(p[d:]), np.array(v[d:]))
+            states = (list(p[:d]), list(v[:d]), list(p[d:]), list(v[d:]))
         else:
             position = np.asarray(ball_position, dtype=float)
             velocity = np.asarray(ball_velocity, dtype=float)
@@ -300,13 +303,18 @@ class TwoBallMirrorLaw:
             return self._blend_batch(p0, v0, p1, v1, offsets, sigma, rate, accel)
         first = self._ball_reference(0, p0, v0, offsets[0])
         second = self._ball_reference(1, p1, v1, offsets[1])
-        gap = second.position - first.position
-        gap_rate = second.velocity - first.velocity
-        return JointReference(
-            first.position + sigma * gap,
-            first.velocity + sigma * gap_rate + rate * gap,
-            first.acceleration + sigma * (second.acceleration - first.acceleration)
-            + 2.0 * rate * gap_rate + accel * gap)
+        # one state: the blend in plain floats, joint by joint (the same operations as
+        # _blend_batch's)
+        q0, w0, a0 = (x.tolist() for x in first)
+        q1, w1, a1 = (x.tolist() for x in second)
+        position, velocity, acceleration = [], [], []
+        for j in range(len(q0)):
+            gap, gap_rate = q1[j] - q0[j], w1[j] - w0[j]
+            position.append(q0[j] + sigma * gap)
+            velocity.append(w0[j] + sigma * gap_rate + rate * gap)
+            acceleration.append(a0[j] + sigma * (a1[j] - a0[j]) + 2.0 * rate * gap_rate
+                                + accel * gap)
+        return JointReference(np.array(position), np.array(velocity), np.array(acceleration))
 
     def _blend_batch(self, p0: FloatArray, v0: FloatArray, p1: FloatArray, v1: FloatArray,
                      offsets: tuple[Any, Any], sigma: FloatArray, rate: FloatArray,
