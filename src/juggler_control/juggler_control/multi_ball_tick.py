@@ -118,8 +118,9 @@ class MultiBallTick(ControllerTick):
                                strict=True):
             t = (now_ns - stamp) * 1e-9
             # (3), component by component as juggler_core.ballistics.flight
-            position += [b + w * t + 0.5 * a * t * t for b, w, a in zip(p, v, accelerations)]
-            velocity += [w + a * t for w, a in zip(v, accelerations)]
+            position += [b + w * t + 0.5 * a * t * t
+                         for b, w, a in zip(p, v, accelerations, strict=True)]
+            velocity += [w + a * t for w, a in zip(v, accelerations, strict=True)]
         reference = self.controller.reference(position, velocity)
         target, rate = reference.position.tolist(), reference.velocity.tolist()
         if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
