@@ -72,12 +72,11 @@ def add_run_options(parser: argparse.ArgumentParser,
     parser.add_argument("--json", action="store_true", help=json_help)
 
 
-def load_analysis(system_name: str, analysis: str, what: str | None = None,
-                  balls: int = 1) -> tuple[ModuleType, Callable[..., Any]]:
-    """The system module (its runner for ``balls`` balls) and its ``analysis`` function; a
-    clear error if it has none (``'NAME' has no WHAT``, ``what`` defaulting to ``"ANALYSIS
-    analysis"``)."""
-    system = systems.load(system_name, balls)
+def load_analysis(system_name: str, analysis: str,
+                  what: str | None = None) -> tuple[ModuleType, Callable[..., Any]]:
+    """The system module and its ``analysis`` function; a clear error if it has none
+    (``'NAME' has no WHAT``, ``what`` defaulting to ``"ANALYSIS analysis"``)."""
+    system = systems.load(system_name)
     function = getattr(system, analysis, None)
     if function is None:
         raise ParameterError("system", f"'{system_name}' has no {what or analysis + ' analysis'}")
