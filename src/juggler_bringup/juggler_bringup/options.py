@@ -259,6 +259,12 @@ def add_law_option(parser: argparse.ArgumentParser) -> None:
                         help="mirror law: original | modified")
 
 
+def add_balls_option(parser: argparse.ArgumentParser) -> None:
+    """``--balls N`` (default 1): juggle N balls at once (the two-juggle, N = 2)."""
+    parser.add_argument("--balls", type=int, default=1,
+                        help="balls juggled at once (2: the two-juggle, docs/two_juggle.md)")
+
+
 def add_tracking_option(parser: argparse.ArgumentParser, help_text: str | None = None) -> None:
     """``--tracking ideal|servo`` (default ``ideal``)."""
     parser.add_argument("--tracking", choices=TRACKINGS, default="ideal", help=help_text)

@@ -101,7 +101,8 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=0, maximum=98),
     ParamSpec("ball_set_positions", "vector", (0.45, -0.12, 0.8, 0.45, 0.12, 0.8),
               "with balls >= 2: each ball's set point (x, y, z per ball, world): a new track "
-              "takes the free identity whose set point is nearest horizontally", "m"),
+              "takes the free identity whose set point is nearest horizontally", "m",
+              minimum=-100.0, maximum=100.0),
 )
 # fmt: on
 #: the multi-ball table, one ball by default: the node is the one-ball node unless told

@@ -31,6 +31,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--grid", type=int, default=21, help="grid points per axis")
     parser.add_argument("--tracking", choices=("ideal", "servo"), default="ideal",
                         help="ideal: the robot exactly on the law; servo: PD + FF servo")
+    options.add_balls_option(parser)
     parser.add_argument("--axes", default=None, metavar="A,B",
                         help="the start's components on x and y: planar offset, height, "
                         "velocity (default from basin_axes); spatial radial, lateral, height, "
@@ -132,18 +133,22 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from juggler_bringup import systems
 
-    system = systems.load(args.system)
+    system = systems.load(args.system, args.balls)
     law = options.resolve_law(system, args.law)
     if not 2 <= args.grid <= 1000:
         raise ParameterError("grid", "must be between 2 and 1000")
-    box = parse_box(args.box)
-    axes = None if args.axes is None else [a.strip() for a in args.axes.split(",")]
     values = options.resolve_values(system.PARAMS, args)
-    with progress.bar(args.grid * args.grid, f"basin {args.system}", "start",
-                      args.json) as bar:
-        result = analysis.basin(args.system, values, law, args.grid, args.tracking, args.seed,
-                                axes=axes, box=box, workers=args.workers,
-                                scheduler=args.scheduler, progress=bar.callback)
+    if args.balls != 1:
+        # the two-juggle's basin over initial phase × apex error (systems/_two_ball_basin.py)
+        result = system.basin(values, law, args.grid, args.tracking, args.seed)
+    else:
+        box = parse_box(args.box)
+        axes = None if args.axes is None else [a.strip() for a in args.axes.split(",")]
+        with progress.bar(args.grid * args.grid, f"basin {args.system}", "start",
+                          args.json) as bar:
+            result = analysis.basin(args.system, values, law, args.grid, args.tracking,
+                                    args.seed, axes=axes, box=box, workers=args.workers,
+                                    scheduler=args.scheduler, progress=bar.callback)
     plot(result, args.out)
     if args.json:
         options.write_json(result)

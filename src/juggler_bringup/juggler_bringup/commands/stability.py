@@ -29,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("system", help="planar | spatial")
     options.add_law_option(parser)
     parser.add_argument("--grid", type=int, default=41, help="grid points per gain axis")
+    options.add_balls_option(parser)
     parser.add_argument("--out", required=True, metavar="FILE.png", help="the region plot")
     options.add_run_options(parser)
 
@@ -72,15 +73,19 @@ def plot(result: dict[str, Any], path: str | Path) -> None:
 def run(args: argparse.Namespace) -> int:
     from juggler_bringup import systems
 
-    system = systems.load(args.system)
+    system = systems.load(args.system, args.balls)
     law = options.resolve_law(system, args.law)
     if not 3 <= args.grid <= 400:
         raise ParameterError("grid", "must be between 3 and 400")
     values = options.resolve_values(system.PARAMS, args)
-    total = analysis.PANELS.get(args.system)
-    with progress.bar(total, f"stability {args.system}", "slice", args.json) as bar:
-        result = analysis.stability(args.system, values, law, args.grid, args.seed,
-                                    progress=bar.callback)
+    if args.balls != 1:
+        # the two-juggle's coupled map over (κ1, κ_φ) (systems/_two_ball.py)
+        result = system.stability(values, law, args.grid, args.seed)
+    else:
+        total = analysis.PANELS.get(args.system)
+        with progress.bar(total, f"stability {args.system}", "slice", args.json) as bar:
+            result = analysis.stability(args.system, values, law, args.grid, args.seed,
+                                        progress=bar.callback)
     plot(result, args.out)
     if args.json:
         options.write_json(result)
