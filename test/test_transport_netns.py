@@ -21,6 +21,7 @@ import json
 import re
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -94,27 +95,42 @@ def _peer(host: Host, domain_id: int, profile: str, folder: Path, name: str,
                             stdout=subprocess.PIPE, stderr=log, text=True)
 
 
-@pytest.mark.timeout(120)
+def _wait_listening(host: Host, ports: tuple[int, ...], started: dict[str, subprocess.Popen],
+                    timeout: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout
+    while True:
+        sockets = subprocess.run(host.command("ss", "-Hltn"), capture_output=True, text=True,
+                                 check=True).stdout
+        if all(f":{port} " in sockets for port in ports):
+            return
+        for name, process in started.items():
+            assert process.poll() is None, f"{name} ended before it listened"
+        assert time.monotonic() < deadline, f"nothing listens on {ports}: {sockets}"
+        time.sleep(0.1)
+
+
+@pytest.mark.timeout(180)
 def test_tls_links_refuse_participants_without_a_valid_certificate(tmp_path):
     good, evil = tmp_path / "certs", tmp_path / "evil_certs"
     transport.write_certificates(good, ["robot", "vision-pc"])
     transport.write_certificates(evil, ["vision-pc"])  # the same name, another CA
     domain_id = domain(61)
-    seconds = "14"
+    window, attempt_s, attempts = "48", "14", 3
     with host_pair() as (robot, vision_pc):
         robot_peers = ((robot.address, 7410), (robot.address, 7411))
         robot_link = transport.TlsLink(good, "robot", 7410, peers=(), local_nodes=2)
         started: dict[str, subprocess.Popen] = {}
+        trusted: list[str] = []
         try:
             started["publisher"] = _peer(robot, domain_id,
                                          transport.tcp_tls_profile(robot_link, 0), tmp_path,
-                                         "publisher", "publish", "/chat", seconds, "robot")
+                                         "publisher", "publish", "/chat", window, "robot")
             started["robot_listener"] = _peer(robot, domain_id,
                                               transport.tcp_tls_profile(robot_link, 1),
                                               tmp_path, "robot_listener", "listen", "/chat",
-                                              seconds)
+                                              window)
+            _wait_listening(robot, (7410, 7411), started)
             visitors = {
-                "trusted": transport.TlsLink(good, "vision-pc", 0, peers=robot_peers),
                 "other_ca": transport.TlsLink(evil, "vision-pc", 0, peers=robot_peers),
                 "intruder": transport.TlsLink(evil, "vision-pc", 0, peers=robot_peers),
                 "no_tls": transport.TlsLink(good, "vision-pc", 0, peers=robot_peers),
@@ -123,9 +139,22 @@ def test_tls_links_refuse_participants_without_a_valid_certificate(tmp_path):
                 profile = transport.tcp_tls_profile(link, 0)
                 if name == "no_tls":
                     profile = _plain_tcp(profile)
-                argv = (("publish", "/chat", seconds, "intruder") if name == "intruder"
-                        else ("listen", "/chat", seconds))
+                argv = (("publish", "/chat", "40", "intruder") if name == "intruder"
+                        else ("listen", "/chat", "40"))
                 started[name] = _peer(vision_pc, domain_id, profile, tmp_path, name, *argv)
+            # A TCP participant that joins late is at times never matched by Fast DDS 2.14
+            # (eProsima/Fast-DDS#6360; docs/hardware.md): the trusted visitor starts again,
+            # while the refused ones keep trying for the whole window.
+            trusted_profile = transport.tcp_tls_profile(
+                transport.TlsLink(good, "vision-pc", 0, peers=robot_peers), 0)
+            for attempt in range(attempts):
+                process = _peer(vision_pc, domain_id, trusted_profile, tmp_path,
+                                f"trusted_{attempt}", "listen", "/chat", attempt_s)
+                started[f"trusted_{attempt}"] = process
+                stdout, _ = process.communicate(timeout=60)
+                trusted = json.loads(stdout.strip().splitlines()[-1])["received"]
+                if len(trusted) > 20:
+                    break
             out = {}
             for name, process in started.items():
                 stdout, _ = process.communicate(timeout=60)
@@ -141,7 +170,6 @@ def test_tls_links_refuse_participants_without_a_valid_certificate(tmp_path):
         assert "received" in out[name], out[name]
         return out[name]["received"]
 
-    trusted = texts("trusted")
     assert len(trusted) > 20 and all(t.startswith("robot-") for t in trusted), out
     assert texts("other_ca") == [], "a certificate of another CA was accepted"
     assert texts("no_tls") == [], "a participant without TLS received data"

@@ -203,14 +203,19 @@ def test_vision_node_tracks_two_balls_on_their_own_topics() -> None:
     for identity in (0, 1):
         received = states[f"ball_{identity}/state"]
         assert len(received) > 120, output
-        errors = []
+        errors, to_other = [], []
         for state in received:
             assert state.header.frame_id == "world"
             assert state.child_frame_id == f"ball_{identity}"
             stamp_ns = state.header.stamp.sec * 1_000_000_000 + state.header.stamp.nanosec
             p = state.pose.pose.position
-            errors.append(np.linalg.norm([p.x, p.y, p.z] - truth[stamp_ns][identity]))
-        assert np.median(errors) < 3e-3 and np.max(errors) < 3e-2  # each on its own ball
+            position = np.array([p.x, p.y, p.z])
+            errors.append(np.linalg.norm(position - truth[stamp_ns][identity]))
+            to_other.append(np.linalg.norm(position - truth[stamp_ns][1 - identity]))
+        # Each estimate is on its own ball, never on the other; a new track's first few
+        # estimates (velocity from two frames, perhaps one dropped) may be off by centimetres.
+        assert np.all(np.array(errors) < np.array(to_other)), (errors, to_other)
+        assert np.median(errors) < 3e-3 and np.max(errors[10:]) < 3e-2, errors[:20]
     statuses = [s for r in reports for s in r.status if s.name == "vision_node: tracker"]
     assert statuses, "no diagnostics"
     values = {kv.key: kv.value for kv in statuses[-1].values}
