@@ -135,8 +135,8 @@ def run(args: argparse.Namespace) -> int:
 
     system = systems.load(args.system, args.balls)
     law = options.resolve_law(system, args.law)
-    if not 2 <= args.grid <= 1000:
-        raise ParameterError("grid", "must be between 2 and 1000")
+    options.bounded_count("grid", args.grid, 2, options.MAX_GRID)
+    options.output_path(args.out)
     values = options.resolve_values(system.PARAMS, args)
     if args.balls != 1:
         # the two-juggle's basin over initial phase × apex error (systems/_two_ball_basin.py)

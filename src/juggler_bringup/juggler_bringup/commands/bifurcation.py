@@ -79,8 +79,8 @@ def run(args: argparse.Namespace) -> int:
 
     system = systems.load(args.system)
     law = options.resolve_law(system, args.law)
-    if args.steps < 2:
-        raise ParameterError("steps", "must be at least 2")
+    options.bounded_count("steps", args.steps, 2, options.MAX_STEPS)
+    options.output_path(args.out)
     if not args.start < args.stop:
         raise ParameterError("from", "must be below --to")
     values = options.resolve_values(system.PARAMS, args)

@@ -14,8 +14,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-from juggler_core.errors import ParameterError
-
 from juggler_bringup import options
 from juggler_bringup.analysis import experiment as analysis
 from juggler_bringup.analysis import progress
@@ -89,14 +87,12 @@ def run(args: argparse.Namespace) -> int:
     from juggler_bringup import systems
 
     system = systems.load(args.system)
-    if args.impacts < 1:
-        raise ParameterError("impacts", "must be at least 1")
+    options.bounded_count("impacts", args.impacts, 1, options.MAX_STEPS)
+    out = options.output_folder(args.out)
     values = options.resolve_values(system.PARAMS, args)
     with progress.bar(args.seeds, f"experiment {args.system}", "seed", args.json) as bar:
         result = analysis.experiment(args.system, values, args.impacts, args.seed, args.seeds,
                                      args.workers, args.scheduler, progress=bar.callback)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "experiment.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, out / "experiment.png")
     if args.json:

@@ -16,8 +16,6 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from juggler_core.errors import ParameterError
-
 from juggler_bringup import options
 from juggler_bringup.analysis import progress
 from juggler_bringup.analysis import stability as analysis
@@ -75,8 +73,8 @@ def run(args: argparse.Namespace) -> int:
 
     system = systems.load(args.system, args.balls)
     law = options.resolve_law(system, args.law)
-    if not 3 <= args.grid <= 400:
-        raise ParameterError("grid", "must be between 3 and 400")
+    options.bounded_count("grid", args.grid, 3, 400)
+    options.output_path(args.out)
     values = options.resolve_values(system.PARAMS, args)
     if args.balls != 1:
         # the two-juggle's coupled map over (κ1, κ_φ) (systems/_two_ball.py)
