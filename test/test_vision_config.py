@@ -34,9 +34,9 @@ def test_params_files_resolve_against_the_tables() -> None:
     config = build(resolve(vision_params(registry.SPATIAL), vision))
     assert config.estimator.pixel_sigma == pytest.approx(camera_values["centroid_jitter"])
     assert config.ball_radius == camera_values["ball_radius"]
-    # every parameter documented; the system (and its physics) come from graph.yaml and
-    # config/<system>.yaml, which every node reads
-    assert set(vision) == {spec.name for spec in VISION_PARAMS} - {"system"}
+    # the file holds only what differs from the table (test_config_files.py); the system (and
+    # its physics) come from config/<system>.yaml and the launcher, which every node reads
+    assert set(vision) <= {spec.name for spec in VISION_PARAMS} - {"system"}
 
 
 def test_the_filter_falls_with_the_systems_gravity() -> None:
@@ -51,12 +51,15 @@ def test_vision_rig_pose_matches_the_simulated_rig() -> None:
     names = {spec.name for spec in CAMERA_PARAMS}
     rig = StereoRig(CameraRigConfig.from_params(
         resolve(CAMERA_PARAMS, {k: v for k, v in cameras.items() if k in names})))
-    np.testing.assert_allclose(vision["rig_position"], rig.left.position, atol=1e-9)
-    q = np.asarray(vision["rig_orientation"])
+    effective = resolve(vision_params(registry.SPATIAL), vision)  # the table, then the file
+    np.testing.assert_allclose(effective["rig_position"], rig.left.position, atol=1e-9)
+    q = np.asarray(effective["rig_orientation"])
     q_rig = rig.left.pose_quaternion()
     assert min(np.linalg.norm(q - q_rig), np.linalg.norm(q + q_rig)) < 1e-9
-    defaults = resolve(VISION_PARAMS)
-    np.testing.assert_allclose(defaults["rig_position"], vision["rig_position"])
+    # and so do the tables' defaults, with no file at all
+    defaults_rig = StereoRig(CameraRigConfig.from_params(resolve(CAMERA_PARAMS)))
+    np.testing.assert_allclose(resolve(VISION_PARAMS)["rig_position"],
+                               defaults_rig.left.position, atol=1e-9)
 
 
 def test_bad_vision_parameters_are_refused_with_the_name() -> None:
