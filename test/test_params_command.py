@@ -41,7 +41,8 @@ def test_the_output_loads_back_through_the_launcher_unchanged(capsys, tmp_path, 
     assert plan.params_files[-1] == path.resolve()
     tables = graph_params.node_tables(system)
     settings = {"system": system, "law": law}
-    for node, values in expected.items():
+    for node, parameters in expected.items():
+        values = parameters.values
         again = graph_params.node_values(tables[node], plan.params_files, settings)
         assert {name: again[name] for name in values} == values, node
         given_values = {name: value for name, value in values.items() if value is not None}
@@ -80,7 +81,8 @@ def test_json_holds_the_same_values(capsys):
     document = json.loads(_params(capsys, ["planar", "--law", "modified", "--json"]))
     _files, expected = params_command.effective_parameters("planar", "modified")
     assert document["files"][0].endswith("graph.yaml")
-    for node, values in expected.items():
+    for node, parameters in expected.items():
+        values = parameters.values
         got = {name: entry["value"] for name, entry in document["nodes"][node].items()}
         assert got == {name: list(value) if isinstance(value, tuple) else value
                        for name, value in values.items()}
@@ -148,7 +150,7 @@ def test_rcl_reads_the_output_with_the_declared_types(capsys, tmp_path):
         node = rclpy.create_node("vision_node", context=context,
                                  automatically_declare_parameters_from_overrides=True)
         try:
-            for name, value in expected["vision_node"].items():
+            for name, value in expected["vision_node"].values.items():
                 parameter = node.get_parameter(name)
                 assert parameter.type_ == kinds[table[name].kind], name
                 got = parameter.value
@@ -157,3 +159,12 @@ def test_rcl_reads_the_output_with_the_declared_types(capsys, tmp_path):
             node.destroy_node()
     finally:
         rclpy.try_shutdown(context=context)
+
+
+def test_the_ros2_control_bridge_takes_the_files_and_its_own_settings(capsys):
+    text = _params(capsys, ["spatial", "--node", "ros2_control_bridge", "--set",
+                            "controller=arm_controller", "--set", "joints=yaw,shoulder,roll"])
+    section = _sections(text)["ros2_control_bridge"]
+    assert section["controller"] == "arm_controller"
+    assert section["joints"] == "yaw,shoulder,roll"  # a string with commas, quoted
+    assert "system" not in section

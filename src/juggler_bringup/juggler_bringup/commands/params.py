@@ -21,6 +21,7 @@ import argparse
 import json
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -64,13 +65,50 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "default, unit, range, description and source")
 
 
+@dataclass(frozen=True)
+class NodeParameters:
+    """What one node starts with: its table, its params files and settings (``-p``) as the
+    launcher gives them, and the values they resolve to (ROS built-ins left out)."""
+
+    table: graph_params.NodeTable
+    files: tuple[Path, ...]
+    settings: dict[str, Any]
+    values: dict[str, Any]
+
+    def sources(self, overrides: Mapping[str, Any] = ()) -> dict[str, str]:
+        """Per parameter, where its value comes from: the last file whose section for the
+        node holds it, then the option of a setting (the SYSTEM argument, ``--law``,
+        ``--set`` for a name of ``overrides``, else ``juggler launch``: derived by the
+        launcher); :data:`DEFAULT` for the others."""
+        found = {name: DEFAULT for name in self.values}
+        for path in self.files:
+            for key, section in read_params_sections(path).items():
+                if key and not section_applies(key, self.table.name):
+                    continue
+                for name in section:
+                    if name in found:
+                        found[name] = _shown_path(path)
+        options_of = {"system": "the SYSTEM argument", "law": "--law"}
+        for name in self.settings:
+            if name in found:
+                found[name] = "--set" if name in overrides else options_of.get(
+                    name, "juggler launch")
+        return found
+
+
 def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (),
                          overrides: Mapping[str, str] | None = None,
                          nodes: Sequence[str] = ()) -> tuple[tuple[Path, ...],
-                                                              dict[str, dict[str, Any]]]:
-    """The params files and, per node (``nodes``, default :data:`LAUNCHED_NODES`), the
-    values it would start with under ``juggler launch SYSTEM --law LAW --params ... --set
-    ...`` (ROS built-ins such as use_sim_time left out).
+                                                              dict[str, NodeParameters]]:
+    """The params files and, per node (``nodes``, default :data:`LAUNCHED_NODES`), what it
+    would start with under ``juggler launch SYSTEM --law LAW --record ... --params ...
+    --set ...``.
+
+    The launcher's plan is made (every check it makes, nothing started) and each planned
+    node's values are resolved from its own arguments: the ``--params-file`` list and the
+    ``-p node:name:=value`` settings the launcher gives it, so that whatever the launcher
+    derives for a node is what is shown. A node the launcher does not start
+    (ros2_control_bridge) gets the same files and the ``--set`` values it declares.
 
     Raises:
         ParameterError, ConfigFileError: what ``juggler launch`` would refuse, and a node
@@ -86,43 +124,44 @@ def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (
                                  f"(nodes: {', '.join(offered)})")
     if system == "line" and law != "original":
         raise ParameterError("law", "the line juggler has only the original law")
-    shown = [tables[name] for name in nodes]
     launched = [tables[name] for name in LAUNCHED_NODES]
-    for name in overrides:  # the launch plan refuses the others; a shown bridge may take them
-        if not graph_params.declared_by(name, [*launched, *shown]):
-            raise ParameterError(name, "no node of this graph declares it (nodes: "
-                                 f"{', '.join(nodes)})")
-    plan = launcher.graph_plan(  # the launcher's checks of the files and the settings
+    others = [tables[name] for name in nodes if name not in LAUNCHED_NODES]
+    plan = launcher.graph_plan(  # a name only a shown bridge declares is not the plan's
         system, law, params, record=_RECORD_PLACEHOLDER,
         overrides={name: value for name, value in overrides.items()
-                   if graph_params.declared_by(name, launched)})
-    settings = {"system": system, "law": law, **overrides}
-    values = {table.name: graph_params.node_values(table, plan.params_files, settings)
-              for table in shown}
+                   if graph_params.declared_by(name, launched)
+                   or not graph_params.declared_by(name, others)})
+    planned = {spec.name: spec for spec in plan.nodes}
     builtins = {spec.name for spec in graph_params.ROS_BUILTIN_PARAMS}
-    return plan.params_files, {node: {name: value for name, value in node_values.items()
-                                      if name not in builtins}
-                               for node, node_values in values.items()}
+    result: dict[str, NodeParameters] = {}
+    for name in nodes:
+        if name in planned:
+            files, settings = node_arguments(planned[name].ros_arguments, name)
+        else:
+            files, settings = plan.params_files, dict(overrides)
+        resolved = graph_params.node_values(tables[name], files, settings)
+        result[name] = NodeParameters(tables[name], files, settings,
+                                      {key: value for key, value in resolved.items()
+                                       if key not in builtins})
+    return plan.params_files, result
 
 
-def sources(node: str, table: Mapping[str, ParamSpec], files: Sequence[Path],
-            settings: Mapping[str, Any]) -> dict[str, str]:
-    """Per parameter of ``node``, where its value comes from: the last file whose section
-    for the node holds it, the option for a name of ``settings`` (the SYSTEM argument,
-    ``--law``, ``--set``), else :data:`DEFAULT`."""
-    found = {name: DEFAULT for name in table}
-    for path in files:
-        for key, section in read_params_sections(path).items():
-            if key and not section_applies(key, node):
-                continue
-            for name in section:
-                if name in found:
-                    found[name] = _shown_path(path)
-    options_of = {"system": "the SYSTEM argument", "law": "--law"}
-    for name in settings:
-        if name in found:
-            found[name] = options_of.get(name, "--set")
-    return found
+def node_arguments(ros_arguments: Sequence[str], node: str
+                   ) -> tuple[tuple[Path, ...], dict[str, Any]]:
+    """A planned node's params files and settings, from the ``--params-file PATH`` and
+    ``-p NODE:NAME:=TEXT`` pairs the launcher gives it (TEXT as
+    :func:`~juggler_bringup.graph_params.ros_value_text` wrote it: a quoted string is
+    unquoted, every other text is what the node's spec validates)."""
+    files: list[Path] = []
+    settings: dict[str, Any] = {}
+    for flag, argument in zip(ros_arguments[::2], ros_arguments[1::2], strict=True):
+        if flag == "--params-file":
+            files.append(Path(argument))
+        elif flag == "-p":
+            target, _, text = argument.partition(":=")
+            name = target.removeprefix(f"{node}:")
+            settings[name] = json.loads(text) if text.startswith('"') else text
+    return tuple(files), settings
 
 
 def _shown_path(path: Path) -> str:
@@ -178,9 +217,7 @@ def comment(spec: ParamSpec, source: str) -> str:
 
 
 def params_yaml(system: str, law: str, files: Sequence[Path],
-                values: Mapping[str, Mapping[str, Any]],
-                tables: Mapping[str, graph_params.NodeTable],
-                settings: Mapping[str, Any]) -> str:
+                nodes: Mapping[str, NodeParameters], overrides: Mapping[str, Any]) -> str:
     """The params file: a header, then per node its ``ros__parameters`` in table order."""
     lines = [
         f"# juggler params {system} --law {law}: what each node of the {system} graph starts "
@@ -193,12 +230,11 @@ def params_yaml(system: str, law: str, files: Sequence[Path],
         "# Each line: NAME: VALUE  # [unit] range: meaning (where a value that is not the "
         "default comes from).",
     ]
-    for node, node_values in values.items():
-        table = tables[node]
-        origin = sources(node, table.table, files, settings)
+    for node, parameters in nodes.items():
+        origin = parameters.sources(overrides)
         lines += [f"{node}:", "  ros__parameters:"]
-        for spec in table.specs:
-            value = node_values[spec.name]
+        for spec in parameters.table.specs:
+            value = parameters.values[spec.name]
             note = comment(spec, origin[spec.name])
             if value is None:
                 lines.append(f"    # {spec.name}:  # not set: {note}")
@@ -208,26 +244,24 @@ def params_yaml(system: str, law: str, files: Sequence[Path],
 
 
 def params_json(system: str, law: str, files: Sequence[Path],
-                values: Mapping[str, Mapping[str, Any]],
-                tables: Mapping[str, graph_params.NodeTable],
-                settings: Mapping[str, Any]) -> dict[str, Any]:
+                nodes: Mapping[str, NodeParameters], overrides: Mapping[str, Any]
+                ) -> dict[str, Any]:
     """The same facts as one JSON-able object (vectors as lists)."""
 
     def plain(item: Any) -> Any:
         return list(item) if isinstance(item, tuple) else item
 
-    nodes: dict[str, Any] = {}
-    for node, node_values in values.items():
-        table = tables[node]
-        origin = sources(node, table.table, files, settings)
-        nodes[node] = {spec.name: {"value": plain(node_values[spec.name]),
-                                   "default": plain(spec.default), "kind": spec.kind,
-                                   "unit": spec.unit, "range": range_text(spec),
-                                   "description": spec.description,
-                                   "source": origin[spec.name]}
-                       for spec in table.specs}
+    document: dict[str, Any] = {}
+    for node, parameters in nodes.items():
+        origin = parameters.sources(overrides)
+        document[node] = {spec.name: {"value": plain(parameters.values[spec.name]),
+                                      "default": plain(spec.default), "kind": spec.kind,
+                                      "unit": spec.unit, "range": range_text(spec),
+                                      "description": spec.description,
+                                      "source": origin[spec.name]}
+                          for spec in parameters.table.specs}
     return {"system": system, "law": law, "files": [_shown_path(p) for p in files],
-            "nodes": nodes}
+            "nodes": document}
 
 
 def run(args: argparse.Namespace) -> int:
@@ -236,13 +270,10 @@ def run(args: argparse.Namespace) -> int:
         if "balls" in overrides:
             raise ParameterError("balls", "given by both --balls and --set")
         overrides["balls"] = str(args.balls)
-    files, values = effective_parameters(args.system, args.law, args.params, overrides,
-                                         args.node)
-    tables = graph_params.node_tables(args.system)
-    settings = {"system": args.system, "law": args.law, **overrides}
+    files, nodes = effective_parameters(args.system, args.law, args.params, overrides,
+                                        args.node)
     if args.json:
-        options.write_json(params_json(args.system, args.law, files, values, tables,
-                                       settings))
+        options.write_json(params_json(args.system, args.law, files, nodes, overrides))
     else:
-        print(params_yaml(args.system, args.law, files, values, tables, settings), end="")
+        print(params_yaml(args.system, args.law, files, nodes, overrides), end="")
     return 0
