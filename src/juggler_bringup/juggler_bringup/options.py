@@ -1,12 +1,11 @@
 """Command-line options and output shared by the sub-commands that take a system's parameters.
 
 Options: ``--law``, ``--tracking``, the parameter options (``--set``, ``--config``, ``--seed``)
-and ``--json``; the argparse types every numeric or text flag uses (:func:`finite_float`,
-:func:`positive_float`, :func:`positive_int`, :func:`seed`, :func:`nonempty_text`,
-:func:`bounded_int`: a refusal is argparse's one-line error, exit 2); the checks of an output
-file (:func:`output_path`) and of a size that would allocate (:func:`bounded_count`).
-Output: the JSON on stdout, ``name  value`` figure lines, and the one way a matplotlib figure
-is set up and written (Agg backend).
+and ``--json``; the argparse types every numeric or text flag uses (:func:`positive_float`,
+:func:`positive_int`, :func:`seed`, :func:`nonempty_text`, :func:`bounded_int`: a refusal is
+argparse's one-line error, exit 2); the checks of an output file (:func:`output_path`) and of
+a size that would allocate (:func:`bounded_count`). Output: the JSON on stdout, ``name  value``
+figure lines, and the one way a matplotlib figure is set up and written (Agg backend).
 """
 
 from __future__ import annotations
@@ -54,24 +53,11 @@ def _number(text: str) -> float:
     return value
 
 
-def finite_float(text: str) -> float:
-    """A finite number (``nan``, ``inf`` and ``1e999`` refused)."""
-    return _number(text)
-
-
 def positive_float(text: str) -> float:
     """A finite number > 0 (a duration, a timeout)."""
     value = _number(text)
     if not value > 0:
         raise argparse.ArgumentTypeError(f"{value:g} is not positive")
-    return value
-
-
-def nonnegative_float(text: str) -> float:
-    """A finite number >= 0."""
-    value = _number(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{value:g} is negative")
     return value
 
 
@@ -275,17 +261,6 @@ def add_run_options(parser: argparse.ArgumentParser,
     """The parameter options (:func:`add_param_options`), then ``--json``."""
     add_param_options(parser)
     parser.add_argument("--json", action="store_true", help=json_help)
-
-
-def load_analysis(system_name: str, analysis: str,
-                  what: str | None = None) -> tuple[ModuleType, Callable[..., Any]]:
-    """The system module and its ``analysis`` function; a clear error if it has none
-    (``'NAME' has no WHAT``, ``what`` defaulting to ``"ANALYSIS analysis"``)."""
-    system = systems.load(system_name)
-    function = getattr(system, analysis, None)
-    if function is None:
-        raise ParameterError("system", f"'{system_name}' has no {what or analysis + ' analysis'}")
-    return system, function
 
 
 def resolve_law(system: ModuleType, law: str | None) -> str:
