@@ -26,7 +26,7 @@ from juggler_core.params import known_values, resolve
 from juggler_core.ros import qos
 from nav_msgs.msg import Odometry
 
-from juggler_bringup import launcher
+from juggler_bringup import graph_params, launcher
 from juggler_control import planar_law
 from juggler_core import planar_kinematics, registry
 from juggler_vision import vision_node
@@ -38,8 +38,10 @@ DOMAIN_INDEX = {"original": 64, "modified": 65}
 
 
 def _planar_values() -> dict:
-    document = yaml.safe_load((CONFIG / "planar.yaml").read_text())
-    return dict(document["/**"]["ros__parameters"])
+    """What the mirror-law node of the planar graph starts with: its table's defaults, then
+    config/ (graph.yaml, planar.yaml, ...), as the launcher resolves it."""
+    table = graph_params.node_tables("planar")["mirror_law_node"]
+    return graph_params.node_values(table, launcher.params_files("planar"), {"system": "planar"})
 
 
 def _stamp(msg) -> float:
