@@ -98,11 +98,12 @@ class NodeParameters:
 
 def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (),
                          overrides: Mapping[str, str] | None = None,
-                         nodes: Sequence[str] = ()) -> tuple[tuple[Path, ...],
-                                                              dict[str, NodeParameters]]:
+                         nodes: Sequence[str] = (), balls: int | None = None
+                         ) -> tuple[tuple[Path, ...], dict[str, NodeParameters]]:
     """The params files and, per node (``nodes``, default :data:`LAUNCHED_NODES`), what it
     would start with under ``juggler launch SYSTEM --law LAW --record ... --params ...
-    --set ...``.
+    --set ...`` (``balls``: as ``--set balls=N``, the launcher taking no ball count of its
+    own).
 
     The launcher's plan is made (every check it makes, nothing started) and each planned
     node's values are resolved from its own arguments: the ``--params-file`` list and the
@@ -115,6 +116,10 @@ def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (
             name that is not one of the graph's.
     """
     overrides = dict(overrides or {})
+    if balls is not None:
+        if "balls" in overrides:
+            raise ParameterError("balls", "given by both --balls and --set")
+        overrides["balls"] = str(balls)
     nodes = tuple(dict.fromkeys(nodes or LAUNCHED_NODES))
     tables = graph_params.node_tables(system)
     offered = [name for name in (*LAUNCHED_NODES, *OTHER_NODES) if name in tables]
@@ -266,12 +271,10 @@ def params_json(system: str, law: str, files: Sequence[Path],
 
 def run(args: argparse.Namespace) -> int:
     overrides = parse_assignments(args.set)
-    if args.balls is not None:
-        if "balls" in overrides:
-            raise ParameterError("balls", "given by both --balls and --set")
-        overrides["balls"] = str(args.balls)
     files, nodes = effective_parameters(args.system, args.law, args.params, overrides,
-                                        args.node)
+                                        args.node, args.balls)
+    if args.balls is not None:
+        overrides["balls"] = str(args.balls)  # its source: as --set
     if args.json:
         options.write_json(params_json(args.system, args.law, files, nodes, overrides))
     else:
