@@ -46,8 +46,9 @@ LOG = logging.getLogger(__name__)
 
 #: The npm packages of the page, pinned: Studio's web bundle and the React it was built for.
 STUDIO_PACKAGES = ("@foxglove/studio-base@1.48.0", "react@17.0.2", "react-dom@17.0.2")
-#: foxglove-sdk layout panel type -> Studio 1.48 panel type.
-STUDIO_PANEL_TYPES = {"ThreeDee": "3D", "Image": "Image", "Plot": "Plot",
+#: foxglove-sdk layout panel type -> Studio 1.48 panel type (1.48's "Image" panel is an
+#: experiment that stays blank on these bags; its stable image panel is "ImageViewPanel").
+STUDIO_PANEL_TYPES = {"ThreeDee": "3D", "Image": "ImageViewPanel", "Plot": "Plot",
                       "DiagnosticsSummary": "DiagnosticSummary"}
 LAYOUT_ID = "juggler"
 
@@ -76,6 +77,8 @@ def studio_layout(layout: dict) -> dict:
         config = dict(node.get("config") or {})
         if kind == "Plot":  # Studio 1.48 draws a series only when it is enabled
             config["paths"] = [{"enabled": True, **p} for p in config.get("paths", [])]
+        if kind == "Image":  # ImageViewPanel names its topic cameraTopic
+            config["cameraTopic"] = config.get("imageMode", {}).get("imageTopic", "")
         if kind == "DiagnosticsSummary":
             config.setdefault("topicToRender", "/diagnostics")
         if node.get("title"):
@@ -126,7 +129,8 @@ def load_layout(path: str | os.PathLike) -> dict:
 
 
 PAGE = """<!doctype html>
-<html><head><meta charset="utf-8"><title>loading</title></head>
+<html><head><meta charset="utf-8"><title>loading</title>
+<style>.MuiTooltip-popper { display: none !important; }</style></head>
 <body style="margin:0"><div id="root" style="width:100vw;height:100vh"></div>
 <script src="react.production.min.js"></script>
 <script src="react-dom.production.min.js"></script>
@@ -325,7 +329,13 @@ def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) 
             if state.get("result", {}).get("value") is True:
                 break
         else:
-            LOG.warning("Studio was not ready after %.0f s: taking the picture anyway", settle_s)
+            text = browser.call("Runtime.evaluate", expression="document.body.innerText",
+                                returnByValue=True).get("result", {}).get("value", "")
+            LOG.warning("Studio was not ready after %.0f s: taking the picture anyway (%s)",
+                        settle_s, " | ".join(str(text).split("\n"))[:300])
+        # close the left sidebar (the data source's details) so that the panels fill the window
+        browser.call("Runtime.evaluate", expression=(
+            'document.querySelector(\'[data-sidebar-key="connection"]\')?.click()'))
         time.sleep(8.0)
         shot = browser.call("Page.captureScreenshot", format="png", timeout=120)
         return base64.b64decode(shot["data"])
