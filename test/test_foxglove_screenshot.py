@@ -104,7 +104,7 @@ def test_the_bag_is_served_by_byte_ranges(tmp_path):
     payload = bytes(range(256)) * 64
     (tmp_path / "run.mcap").write_bytes(payload)
     handler = lambda *a, **k: screenshot._RangeHandler(*a, directory=str(tmp_path), **k)  # noqa: E731
-    server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+    server = screenshot._Server(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:

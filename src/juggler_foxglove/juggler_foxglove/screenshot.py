@@ -239,6 +239,16 @@ class _RangeHandler(http.server.SimpleHTTPRequestHandler):
         super().end_headers()
 
 
+class _Server(http.server.ThreadingHTTPServer):
+    """The page's server on 127.0.0.1; a browser closing a connection mid-reply is no error."""
+
+    daemon_threads = True
+
+    def handle_error(self, request: object, client_address: object) -> None:
+        LOG.debug("connection from %s ended mid-reply: %s", client_address,
+                  sys.exc_info()[1])
+
+
 class _DevTools:
     """Chromium's DevTools protocol over ``--remote-debugging-pipe`` (fd 3 in, fd 4 out;
     NUL-terminated JSON), one page session."""
@@ -377,7 +387,7 @@ def screenshot(bag: str | os.PathLike, layout_path: str | os.PathLike, out: str 
                                          .replace("__ID__", LAYOUT_ID)
                                          .replace("__SAVED__", saved))
         handler = lambda *a, **k: _RangeHandler(*a, directory=str(site), **k)  # noqa: E731
-        server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
+        server = _Server(("127.0.0.1", 0), handler)
         thread = threading.Thread(target=server.serve_forever, daemon=True)
         thread.start()
         try:
