@@ -3,7 +3,6 @@ server Studio reads the bag through, and one-line refusals of bad input (no brow
 
 from __future__ import annotations
 
-import http.server
 import json
 import threading
 import urllib.request
@@ -122,3 +121,54 @@ def test_the_bag_is_served_by_byte_ranges(tmp_path):
     finally:
         server.shutdown()
         server.server_close()
+
+
+def _image(t: float, value: int) -> dict:
+    sec = int(t)
+    return {"header": {"stamp": {"sec": sec, "nanosec": round((t - sec) * 1e9)},
+                       "frame_id": "camera"}, "height": 48, "width": 64, "encoding": "mono8",
+            "is_bigendian": 0, "step": 64, "data": bytes([value]) * (48 * 64)}
+
+
+@pytest.mark.timeout(60)
+def test_the_window_starts_at_the_release_and_keeps_the_images_in_chunks_of_their_own(tmp_path):
+    from juggler_bag.qos import OfferedQos
+    from juggler_bag.reader import BagReader
+    from juggler_bag.schemas import SchemaLibrary
+    from juggler_bag.writer import BagWriter
+    from mcap.reader import make_reader
+
+    library = SchemaLibrary()
+    point = library.encoder("geometry_msgs/msg/PointStamped")
+    image = library.encoder("sensor_msgs/msg/Image")
+    t0 = 1_700_000_000.0
+    with BagWriter(tmp_path / "run.mcap", chunk_size=8192) as bag:
+        bag.add_topic("/ball/ground_truth", "geometry_msgs/msg/PointStamped", [OfferedQos()])
+        bag.add_topic("/camera/left/image_raw", "sensor_msgs/msg/Image", [OfferedQos()])
+        for k in range(300):  # 3 s at 100 Hz; the ball "released" after 1 s
+            t = t0 + 0.01 * k
+            ns = round(t * 1e9)
+            if k % 5 == 0:
+                bag.write("/camera/left/image_raw", image(_image(t, k % 256)), ns, ns)
+            if k >= 100:
+                bag.write("/ball/ground_truth", point(
+                    {"header": {"stamp": {"sec": int(t), "nanosec": 0}, "frame_id": "world"},
+                     "point": {"x": 0.0, "y": 0.0, "z": 0.01 * k}}), ns + 1, ns + 1)
+    window = screenshot.excerpt(tmp_path / "run.mcap", tmp_path / "window.mcap", 1.0)
+    with BagReader(window) as bag:
+        assert bag.topics["/ball/ground_truth"].message_count == 100
+        assert bag.topics["/camera/left/image_raw"].message_count == 20
+        release = round((t0 + 0.01 * 100) * 1e9) + 1  # the first ground truth's log time
+        assert bag.start_time == release  # the image 1 ns before it is left out
+        assert bag.end_time < release + 1_000_000_000
+        decode = bag.decoder("/camera/left/image_raw")
+        values = [decode(m.data).data[0] for m in bag.messages(["/camera/left/image_raw"])]
+        assert values == list(range(105, 205, 5))
+    with open(window, "rb") as handle:
+        summary = make_reader(handle).get_summary()
+        image_channel = next(c.id for c in summary.channels.values()
+                             if c.topic == "/camera/left/image_raw")
+        mixed = [index for index in summary.chunk_indexes
+                 if image_channel in index.message_index_offsets
+                 and len(index.message_index_offsets) > 1]
+        assert summary.chunk_indexes and not mixed

@@ -353,6 +353,38 @@ def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) 
         browser.close()
 
 
+def excerpt(bag: Path, out: Path, seconds: float, *, start_topic: str = "/ball/ground_truth"
+            ) -> Path:
+    """Copy ``seconds`` of ``bag`` into ``out`` from the first ``start_topic`` message (the
+    ball's release; the bag's start when the topic is absent), every topic, with the image
+    messages (``sensor_msgs/msg/Image``) in chunks of their own after the others (the chunks
+    overlap in time, which MCAP allows), so that a reader that wants no image reads no image
+    chunk: Studio's plots then load without reading the images."""
+    from juggler_bag.reader import BagReader
+    from juggler_bag.writer import BagWriter
+
+    if seconds <= 0:
+        raise ScreenshotError(f"--window must be positive, not {seconds}")
+    with BagReader(bag) as reader:
+        if reader.start_time is None:
+            raise ScreenshotError(f"{bag} has no messages")
+        first = next(iter(reader.messages([start_topic])), None) \
+            if start_topic in reader.topics else None
+        start = reader.start_time if first is None else first.log_time
+        end = start + round(seconds * 1e9)
+        images = [name for name, info in reader.topics.items()
+                  if info.type == "sensor_msgs/msg/Image"]
+        others = [name for name in reader.topics if name not in images]
+        with BagWriter(out) as writer:
+            for info in reader.topics.values():
+                writer.add_topic(info.name, info.type, list(info.offered_qos))
+            for group in (others, images):
+                for message in reader.messages(group, start_time=start, end_time=end):
+                    writer.write(message.topic, message.data, message.log_time,
+                                 message.publish_time)
+    return out
+
+
 def bag_start(bag: Path) -> dt.datetime:
     """The first message's log time of ``bag`` (UTC)."""
     from juggler_bag.reader import BagReader
@@ -412,6 +444,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--layout", default="config/foxglove/juggler.json")
     parser.add_argument("--at", type=float, default=15.0,
                         help="seconds from the bag's first message to show (default 15)")
+    parser.add_argument("--window", type=float, default=None, metavar="S",
+                        help="show S seconds from the ball's release (a copy of the bag with "
+                             "the images in chunks of their own; --at counts from the release)")
     parser.add_argument("--size", default="1600x1000", help="window WIDTHxHEIGHT in pixels")
     parser.add_argument("--settle", type=float, default=60.0,
                         help="longest wait for Studio to load the bag, s (default 60)")
@@ -421,8 +456,14 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
         width, _, height = args.size.partition("x")
-        out = screenshot(args.bag, args.layout, args.out, at=args.at, studio=args.studio,
-                         size=(int(width), int(height)), settle_s=args.settle)
+        with tempfile.TemporaryDirectory() as scratch:
+            bag = Path(args.bag)
+            if args.window is not None:
+                if not bag.is_file():
+                    raise ScreenshotError(f"no bag {bag}")
+                bag = excerpt(bag, Path(scratch) / "window.mcap", args.window)
+            out = screenshot(bag, args.layout, args.out, at=args.at, studio=args.studio,
+                             size=(int(width), int(height)), settle_s=args.settle)
     except (JugglerError, ValueError) as error:
         sys.stderr.write(f"screenshot: error: {' '.join(str(error).splitlines())}\n")
         return 2
