@@ -382,6 +382,7 @@ def excerpt(bag: Path, out: Path, seconds: float, *, start_topic: str = "/ball/g
                 for message in reader.messages(group, start_time=start, end_time=end):
                     writer.write(message.topic, message.data, message.log_time,
                                  message.publish_time)
+                writer.flush()  # end the chunk: the images start a chunk of their own
     return out
 
 
