@@ -386,6 +386,17 @@ def excerpt(bag: Path, out: Path, seconds: float, *, start_topic: str = "/ball/g
     return out
 
 
+def _save_small(png: bytes, out: Path) -> None:
+    """Write ``png`` to ``out`` with a 256-colour palette (Pillow, matplotlib's dependency):
+    Studio's flat panels lose nothing visible, and the file is a third of the size."""
+    import io
+
+    from PIL import Image
+
+    with Image.open(io.BytesIO(png)) as picture:
+        picture.convert("RGB").quantize(colors=256).save(out, optimize=True)
+
+
 def bag_start(bag: Path) -> dt.datetime:
     """The first message's log time of ``bag`` (UTC)."""
     from juggler_bag.reader import BagReader
@@ -429,7 +440,7 @@ def screenshot(bag: str | os.PathLike, layout_path: str | os.PathLike, out: str 
             url = (f"{base}/index.html?ds=remote-file&ds.url={base}/run.mcap"
                    f"&layoutId={LAYOUT_ID}&time={stamp}")
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_bytes(_capture(executable, url, size, settle_s))
+            _save_small(_capture(executable, url, size, settle_s), out)
         finally:
             server.shutdown()
             server.server_close()
