@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import contextlib
 import datetime as dt
 import fcntl
 import http.server
@@ -32,6 +33,7 @@ import logging
 import os
 import select
 import shutil
+import signal
 import subprocess
 import sys
 import tarfile
@@ -260,14 +262,15 @@ class _DevTools:
         to_browser, from_browser = (fcntl.fcntl(fd, fcntl.F_DUPFD, 10) for fd in (reads, writes))
         os.close(reads)
         os.close(writes)
-        self._profile = tempfile.TemporaryDirectory()
+        self._profile = tempfile.TemporaryDirectory(ignore_cleanup_errors=True)
         command = [executable, "--headless=new", "--no-sandbox", "--disable-gpu",
                    "--enable-unsafe-swiftshader", "--hide-scrollbars", "--mute-audio",
                    "--no-first-run", f"--user-data-dir={self._profile.name}",
                    f"--window-size={size[0]},{size[1]}", "--remote-debugging-pipe"]
         self._process = subprocess.Popen(
             command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL, pass_fds=(3, 4), preexec_fn=lambda: (
+            stderr=subprocess.DEVNULL, pass_fds=(3, 4), start_new_session=True,
+            preexec_fn=lambda: (
                 os.dup2(to_browser, 3), os.dup2(from_browser, 4)))
         os.close(to_browser)
         os.close(from_browser)
@@ -303,13 +306,16 @@ class _DevTools:
         raise ScreenshotError(f"DevTools {method}: no answer in {timeout:.0f} s")
 
     def close(self) -> None:
-        """End the browser (SIGTERM, then SIGKILL) and close the pipe."""
-        self._process.terminate()
-        try:
-            self._process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self._process.kill()
-            self._process.wait()
+        """End the browser (Browser.close, then SIGTERM and SIGKILL to its process group, the
+        one it was started in) and close the pipe."""
+        with contextlib.suppress(ScreenshotError, OSError):
+            self.call("Browser.close", timeout=10)
+        for signal_number in (signal.SIGTERM, signal.SIGKILL):
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                self._process.wait(timeout=10)
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self._process.pid, signal_number)
+        self._process.wait()
         os.close(self._write)
         os.close(self._read)
         self._profile.cleanup()
@@ -339,10 +345,11 @@ def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) 
             if state.get("result", {}).get("value") is True:
                 break
         else:
-            text = browser.call("Runtime.evaluate", expression="document.body.innerText",
-                                returnByValue=True).get("result", {}).get("value", "")
-            LOG.warning("Studio was not ready after %.0f s: taking the picture anyway (%s)",
-                        settle_s, " | ".join(str(text).split("\n"))[:300])
+            text = str(browser.call("Runtime.evaluate", expression="document.body.innerText",
+                                    returnByValue=True).get("result", {}).get("value", ""))
+            waiting = [word for word in ("Waiting for", "Loading") if word in text]
+            LOG.warning("Studio was not ready after %.0f s (the page shows %s): taking the "
+                        "picture anyway", settle_s, ", ".join(waiting) or "no source time")
         # close the left sidebar (the data source's details) so that the panels fill the window
         browser.call("Runtime.evaluate", expression=(
             'document.querySelector(\'[data-sidebar-key="connection"]\')?.click()'))
