@@ -322,9 +322,9 @@ class _DevTools:
 
 
 #: True when Studio shows the bag: a source is open and no panel still waits for data.
-_READY = """(() => { const text = document.body ? document.body.innerText : "";
+_READY = r"""(() => { const text = document.body ? document.body.innerText : "";
   return document.title === "mounted" && !text.includes("Waiting for")
-    && !text.includes("Loading") && /\\d{4}-\\d\\d-\\d\\d|\\d+\\.\\d{3}/.test(text); })()"""
+    && !text.includes("Loading") && /\d{4}-\d\d-\d\d/.test(text); })()"""
 
 
 def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) -> bytes:
