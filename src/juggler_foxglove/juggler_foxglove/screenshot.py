@@ -457,6 +457,7 @@ def screenshot(bag: str | os.PathLike, layout_path: str | os.PathLike, out: str 
 def main(argv: list[str] | None = None) -> int:
     """``python -m juggler_foxglove.screenshot BAG --out PNG``; exit 2 with one line on error."""
     parser = argparse.ArgumentParser(prog="python -m juggler_foxglove.screenshot",
+                                     usage=argparse.SUPPRESS,  # an argparse error: one line
                                      description=__doc__.split("\n\n")[0])
     parser.add_argument("bag", metavar="FILE.mcap")
     parser.add_argument("--out", required=True, metavar="FILE.png")
