@@ -158,8 +158,7 @@ self.initI18n().then(() => {
     deepLinks: [location.href], appConfiguration, layoutStorage, extensionLoaders: [],
     dataSources: [new self.RemoteDataSourceFactory()], enableGlobalCss: true }),
     document.getElementById("root"));
-  document.title = "mounted";
-});
+  });
 </script></body></html>
 """
 
@@ -321,15 +320,14 @@ class _DevTools:
         self._profile.cleanup()
 
 
-#: True when Studio shows the bag: a source is open and no panel still waits for data.
-_READY = r"""(() => { const text = document.body ? document.body.innerText : "";
-  return document.title === "mounted" && !text.includes("Waiting for")
-    && !text.includes("Loading") && /\d{4}-\d\d-\d\d/.test(text); })()"""
+#: What still waits on the page: panels without data, a source still opening.
+_WAITING = r"""(() => { const text = document.body ? document.body.innerText : "";
+  return ["Waiting for", "Loading"].filter((word) => text.includes(word)); })()"""
 
 
 def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) -> bytes:
-    """PNG bytes of ``url`` in headless ``executable`` once Studio is ready (or after
-    ``settle_s`` s), with a few seconds more for the panels' last frames."""
+    """PNG bytes of ``url`` in headless ``executable`` ``settle_s`` s after it opened (the
+    plots load the whole bag meanwhile), the left sidebar closed."""
     browser = _DevTools(executable, size)
     try:
         target = browser.call("Target.createTarget", url="about:blank")["targetId"]
@@ -338,18 +336,13 @@ def _capture(executable: str, url: str, size: tuple[int, int], settle_s: float) 
         browser.call("Emulation.setDeviceMetricsOverride", width=size[0], height=size[1],
                      deviceScaleFactor=1, mobile=False)
         browser.call("Page.navigate", url=url)
-        deadline = time.monotonic() + settle_s
-        while time.monotonic() < deadline:
-            time.sleep(2.0)
-            state = browser.call("Runtime.evaluate", expression=_READY, returnByValue=True)
-            if state.get("result", {}).get("value") is True:
-                break
-        else:
-            text = str(browser.call("Runtime.evaluate", expression="document.body.innerText",
-                                    returnByValue=True).get("result", {}).get("value", ""))
-            waiting = [word for word in ("Waiting for", "Loading") if word in text]
-            LOG.warning("Studio was not ready after %.0f s (the page shows %s): taking the "
-                        "picture anyway", settle_s, ", ".join(waiting) or "no source time")
+        # Studio reads the plots' topics over the whole bag in the background and says nothing
+        # when it is done: wait settle_s, then say what still waits
+        time.sleep(settle_s)
+        waiting = browser.call("Runtime.evaluate", expression=_WAITING,
+                               returnByValue=True).get("result", {}).get("value") or []
+        if waiting:
+            LOG.warning("after %.0f s the page still shows %s", settle_s, ", ".join(waiting))
         # close the left sidebar (the data source's details) so that the panels fill the window
         browser.call("Runtime.evaluate", expression=(
             'document.querySelector(\'[data-sidebar-key="connection"]\')?.click()'))
@@ -469,7 +462,7 @@ def main(argv: list[str] | None = None) -> int:
                              "the images in chunks of their own; --at counts from the release)")
     parser.add_argument("--size", default="1600x1000", help="window WIDTHxHEIGHT in pixels")
     parser.add_argument("--settle", type=float, default=60.0,
-                        help="longest wait for Studio to load the bag, s (default 60)")
+                        help="seconds Studio has to load the bag before the picture (default 60)")
     parser.add_argument("--studio", type=Path,
                         default=Path.home() / ".cache" / "juggler" / "foxglove-studio")
     args = parser.parse_args(argv)
