@@ -1,13 +1,17 @@
 """A screenshot of the juggler's Foxglove layout, drawn by real Foxglove panels, headless.
 
-    python -m juggler_foxglove.screenshot RUN.mcap --out docs/img/foxglove_layout.png
+    python -m juggler_foxglove.screenshot RUN.mcap --window 20 --at 12 --settle 900 \
+        --out docs/img/foxglove_layout.png
 
 What runs: Foxglove Studio's own web app (``@foxglove/studio-base`` 1.48.0 from npm, the last
 open-source Studio published there, MPL-2.0; its prebuilt UMD bundle with React 17) in Debian's
 ``chromium`` (``apt-get install chromium``), headless, WebGL on SwiftShader. The page is served
 from 127.0.0.1 with the bag beside it; Studio opens the bag as a "Remote file" data source
 (deep link ``?ds=remote-file&ds.url=...``, HTTP range requests), seeks to ``--at`` seconds
-(``&time=``) and shows the layout, which the page hands to Studio's layout storage.
+(``&time=``) and shows the layout, which the page hands to Studio's layout storage. The picture
+is taken ``--settle`` seconds later (the DevTools protocol over ``--remote-debugging-pipe``):
+Studio loads the plots' topics over the whole bag in the background and does not say when it is
+done. ``--window S`` first copies S seconds from the ball's release (:func:`excerpt`).
 
 The layout: ``config/foxglove/juggler.json`` is written by foxglove-sdk's layout types (the
 current Foxglove app's format: nested ``split`` containers with proportions). Studio 1.48 reads
