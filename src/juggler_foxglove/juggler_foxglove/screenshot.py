@@ -17,8 +17,8 @@ The layout: ``config/foxglove/juggler.json`` is written by foxglove-sdk's layout
 current Foxglove app's format: nested ``split`` containers with proportions). Studio 1.48 reads
 the older format (``configById`` and a binary ``mosaic`` tree), so :func:`studio_layout` walks
 the file's tree and writes it in that format: each split of n items becomes n-1 nested binary
-splits with the same proportions, each panel keeps its config and title; only the panel type
-names differ (:data:`STUDIO_PANEL_TYPES`).
+splits with the same proportions, each panel keeps its config and title; the panel type names
+differ (:data:`STUDIO_PANEL_TYPES`), and Studio's image panel names its topic ``cameraTopic``.
 
 Nothing here needs ROS. The Studio bundle is fetched once with ``npm pack`` into ``--studio``
 (default ``~/.cache/juggler/foxglove-studio``).
@@ -424,7 +424,7 @@ def screenshot(bag: str | os.PathLike, layout_path: str | os.PathLike, out: str 
     if executable is None:
         raise ScreenshotError(f"no {browser} on PATH (Debian: apt-get install chromium)")
     moment = bag_start(bag) + dt.timedelta(seconds=at)
-    ensure_studio(studio)
+    studio = ensure_studio(studio.resolve())
     with tempfile.TemporaryDirectory() as site_name:
         site = Path(site_name)
         for name in ("assets", "react.production.min.js", "react-dom.production.min.js"):
