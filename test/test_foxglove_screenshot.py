@@ -172,3 +172,12 @@ def test_the_window_starts_at_the_release_and_keeps_the_images_in_chunks_of_thei
                  if image_channel in index.message_index_offsets
                  and len(index.message_index_offsets) > 1]
         assert summary.chunk_indexes and not mixed
+
+
+@pytest.mark.timeout(30)
+def test_the_studio_layout_file_is_written_for_studio_and_lichtblick(tmp_path, capsys):
+    out = tmp_path / "juggler_studio.json"
+    assert screenshot.main(["--studio-layout", str(out), "--layout", str(LAYOUT)]) == 0
+    assert json.loads(out.read_text()) == studio_layout(json.loads(LAYOUT.read_text()))
+    assert screenshot.main(["--layout", str(LAYOUT)]) == 2
+    assert "give FILE.mcap and --out" in capsys.readouterr().err

@@ -456,8 +456,11 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m juggler_foxglove.screenshot",
                                      usage=argparse.SUPPRESS,  # an argparse error: one line
                                      description=__doc__.split("\n\n")[0])
-    parser.add_argument("bag", metavar="FILE.mcap")
-    parser.add_argument("--out", required=True, metavar="FILE.png")
+    parser.add_argument("bag", metavar="FILE.mcap", nargs="?")
+    parser.add_argument("--out", metavar="FILE.png", help="the picture (needs FILE.mcap)")
+    parser.add_argument("--studio-layout", metavar="FILE.json",
+                        help="write the layout in Studio 1.x / Lichtblick's format (their "
+                             "Import from file), no picture")
     parser.add_argument("--layout", default="config/foxglove/juggler.json")
     parser.add_argument("--at", type=float, default=15.0,
                         help="seconds from the bag's first message to show (default 15)")
@@ -472,6 +475,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     try:
+        if args.studio_layout:
+            data = studio_layout(load_layout(args.layout))
+            Path(args.studio_layout).write_text(json.dumps(data, indent=2) + "\n")
+            LOG.info("%s", args.studio_layout)
+            return 0
+        if args.bag is None or args.out is None:
+            raise ScreenshotError("give FILE.mcap and --out FILE.png (or --studio-layout)")
         width, _, height = args.size.partition("x")
         with tempfile.TemporaryDirectory() as scratch:
             bag = Path(args.bag)
@@ -481,7 +491,7 @@ def main(argv: list[str] | None = None) -> int:
                 bag = excerpt(bag, Path(scratch) / "window.mcap", args.window)
             out = screenshot(bag, args.layout, args.out, at=args.at, studio=args.studio,
                              size=(int(width), int(height)), settle_s=args.settle)
-    except (JugglerError, ValueError) as error:
+    except (JugglerError, ValueError, OSError) as error:
         sys.stderr.write(f"screenshot: error: {' '.join(str(error).splitlines())}\n")
         return 2
     LOG.info("%s", out)
