@@ -64,15 +64,19 @@ class NodeTable:
         return spec_table((*self.specs, *ROS_BUILTIN_PARAMS))
 
 
-def node_tables(system_name: str) -> dict[str, NodeTable]:
-    """Every node a graph of ``system_name`` may run, by node name: mirror_law_node,
-    sim_node, vision_node, camera_node, the recorder, ros2_control_bridge and (when
-    installed) foxglove_bridge."""
+def node_tables(system_name: str, balls: int = 1) -> dict[str, NodeTable]:
+    """Every node a graph of ``system_name`` juggling ``balls`` balls may run, by node name:
+    mirror_law_node, sim_node, vision_node, camera_node, the recorder, ros2_control_bridge and
+    (when installed) foxglove_bridge. With ``balls`` > 1 the law's and the world's tables are
+    the multi-ball ones (``registry.get(system_name, balls)``).
+
+    Raises:
+        ParameterError: ``balls``: a count the system does not offer."""
     from juggler_control import control_node, ros2_control_bridge
     from juggler_sim import camera_node, sim_node
     from juggler_vision import vision_node
 
-    system = registry.get(system_name)
+    system = registry.get(system_name, balls)
     tables = [
         NodeTable("mirror_law_node", control_node.parameter_table(system),
                   lambda values: control_node.check_parameters(system, values)),
@@ -240,6 +244,23 @@ _PLAIN_WORD = re.compile(r"[A-Za-z_][A-Za-z0-9_]*")
 #: Plain scalars rcl's YAML reader types as booleans or doubles.
 _RCL_WORDS = frozenset({"y", "n", "yes", "no", "true", "false", "on", "off", "nan", "inf",
                         "infinity"})
+
+
+def ball_set_positions(system_name: str, values: Mapping[str, Any]) -> list[float]:
+    """The two-ball law's per-ball targets as the vision node's ``ball_set_positions`` (x, y,
+    z per ball, world [m]), from the mirror-law node's resolved values: spatial at
+    ``apex_radius`` and each of ``ball_apex_azimuth``, planar at each of ``ball_apex_x`` (y 0),
+    both at ``apex_height`` (docs/interfaces.md, "Two balls")."""
+    import math
+
+    height = float(values["apex_height"])
+    if system_name == "spatial":
+        radius = float(values["apex_radius"])
+        points = [(radius * math.cos(a), radius * math.sin(a), height)
+                  for a in values["ball_apex_azimuth"]]
+    else:
+        points = [(float(x), 0.0, height) for x in values["ball_apex_x"]]
+    return [float(c) for point in points for c in point]
 
 
 def declared_by(name: str, nodes: Iterable[NodeTable]) -> list[str]:

@@ -17,6 +17,10 @@ stops the others and its exit code is 1.
 The summary (:class:`SummaryCollector`) listens to ``ball/apex`` and ``/diagnostics`` in the
 launcher's own rclpy node: impacts, apex height mean and spread, balls lost, and each servo
 loop's achieved rate, delivered periods and jitter (the nodes' final diagnostics at exit).
+With several balls it listens to ``ball_<i>/apex`` and adds each ball's apex mean and spread
+and the relative phase at each impact (juggler_bringup.systems._two_ball.relative_phases, from
+the impact stamps) against ``phase_target``: its error's mean and p95 (fractions of the
+period).
 """
 
 from __future__ import annotations
@@ -69,6 +73,8 @@ class GraphPlan:
     law: str
     params_files: tuple[Path, ...]
     nodes: tuple[NodeSpec, ...]
+    balls: int = 1
+    phase_target: float | None = None  # with several balls: the mirror-law node's
 
 
 def config_dir() -> Path:
@@ -121,8 +127,13 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                record: str | Path | None = None, sim: bool = True,
                overrides: Mapping[str, str] | None = None,
                foxglove: str | None = None,
-               record_exclude: str | None = None) -> GraphPlan:
+               record_exclude: str | None = None, balls: int = 1) -> GraphPlan:
     """The nodes of one run of the graph, its whole configuration checked first.
+
+    ``balls`` > 1 (the two-juggle): ``balls`` goes to every node that declares it (sim,
+    mirror-law and vision node), whose tables are then the multi-ball ones, and the vision
+    node's ``ball_set_positions`` are the law's per-ball targets (unless ``--set`` gives
+    them). The params files may hold the one-ball names too (config/ serves both).
 
     ``foxglove``: also the bridge, on that address; ``record``: also the recorder, writing
     every topic (but those matching ``record_exclude``) there. ``overrides`` (``--set``)
@@ -135,14 +146,19 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
         ConfigFileError: a missing, unreadable or non-mapping params file, or names in one
             that no node of the system declares.
     """
-    registry.get(system).check_law(law)
+    if isinstance(balls, bool) or not isinstance(balls, int):
+        raise ParameterError("balls", f"'{balls}' is not a whole number")
+    registry.get(system, balls).check_law(law)
     files = params_files(system, params)
-    tables = graph_params.node_tables(system)
+    tables = graph_params.node_tables(system, balls)
     in_process = graph_params.in_process_names(system)  # config/<system>.yaml serves both
+    if balls > 1:  # ... and the one-ball graph's (apex_azimuth, apex_x)
+        in_process |= graph_params.graph_names(system)
     for path in files:
         graph_params.check_file_names(path, tables, system, also=in_process)
     overrides = dict(overrides or {})
-    for name, flag in (("system", "the SYSTEM argument"), ("law", "--law")):
+    for name, flag in (("system", "the SYSTEM argument"), ("law", "--law"),
+                       ("balls", "--balls")):
         if name in overrides:
             raise ParameterError(name, f"is given by {flag}, not by --set")
     names = ["vision_node", "mirror_law_node"]
@@ -182,7 +198,15 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                 result += ["-p", f"{node}:{name}:={text}"]
         return tuple(result)
 
-    settings = {"system": system, "law": law, **overrides}
+    settings: dict[str, Any] = {"system": system, "law": law, **overrides}
+    phase_target = None
+    if balls > 1:
+        settings["balls"] = balls
+        law_values = graph_params.node_values(tables["mirror_law_node"], files, settings)
+        phase_target = float(law_values["phase_target"])
+        if "ball_set_positions" not in overrides:
+            settings["ball_set_positions"] = graph_params.ball_set_positions(system,
+                                                                             law_values)
     nodes = [
         NodeSpec("vision_node", "juggler_vision.vision_node", "vision_node", "juggler_vision",
                  ros_arguments=arguments("vision_node", files, settings)),
@@ -208,7 +232,7 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
         extra = arguments("foxglove_bridge", (), {**overrides, "address": address})
         nodes.append(replace(bridge, ros_arguments=(*bridge.ros_arguments,
                                                     *_without_address(extra))))
-    return GraphPlan(system, law, files, tuple(nodes))
+    return GraphPlan(system, law, files, tuple(nodes), balls, phase_target)
 
 
 def _without_address(arguments: Sequence[str]) -> tuple[str, ...]:
@@ -478,7 +502,8 @@ class SummaryCollector:
     of each name is kept: the nodes publish a final one when they stop).
     """
 
-    def __init__(self, settle_impacts: int = 5) -> None:
+    def __init__(self, settle_impacts: int = 5, balls: int = 1,
+                 phase_target: float | None = None) -> None:
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray
         from geometry_msgs.msg import PointStamped
@@ -489,7 +514,15 @@ class SummaryCollector:
         rclpy.init(args=[], context=self._context,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
         self._node = rclpy.create_node("launch_summary", context=self._context)
-        self._node.create_subscription(PointStamped, "ball/apex", self._apex, qos.EVENTS)
+        self.balls = balls
+        self.phase_target = phase_target
+        if balls == 1:
+            self._node.create_subscription(PointStamped, "ball/apex", self._apex, qos.EVENTS)
+        for ball in range(balls if balls > 1 else 0):
+            self._node.create_subscription(
+                PointStamped, f"ball_{ball}/apex",
+                lambda msg, ball=ball: self._ball_apex(ball, msg), qos.EVENTS)
+        self.ball_apexes: list[tuple[int, int, float]] = []  # (stamp [ns], ball, height [m])
         self._node.create_subscription(DiagnosticArray, "/diagnostics", self._diagnostics,
                                        qos.DIAGNOSTICS)
         self._executor = rclpy.executors.SingleThreadedExecutor(context=self._context)
@@ -514,6 +547,12 @@ class SummaryCollector:
             self.apexes.append((msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec,
                                 float(msg.point.z)))
 
+    def _ball_apex(self, ball: int, msg: Any) -> None:
+        stamp = msg.header.stamp.sec * 10**9 + msg.header.stamp.nanosec
+        with self._lock:
+            self.apexes.append((stamp, float(msg.point.z)))
+            self.ball_apexes.append((stamp, ball, float(msg.point.z)))
+
     def _diagnostics(self, msg: Any) -> None:
         with self._lock:
             for item in msg.status:
@@ -529,8 +568,9 @@ class SummaryCollector:
     def summary(self) -> dict[str, Any]:
         """Flat figures with units in the keys (JSON-able)."""
         with self._lock:
-            heights = [z for _t, z in self.apexes]
+            heights = [z for _t, z in sorted(self.apexes)]
             statuses = dict(self.statuses)
+            ball_apexes = sorted(self.ball_apexes)
         settled = heights[self.settle_impacts:] if len(heights) > self.settle_impacts else []
         figures: dict[str, Any] = {"impacts": len(heights)}
         if settled:
@@ -538,11 +578,16 @@ class SummaryCollector:
             spread = (sum((z - mean) ** 2 for z in settled) / len(settled)) ** 0.5
             figures.update(apex_mean_m=mean, apex_std_m=spread,
                            apex_min_m=min(settled), apex_max_m=max(settled))
+        if self.balls > 1:
+            figures.update(self._ball_figures(ball_apexes))
         for name, values in statuses.items():
             node, _, part = name.partition(": ")
             if part == "world":
                 figures["balls_lost"] = int(values.get("balls_lost", 0))
                 figures["sim_impacts"] = int(values.get("impacts", 0))
+                for ball in range(self.balls if self.balls > 1 else 0):
+                    if f"ball_{ball}_lost" in values:
+                        figures[f"ball_{ball}_lost"] = int(values[f"ball_{ball}_lost"])
             elif part == "servo loop":
                 for key in ("achieved_rate_hz", "delivered_ratio", "jitter_p99_ms", "missed",
                             "early_ticks", "tick_cpu_mean_us", "tick_cpu_p50_us",
@@ -563,6 +608,52 @@ class SummaryCollector:
         return figures
 
 
+    def _ball_figures(self, ball_apexes: list[tuple[int, int, float]]) -> dict[str, Any]:
+        """Each ball's settled apex figures, and the relative phase at each impact after
+        both balls have settled (wrapped error against ``phase_target``)."""
+        from juggler_bringup.systems._two_ball import relative_phases
+
+        figures: dict[str, Any] = {"balls": self.balls}
+        settled_from = 0
+        for ball in range(self.balls):
+            rows = [row for row in ball_apexes if row[1] == ball]
+            figures[f"ball_{ball}_impacts"] = len(rows)
+            settled = [z for _t, _b, z in rows[self.settle_impacts:]]
+            if len(rows) > self.settle_impacts:
+                settled_from = max(settled_from, rows[self.settle_impacts][0])
+            if settled:
+                mean = sum(settled) / len(settled)
+                figures[f"ball_{ball}_apex_mean_m"] = mean
+                figures[f"ball_{ball}_apex_std_m"] = (
+                    sum((z - mean) ** 2 for z in settled) / len(settled)) ** 0.5
+        if self.balls != 2 or self.phase_target is None:
+            return figures
+        impacts = [_Hit(t * 1e-9, b) for t, b, _z in ball_apexes]
+        phases = [(hit.time, phase) for hit, phase in
+                  zip(impacts, relative_phases(impacts, math.nan), strict=True)
+                  if phase is not None and math.isfinite(phase)
+                  and hit.time >= settled_from * 1e-9]
+        if phases:
+            errors = sorted(abs((phase - self.phase_target + 0.5) % 1.0 - 0.5)
+                            for _t, phase in phases)
+            signed = [(phase - self.phase_target + 0.5) % 1.0 - 0.5 for _t, phase in phases]
+            figures.update(
+                phase_target=self.phase_target, phase_samples=len(phases),
+                relative_phase_mean=sum(p for _t, p in phases) / len(phases),
+                phase_error_mean=sum(signed) / len(signed),
+                phase_error_p95=errors[min(len(errors) - 1, math.ceil(0.95 * len(errors)) - 1)],
+                phase_error_max=errors[-1])
+        return figures
+
+
+@dataclass(frozen=True)
+class _Hit:
+    """An impact as :func:`relative_phases` reads it: time [s] and ball."""
+
+    time: float
+    ball_index: int
+
+
 def format_summary(figures: Mapping[str, Any]) -> list[str]:
     """The summary as the lines ``juggler launch`` prints."""
     lines = [f"impacts: {figures.get('impacts', 0)}"]
@@ -570,6 +661,19 @@ def format_summary(figures: Mapping[str, Any]) -> list[str]:
         lines.append(f"apex height: mean {figures['apex_mean_m']:.4f} m, spread (std) "
                      f"{figures['apex_std_m']:.4f} m, range {figures['apex_min_m']:.4f} to "
                      f"{figures['apex_max_m']:.4f} m")
+    for ball in range(int(figures.get("balls", 1))):  # per-ball keys only with several
+        if f"ball_{ball}_apex_mean_m" in figures:
+            lost = figures.get(f"ball_{ball}_lost")
+            lines.append(f"ball {ball}: {figures[f'ball_{ball}_impacts']} impacts, apex mean "
+                         f"{figures[f'ball_{ball}_apex_mean_m']:.4f} m, spread (std) "
+                         f"{figures[f'ball_{ball}_apex_std_m']:.4f} m"
+                         + (f", lost {lost}" if lost is not None else ""))
+    if "phase_error_p95" in figures:
+        lines.append(f"relative phase: mean {figures['relative_phase_mean']:.4f} (target "
+                     f"{figures['phase_target']:g}), error mean "
+                     f"{figures['phase_error_mean']:+.4f}, p95 |error| "
+                     f"{figures['phase_error_p95']:.4f} of the period "
+                     f"({figures['phase_samples']} impacts)")
     lines.append(f"balls lost: {figures.get('balls_lost', 'unknown')}")
     for node in ("sim_node", "mirror_law_node"):
         rate = figures.get(f"{node}_achieved_rate_hz")

@@ -18,6 +18,13 @@ estimate for the watchdog. Nothing is published before the first accepted estima
 holds its position meanwhile, and the sim node releases a ball only once references flow, so
 the juggle starts engaged.
 
+With ``balls`` = n ≥ 2 (read-only; the two-juggle, docs/two_juggle.md) the law is the system's
+multi-ball law (``registry.get(system, n)``), run by a
+:class:`~juggler_control.multi_ball_tick.MultiBallTick`: it subscribes ``ball_<i>/state`` (one
+topic per ball, as the vision node publishes them) instead of ``ball/state`` and gives one
+reference from all of them; any ball unseen for ``estimate_timeout`` sends the arm to its safe
+pose. ``~/estimate_used`` then names the ball's topic as its ``source``.
+
 Parameters: the node's own (:data:`NODE_PARAMS`, with the tick's :data:`TICK_PARAMS`) and the
 configured system's law table (:meth:`juggler_core.registry.System.law_params`: physics, the
 law, the start). ``system``, ``servo_rate``, ``servo_priority`` and ``early_update`` are fixed
@@ -49,6 +56,7 @@ from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, TimeReference
 
+from juggler_control.multi_ball_tick import MultiBallTick
 from juggler_control.tick import TICK_PARAMS, ControllerTick, TickSettings
 from juggler_core import registry
 
@@ -57,6 +65,8 @@ NODE_NAME = "mirror_law_node"
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("system", "str", "line", "which juggler: its mirror law and joints (fixed at start)",
               choices=registry.names()),
+    ParamSpec("balls", "int", 1, "balls juggled at once (2: the two-juggle, estimates on "
+              "ball_<i>/state; fixed at start)", minimum=1, maximum=16),
     ParamSpec("law", "str", "original", "mirror law of the system (line: original only)",
               choices=tuple(dict.fromkeys(law for system in registry.SYSTEMS.values()
                                           for law in system.laws))),
@@ -71,7 +81,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
               minimum=0.0, maximum=100.0, exclusive_minimum=True),
     *TICK_PARAMS,
 )
-READ_ONLY = ("system", "servo_rate", "servo_priority", "early_update")
+READ_ONLY = ("system", "balls", "servo_rate", "servo_priority", "early_update")
 #: Ticks between two looks at ``joint_states`` (the watchdog's timeout is ~200 ticks).
 JOINT_STATE_CHECK_TICKS = 10
 #: ``source`` of the ``~/estimate_used`` events.
@@ -122,10 +132,13 @@ class MirrorLawNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.declare_parameter("system", "line")  # read first: it selects the parameter table
+        self.declare_parameter("system", "line")  # read first: they select the parameter table
+        self.declare_parameter("balls", 1)
         requested = str(self.get_parameter("system").value)
+        balls = int(self.get_parameter("balls").value)
         self.undeclare_parameter("system")
-        self._system = registry.get(requested)
+        self.undeclare_parameter("balls")
+        self._system = registry.get(requested, balls)
         self._params = NodeParameters(self, parameter_table(self._system), self._build,
                                       read_only=READ_ONLY)
         values = self._params.values
@@ -133,14 +146,20 @@ class MirrorLawNode(Node):
         rate = float(values["servo_rate"])
         self._period_s = 1.0 / rate
         self._lock = threading.Lock()
-        self._core = ControllerTick(self._params.built,
-                                    TickSettings.from_params(values, self._period_s))
+        tick_class = ControllerTick if balls == 1 else MultiBallTick
+        self._core = tick_class(self._params.built,
+                                TickSettings.from_params(values, self._period_s))
         self._axes = np.asarray(self._system.axes)
         self._params.on_change(self._apply)
         self._latency = _Latency()
         # taken raw and read in place (juggler_core.ros.cdr): on the exposure → reference path
         self._estimates = PolledSubscription(self, Odometry, "ball/state", qos.BALL_STATE,
-                                             raw=True)
+                                             raw=True) if balls == 1 else None
+        # several balls: one estimate topic per ball (docs/interfaces.md, "Two balls")
+        self._ball_estimates = [PolledSubscription(self, Odometry, f"ball_{index}/state",
+                                                   qos.BALL_STATE, raw=True)
+                                for index in range(balls if balls > 1 else 0)]
+        self._fresh: list[tuple[int, int, int]] = []  # (ball, stamp, received) not yet used
         self.bad_estimates = 0
         # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
@@ -154,10 +173,12 @@ class MirrorLawNode(Node):
             diagnostics.DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         # references go out as hand-built CDR (juggler_core.ros.cdr): the servo path's cost
         self._encoder = JointStateCdr(self._system.joint_names, with_effort=False)
-        self._estimate_waiter = SubscriptionWaiter(self, [self._estimates.subscription])
+        self._estimate_waiter = SubscriptionWaiter(
+            self, [s.subscription for s in self._estimate_subscriptions])
         # wake on a new estimate (docs/interfaces.md, "Timing")
         waiter = self._estimate_arrived if values["early_update"] else None
-        self._loop = PacedLoop(rate, self._tick, name="reference-loop",
+        tick = self._tick if balls == 1 else self._tick_balls
+        self._loop = PacedLoop(rate, tick, name="reference-loop",
                                on_failure=self._loop_failed,
                                priority=int(values["servo_priority"]), waiter=waiter)
         self._diagnostics_timer = self.create_timer(
@@ -166,7 +187,12 @@ class MirrorLawNode(Node):
         self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         self.get_logger().info(
             f"{self._system.name} juggler, {values['law']} law, {rate:g} Hz, joints "
-            f"{', '.join(self._system.joint_names)}")
+            f"{', '.join(self._system.joint_names)}"
+            + (f", {balls} balls" if balls > 1 else ""))
+
+    @property
+    def _estimate_subscriptions(self) -> list[PolledSubscription]:
+        return [self._estimates] if self._estimates is not None else self._ball_estimates
 
     # -- parameters --------------------------------------------------------------------------
     def _build(self, values: dict[str, Any]) -> Any:
@@ -220,9 +246,45 @@ class MirrorLawNode(Node):
             self._latency.add(core.estimate_received_ns - core.estimate_stamp_ns,
                               published - core.estimate_received_ns)
 
+    def _tick_balls(self, deadline_ns: int) -> None:
+        """The servo tick with several balls (the :class:`MultiBallTick`): each ball's newest
+        estimate from its own topic, then the one reference, as :meth:`_tick`."""
+        now = self._stamps.ros_ns(deadline_ns)
+        core = self._core
+        for index, subscription in enumerate(self._ball_estimates):
+            estimate = subscription.take_latest()
+            if estimate is None:
+                continue
+            data, received = estimate
+            try:
+                stamp, position, velocity = odometry_state(data)
+            except CdrError:
+                self.bad_estimates += 1
+                continue
+            if core.estimate(index, stamp, position[self._axes], velocity[self._axes],
+                             received, now_ns=now):
+                self._fresh.append((index, stamp, received))
+        self._joint_check += 1
+        if self._joint_check >= JOINT_STATE_CHECK_TICKS:
+            self._joint_check = 0
+            if self._joint_states.take_latest() is not None:
+                core.joint_states(now)
+        if not core.engaged:  # every ball seen once before anything is given out
+            return
+        with self._lock:
+            position, velocity = core.tick(now)
+        self._publisher.publish(self._encoder.encode(now, position, velocity))
+        if core.state.tracking and self._fresh:
+            published = time.time_ns()
+            for index, stamp, received in self._fresh:  # one event per estimate, as one ball
+                self._estimate_used.publish(time_reference_cdr(now, stamp,
+                                                               f"ball_{index}/state"))
+                self._latency.add(received - stamp, published - received)
+        self._fresh.clear()
+
     def _estimate_arrived(self, timeout_ns: int) -> bool:
-        """The paced loop's waiter: block at most ``timeout_ns`` for a new ball/state."""
-        return self._estimate_waiter.wait(timeout_ns)[0]
+        """The paced loop's waiter: block at most ``timeout_ns`` for a new ball estimate."""
+        return any(self._estimate_waiter.wait(timeout_ns))
 
     def _loop_failed(self, error: BaseException) -> None:
         self.failure = f"reference loop: {error!r}"
@@ -252,7 +314,8 @@ class MirrorLawNode(Node):
                 {"state": "tracking" if state.tracking else "safe", "estimate_age_ms": age,
                  "safe_entries": state.safe_entries, "clipped_ticks": state.clipped_ticks,
                  "non_finite_ticks": state.non_finite_ticks,
-                 "estimates": self._estimates.taken, "bad_estimates": self.bad_estimates,
+                 "estimates": sum(s.taken for s in self._estimate_subscriptions),
+                 "bad_estimates": self.bad_estimates,
                  "refused_estimates": core.estimates_refused},
                 self._system.name),
             diagnostics.status(

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from juggler_control.tick import (
+    MAX_ESTIMATE_LEAD_NS,
     NOT_FINITE,
     ControllerTick,
     TickPlan,
@@ -70,10 +71,12 @@ class MultiBallTick(ControllerTick):
 
     # -- inputs --------------------------------------------------------------------------
     def estimate(self, ball_index: int, stamp_ns: int, position: FloatArray,  # type: ignore[override]
-                 velocity: FloatArray, received_ns: int) -> bool:
-        """An estimate of ball ``ball_index`` for ``stamp_ns``; False when refused."""
+                 velocity: FloatArray, received_ns: int, now_ns: int | None = None) -> bool:
+        """An estimate of ball ``ball_index`` for ``stamp_ns``, taken at the tick ``now_ns``
+        (None: its lead not checked, as the one-ball tick); False when refused."""
         s = self.settings
-        if not valid_ball(position, velocity, s.max_ball_distance, s.max_ball_speed):
+        if not valid_ball(position, velocity, s.max_ball_distance, s.max_ball_speed) or (
+                now_ns is not None and stamp_ns - now_ns > MAX_ESTIMATE_LEAD_NS):
             self.estimates_refused += 1
             return False
         self.estimate_stamps_ns[ball_index] = int(stamp_ns)

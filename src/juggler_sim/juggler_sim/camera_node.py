@@ -2,7 +2,9 @@
 
 Subscribes (relative names, remappable; QoS ``EXPOSURE``) the sim node's triggers
 ``sim/exposure/paddle`` (geometry_msgs/PolygonStamped) and ``sim/exposure/ball``
-(geometry_msgs/PointStamped), see :mod:`juggler_sim.exposure`. For every ball trigger a render
+(geometry_msgs/PointStamped), or with several balls ``sim/exposure/balls``
+(geometry_msgs/PoseArray: every ball of the exposure is drawn), see
+:mod:`juggler_sim.exposure`. For every ball trigger a render
 thread (not the executor: it waits on the two subscriptions itself) draws both images of the
 exposure with the paddle of the same stamp (:class:`~juggler_sim.cameras.StereoRig`) and
 publishes, stamped with the exposure (QoS ``SENSOR_IMAGE``), what a real stereo driver would:
@@ -36,7 +38,7 @@ import time
 from collections import OrderedDict, deque
 
 import numpy as np
-from geometry_msgs.msg import PointStamped, PolygonStamped
+from geometry_msgs.msg import PointStamped, PolygonStamped, PoseArray
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
@@ -58,6 +60,8 @@ WAIT_GUARD_NS = 100_000  # the trigger wait ends this long before the instant; a
 MAX_TRIGGER_LEAD_NS = 100_000_000
 #: A paddle outline with more vertices is refused (the sim's has 4).
 MAX_OUTLINE_VERTICES = 64
+#: A several-ball trigger with more balls (or none) is refused.
+MAX_BALLS = 16
 
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", "int", 0, "seed of the rig's random generator (noise, jitter, drops; "
@@ -98,10 +102,13 @@ class CameraNode(Node):
         self._publisher = StereoPublisher(self, self._rig, qos.SENSOR_IMAGE)
         self._balls = PolledSubscription(self, PointStamped, exposure.TOPICS["ball"],
                                          qos.EXPOSURE)
+        self._ball_sets = PolledSubscription(self, PoseArray, exposure.TOPICS["balls"],
+                                             qos.EXPOSURE)
         self._paddles = PolledSubscription(self, PolygonStamped, exposure.TOPICS["paddle"],
                                            qos.EXPOSURE)
         self._waiter = SubscriptionWaiter(
-            self, [self._paddles.subscription, self._balls.subscription])
+            self, [self._paddles.subscription, self._balls.subscription,
+                   self._ball_sets.subscription])
         self._outlines: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._lock = threading.Lock()  # the rig and the statistics: render thread vs executor
         self._stop = threading.Event()
@@ -113,7 +120,8 @@ class CameraNode(Node):
         self.late_corrections = 0
         self.refused_triggers = 0  # non-finite, absurd, or for an instant far ahead
         self._published_ns = -1  # the instant of the last frame sent
-        self._later: list[PointStamped] = []  # triggers of later instants, taken while waiting
+        # triggers of later instants, taken while waiting: (stamp [ns], centres (3,) or (n, 3))
+        self._later: list[tuple[int, np.ndarray]] = []
         self._arrivals: deque[int] = deque(maxlen=1000)  # trigger taken - exposure [ns]
         self._renders: deque[int] = deque(maxlen=1000)  # rendering both images [ns]
         self._durations: deque[int] = deque(maxlen=1000)  # publishing both images [ns]
@@ -158,10 +166,10 @@ class CameraNode(Node):
                 if self._later:  # triggers that came while the last frame waited for its instant
                     self._take_balls()
                     continue
-                paddles_ready, balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)
+                paddles_ready, *balls_ready = self._waiter.wait(WAIT_TIMEOUT_NS)
                 if paddles_ready:
                     self._take_paddles()
-                if balls_ready:
+                if any(balls_ready):
                     self._take_balls()
         except Exception as error:  # reported like an executor failure: the process exits 1
             self.failure = f"render thread: {error!r}"
@@ -180,36 +188,39 @@ class CameraNode(Node):
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 
-    def _take_all_balls(self) -> list[PointStamped]:
-        """The triggers waiting, those that cannot be rendered refused and counted: a ball
-        that is not finite or outside the scene, an instant more than
-        :data:`MAX_TRIGGER_LEAD_NS` ahead."""
+    def _take_all_balls(self) -> list[tuple[int, np.ndarray]]:
+        """The triggers waiting, as (exposure stamp [ns], the ball's centre (3,) or the balls'
+        (n, 3) [m]); those that cannot be rendered refused and counted: a ball that is not
+        finite or outside the scene, no ball or more than :data:`MAX_BALLS`, an instant more
+        than :data:`MAX_TRIGGER_LEAD_NS` ahead."""
         triggers = []
         horizon = self.get_clock().now().nanoseconds + MAX_TRIGGER_LEAD_NS
-        while (taken := self._balls.take()) is not None:
-            trigger = taken[0]
-            if exposure.stamp_ns_of(trigger) > horizon or not _in_scene(
-                    exposure.ball_of(trigger)):
-                self.refused_triggers += 1
-                continue
-            triggers.append(trigger)
+        for subscription, centres in ((self._balls, exposure.ball_of),
+                                      (self._ball_sets, exposure.balls_of)):
+            while (taken := subscription.take()) is not None:
+                trigger = taken[0]
+                stamp_ns, balls = exposure.stamp_ns_of(trigger), centres(trigger)
+                if stamp_ns > horizon or not _in_scene(balls) or not (
+                        balls.ndim == 1 or 0 < len(balls) <= MAX_BALLS):
+                    self.refused_triggers += 1
+                    continue
+                triggers.append((stamp_ns, balls))
         return triggers
 
     def _take_balls(self) -> None:
         """Render the newest trigger; older ones waiting behind it are skipped (counted): a
         stale frame is worth less to the tracker than a current one."""
         triggers, self._later = self._later + self._take_all_balls(), []
-        fresh = [t for t in triggers if exposure.stamp_ns_of(t) > self._published_ns]
+        fresh = [t for t in triggers if t[0] > self._published_ns]
         self.late_corrections += len(triggers) - len(fresh)  # for frames already sent
         triggers = fresh
         if not triggers:
             return
-        newest = max(triggers, key=exposure.stamp_ns_of)
-        self.skipped_triggers += len({exposure.stamp_ns_of(t) for t in triggers}) - 1
-        stamp_ns = exposure.stamp_ns_of(newest)
+        stamp_ns, balls = max(triggers, key=lambda trigger: trigger[0])
+        self.skipped_triggers += len({t[0] for t in triggers}) - 1
         if stamp_ns not in self._outlines:
             self._take_paddles()  # its paddle was sent first: it may have arrived meanwhile
-        self._expose(stamp_ns, exposure.ball_of(newest), self._outlines.get(stamp_ns))
+        self._expose(stamp_ns, balls, self._outlines.get(stamp_ns))
 
     def _expose(self, stamp_ns: int, ball: np.ndarray, paddle: np.ndarray | None) -> None:
         """Render the exposure at ``stamp_ns``; publish it once its instant (plus the readout
@@ -239,19 +250,18 @@ class CameraNode(Node):
         ExposureTrigger): that scene is rendered instead. Triggers of later instants wait."""
         release = self._stamps.monotonic_ns(stamp_ns + self._readout_ns)
         while (timeout := release - WAIT_GUARD_NS - time.monotonic_ns()) > 0:
-            paddles_ready, balls_ready = self._waiter.wait(timeout)
+            paddles_ready, *balls_ready = self._waiter.wait(timeout)
             if paddles_ready:
                 self._take_paddles()
-            if not balls_ready:
+            if not any(balls_ready):
                 continue
             for trigger in self._take_all_balls():
-                if exposure.stamp_ns_of(trigger) != stamp_ns:
+                if trigger[0] != stamp_ns:
                     self._later.append(trigger)
                     continue
                 if stamp_ns not in self._outlines:
                     self._take_paddles()
-                frame = self._rig.render_pair(exposure.ball_of(trigger),
-                                              self._outlines.get(stamp_ns))
+                frame = self._rig.render_pair(trigger[1], self._outlines.get(stamp_ns))
                 self.corrections += 1
         self._sleeper.sleep_until(release)
         return frame

@@ -12,7 +12,10 @@ step in between disagrees with that prediction: juggler_sim.sim_parts.ExposureTr
 - ``sim/exposure/ball`` (geometry_msgs/PointStamped, frame ``world``): the ball's centre [m];
   the trigger itself: the camera node renders when it arrives, with the paddle of the same
   stamp if it has one, and renders again if another one of the same stamp arrives before
-  the instant.
+  the instant;
+- ``sim/exposure/balls`` (geometry_msgs/PoseArray, frame ``world``): with several balls (the
+  two-juggle), the trigger instead: one pose per ball in identity order (``ball_<i>``), its
+  position the ball's centre [m], orientation identity; ``sim/exposure/ball`` is then not sent.
 
 Rendering in the camera node's own process keeps the image work off the servo process's GIL
 (docs/interfaces.md, "Timing"). A real rig replaces the camera node and needs no trigger topic.
@@ -24,12 +27,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-from geometry_msgs.msg import Point32, PointStamped, PolygonStamped
+from geometry_msgs.msg import Point32, PointStamped, PolygonStamped, Pose, PoseArray
 from numpy.typing import NDArray
 
 from juggler_sim.camera_publisher import stamp_of
 
-TOPICS = {"ball": "sim/exposure/ball", "paddle": "sim/exposure/paddle"}
+TOPICS = {"ball": "sim/exposure/ball", "balls": "sim/exposure/balls",
+          "paddle": "sim/exposure/paddle"}
 WORLD_FRAME = "world"
 
 
@@ -77,6 +81,20 @@ def ball_message(stamp_ns: int, position: NDArray[np.float64]) -> PointStamped:
     return message
 
 
+def balls_message(stamp_ns: int, positions: NDArray[np.float64]) -> PoseArray:
+    """The trigger of several balls: their centres (n, 3) [m] at the exposure ``stamp_ns``."""
+    message = PoseArray()
+    message.header.stamp = stamp_of(stamp_ns)
+    message.header.frame_id = WORLD_FRAME
+    poses = []
+    for x, y, z in np.asarray(positions, dtype=float).reshape(-1, 3).tolist():
+        pose = Pose()
+        pose.position.x, pose.position.y, pose.position.z = x, y, z
+        poses.append(pose)
+    message.poses = poses
+    return message
+
+
 def paddle_message(stamp_ns: int, polygon: NDArray[np.float64]) -> PolygonStamped:
     """The paddle's outline (n, 3) [m] at the exposure ``stamp_ns``."""
     message = PolygonStamped()
@@ -95,6 +113,12 @@ def stamp_ns_of(message: Any) -> int:
 def ball_of(message: PointStamped) -> NDArray[np.float64]:
     """The ball's centre (3,) [m] of a trigger."""
     return np.array((message.point.x, message.point.y, message.point.z))
+
+
+def balls_of(message: PoseArray) -> NDArray[np.float64]:
+    """The balls' centres (n, 3) [m] of a several-ball trigger."""
+    return np.array([(p.position.x, p.position.y, p.position.z) for p in message.poses],
+                    dtype=float).reshape(-1, 3)
 
 
 def polygon_of(message: PolygonStamped) -> NDArray[np.float64] | None:

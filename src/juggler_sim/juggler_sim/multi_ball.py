@@ -110,6 +110,15 @@ class MultiBallWorld:
     def outline(self) -> Any:
         return self.balls[0].outline()
 
+    def place_ball(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> None:
+        """New balls at the stacked states ``(N d,)`` (what the sim node does with a new
+        juggle), the robot as it is; clears ``dropped`` (ParameterError from a ball's world
+        when one starts on the paddle)."""
+        positions = np.asarray(ball_position, dtype=float).reshape(self.count, -1)
+        velocities = np.asarray(ball_velocity, dtype=float).reshape(self.count, -1)
+        for ball, position, velocity in zip(self.balls, positions, velocities, strict=True):
+            ball.place_ball(position, velocity)
+
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: until the first ball has come down
         to ``_margin`` above its hit level (a ball rising from an impact counts from its

@@ -24,6 +24,15 @@ arriving for ``release_delay``, then released. A lost ball (dropped, below the f
 is counted and, after ``relaunch_delay``, a new one appears at the start, held the same way;
 the arm keeps its state throughout.
 
+With ``balls`` = n ≥ 2 (read-only; the two-juggle, docs/two_juggle.md) the world is the
+system's multi-ball world (``registry.get(system, n)``) and every per-ball topic has the
+``ball_<i>/`` prefix the vision node uses: ``ball_<i>/ground_truth`` (child frame
+``ball_<i>``) and ``ball_<i>/apex``; ``impacts`` carries the ball in its child frame
+(``ball_<i>``); the exposure trigger is ``sim/exposure/balls`` (PoseArray, identity order),
+the markers have one sphere per ball. The balls are held and released together; when any is
+lost (counted per ball), all are placed at their start again after ``relaunch_delay``.
+``ball/ground_truth``, ``ball/apex`` and ``sim/exposure/ball`` are then not published.
+
 All topic names are relative (remappable); ``/diagnostics`` is absolute. See
 docs/interfaces.md for the contract.
 """
@@ -58,6 +67,8 @@ NODE_NAME = "sim_node"
 NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("system", "str", "line", "which juggler world to simulate (fixed at start)",
               choices=registry.names()),
+    ParamSpec("balls", "int", 1, "balls juggled at once (2: the two-juggle; fixed at start)",
+              minimum=1, maximum=16),
     ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
     *REFERENCE_INPUT_PARAMS,
@@ -76,7 +87,7 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("seed", "int", 0, "seed of the world's random generator",
               minimum=0, maximum=2**31 - 1),
 )
-READ_ONLY = ("system", "servo_rate", "servo_priority", "cameras_enabled", "seed")
+READ_ONLY = ("system", "balls", "servo_rate", "servo_priority", "cameras_enabled", "seed")
 
 
 def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
@@ -96,10 +107,13 @@ class SimNode(Node):
 
     def __init__(self) -> None:
         super().__init__(NODE_NAME)
-        self.declare_parameter("system", "line")
+        self.declare_parameter("system", "line")  # both select the parameter table
+        self.declare_parameter("balls", 1)
         requested = str(self.get_parameter("system").value)
+        self._balls = int(self.get_parameter("balls").value)
         self.undeclare_parameter("system")
-        self._system = registry.get(requested)
+        self.undeclare_parameter("balls")
+        self._system = registry.get(requested, self._balls)
         self._params = NodeParameters(
             self, parameter_table(self._system),
             lambda values: check_parameters(self._system, values), read_only=READ_ONLY)
@@ -120,6 +134,9 @@ class SimNode(Node):
         self._balls_lost = 0
         self._last_loss = ""
         self._apexes: list[float] = []
+        self._ball_apexes: list[list[float]] = [[] for _ in range(self._balls)]
+        self._ball_impacts = [0] * self._balls
+        self._ball_losses = [0] * self._balls
         self._lost_at_ns = -1
         self._held, self._release_at_ns = True, -1
         self._last_tick_ns = -1
@@ -130,19 +147,25 @@ class SimNode(Node):
         self._references = PolledSubscription(self, JointState, "joint_references",
                                               qos.SERVO_LATEST, raw=True)
         self._joint_pub = self.create_publisher(JointState, "joint_states", qos.SERVO_PUBLISH)
-        self._truth_pub = self.create_publisher(Odometry, "ball/ground_truth", qos.BALL_STATE)
+        # one ball: ball/...; several: ball_<i>/... (the vision node's pattern)
+        prefixes = ["ball"] if self._balls == 1 else [f"ball_{i}" for i in range(self._balls)]
+        self._truth_pubs = [self.create_publisher(Odometry, f"{prefix}/ground_truth",
+                                                  qos.BALL_STATE) for prefix in prefixes]
         self._impact_pub = self.create_publisher(Odometry, "impacts", qos.EVENTS)
-        self._apex_pub = self.create_publisher(PointStamped, "ball/apex", qos.EVENTS)
+        self._apex_pubs = [self.create_publisher(PointStamped, f"{prefix}/apex", qos.EVENTS)
+                           for prefix in prefixes]
+        self._child_frames = prefixes
         self._marker_pub = self.create_publisher(MarkerArray, "markers", qos.MARKERS)
         self._diagnostics = self.create_publisher(diagnostics.DiagnosticArray, "/diagnostics",
                                                   qos.DIAGNOSTICS)
         self._joint_cdr = JointStateCdr(self._joint_names)
-        self._truth_cdr = OdometryCdr("world", "ball")
+        self._truth_cdrs = [OdometryCdr("world", prefix) for prefix in prefixes]
         paddle, arm = self._world.outline()  # the shape of the markers: fixed per system
         self._markers = MarkerSet("world", paddle_corners=0 if paddle is None else len(paddle),
-                                  arm_points=len(arm))
+                                  arm_points=len(arm), balls=self._balls)
         self._cameras = (sim_parts.ExposureTrigger(self, values,
-                                                   self._system.vertical_gravity(values))
+                                                   self._system.vertical_gravity(values),
+                                                   self._balls)
                          if values["cameras_enabled"] else None)
         self._loop = PacedLoop(self._rate, self._tick, name="world-loop",
                                on_failure=self._loop_failed,
@@ -152,8 +175,9 @@ class SimNode(Node):
         self.failure = ""
         self.thread_priority = max(0, int(values["servo_priority"]) - 1)  # see node_main
         cameras = "with" if self._cameras is not None else "without"
+        balls = f", {self._balls} balls" if self._balls > 1 else ""
         self.get_logger().info(f"{self._system.name} world at {self._rate:g} Hz, joints "
-                               f"{', '.join(self._joint_names)}, {cameras} cameras")
+                               f"{', '.join(self._joint_names)}, {cameras} cameras{balls}")
 
     # -- parameters -----------------------------------------------------------------------
     def _set_decimation(self, values: dict[str, Any]) -> None:
@@ -188,13 +212,21 @@ class SimNode(Node):
         if self._held:
             self._hold_ball(now)
         world_ns = now + periods * self._period_ns
-        ball_position = xyz(self._system.axes, self._world.ball_position)
-        ball_velocity = xyz(self._system.axes, self._world.ball_velocity)
+        ball_position, ball_velocity = self._ball_state()
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
             self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
                                self._paddle)
         self._joint_pub.publish(joint_states)
         self._after_step(world_ns, ball_position, ball_velocity)
+
+    def _ball_state(self) -> tuple[Any, Any]:
+        """The ball's position and velocity in world xyz (tuples of 3); with several balls,
+        lists of them in identity order."""
+        axes, world = self._system.axes, self._world
+        if self._balls == 1:
+            return xyz(axes, world.ball_position), xyz(axes, world.ball_velocity)
+        return ([xyz(axes, p) for p in world.ball_positions],
+                [xyz(axes, v) for v in world.ball_velocities])
 
     def _hold_ball(self, now: int) -> None:
         """A new ball stays at its start until references have been fresh for release_delay."""
@@ -246,9 +278,10 @@ class SimNode(Node):
 
     def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
         stamp = stamps.to_msg(stamp_ns)
+        ball = impact.ball_index if self._balls > 1 else 0
         position = xyz(self._system.axes, impact.ball_position)
         velocity = xyz(self._system.axes, impact.velocity_out)
-        msg = odometry("world", "ball")
+        msg = odometry("world", self._child_frames[ball])
         msg.header.stamp = stamp
         fill_odometry(msg, position, velocity)
         self._impact_pub.publish(msg)
@@ -256,20 +289,27 @@ class SimNode(Node):
         apex.header.stamp = stamp
         apex.header.frame_id = "world"
         apex.point.x, apex.point.y, apex.point.z = xyz(self._system.axes, impact.apex)
-        self._apex_pub.publish(apex)
+        self._apex_pubs[ball].publish(apex)
         self._impacts += 1
         self._apexes.append(float(impact.apex[-1]))
+        self._ball_impacts[ball] += 1
+        self._ball_apexes[ball].append(float(impact.apex[-1]))
+        del self._ball_apexes[ball][:-200]
 
-    def _after_step(self, world_ns: int, ball_position: tuple, ball_velocity: tuple) -> None:
-        """Publish what the stepped world shows; its state (the ball's in world xyz) is for
-        ``world_ns`` [ns], the end of the period just integrated (the next tick's deadline)."""
+    def _after_step(self, world_ns: int, ball_position: Any, ball_velocity: Any) -> None:
+        """Publish what the stepped world shows; its state (the ball's in world xyz, or the
+        balls' lists of them) is for ``world_ns`` [ns], the end of the period just integrated
+        (the next tick's deadline)."""
         world = self._world
         counters = self._counters
         counters["ground_truth"] += 1
         if counters["ground_truth"] >= self._decimation["ground_truth"]:
             counters["ground_truth"] = 0
-            self._truth_pub.publish(self._truth_cdr.encode(world_ns, ball_position,
-                                                           ball_velocity))
+            states = (((ball_position, ball_velocity),) if self._balls == 1
+                      else zip(ball_position, ball_velocity, strict=True))
+            for publisher, cdr, (position, velocity) in zip(self._truth_pubs, self._truth_cdrs,
+                                                            states, strict=True):
+                publisher.publish(cdr.encode(world_ns, position, velocity))
         counters["markers"] += 1
         if counters["markers"] >= self._decimation["markers"]:
             counters["markers"] = 0
@@ -281,7 +321,11 @@ class SimNode(Node):
     def _ball_lost(self, now: int) -> None:
         if self._lost_at_ns < 0:
             self._lost_at_ns = now
-            self._balls_lost += 1
+            lost = ([index for index, ball in enumerate(self._world.balls) if ball.dropped]
+                    if self._balls > 1 else [0])
+            for index in lost:
+                self._ball_losses[index] += 1
+            self._balls_lost += len(lost)
             self._last_loss = self._world.reason
             self.get_logger().warning(f"ball lost: {self._last_loss}")
         elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
@@ -314,6 +358,21 @@ class SimNode(Node):
             "apex_mean_m": float(apexes.mean()) if apexes.size else float("nan"),
             "apex_std_m": float(apexes.std()) if apexes.size else float("nan"),
         }
+        if self._balls > 1:  # each ball's figures (docs/two_juggle.md, "On the graph")
+            world_values["balls"] = self._balls
+            dropped = [ball.dropped for ball in self._world.balls]
+            for index in range(self._balls):
+                heights = np.asarray(self._ball_apexes[index])
+                state = ("held" if self._held else "lost" if dropped[index] and
+                         self._lost_at_ns >= 0 else "flying")
+                world_values.update({
+                    f"ball_{index}_state": state,
+                    f"ball_{index}_impacts": self._ball_impacts[index],
+                    f"ball_{index}_lost": self._ball_losses[index],
+                    f"ball_{index}_apex_mean_m": (float(heights.mean()) if heights.size
+                                                  else float("nan")),
+                    f"ball_{index}_apex_std_m": (float(heights.std()) if heights.size
+                                                 else float("nan"))})
         reference = self._reference
         age = ((self._last_tick_ns - reference.stamp_ns) * 1e-6
                if reference.stamp_ns >= 0 else -1.0)

@@ -35,10 +35,14 @@ class ExposureTrigger:
     trigger is sent again, with the same stamp, from the new state, and the camera node renders
     that instead (``corrections`` on /diagnostics). So the scene is always the world's state
     at most one period before ``t_k``, propagated ballistically.
+
+    With ``balls`` > 1 the ball states given to :meth:`tick` are ``(n, 3)`` (world xyz, in
+    identity order) and the trigger is ``sim/exposure/balls`` (PoseArray) instead.
     """
 
-    def __init__(self, node: Any, values: Mapping[str, Any], gravity: float) -> None:
-        from geometry_msgs.msg import PointStamped, PolygonStamped
+    def __init__(self, node: Any, values: Mapping[str, Any], gravity: float,
+                 balls: int = 1) -> None:
+        from geometry_msgs.msg import PointStamped, PolygonStamped, PoseArray
         from juggler_core.ros import qos
 
         from juggler_sim import exposure
@@ -50,15 +54,23 @@ class ExposureTrigger:
         self.frame_rate = float(values["frame_rate"])
         self._paddle_pub = node.create_publisher(PolygonStamped, exposure.TOPICS["paddle"],
                                                  qos.EXPOSURE)
-        self._ball_pub = node.create_publisher(PointStamped, exposure.TOPICS["ball"],
-                                               qos.EXPOSURE)
+        self.balls = int(balls)
+        if self.balls == 1:
+            self._ball_pub = node.create_publisher(PointStamped, exposure.TOPICS["ball"],
+                                                   qos.EXPOSURE)
+            self._message = exposure.ball_message
+        else:
+            self._ball_pub = node.create_publisher(PoseArray, exposure.TOPICS["balls"],
+                                                   qos.EXPOSURE)
+            self._message = exposure.balls_message
         self.sent = 0
         self.corrections = 0
         self._pending: tuple[int, np.ndarray] | None = None  # a trigger sent ahead: (t_k, ball)
 
-    def tick(self, world_ns: int, period_ns: int, position: tuple, velocity: tuple,
+    def tick(self, world_ns: int, period_ns: int, position: Any, velocity: Any,
              paddle: Callable[[], np.ndarray | None]) -> None:
-        """``paddle()`` gives the paddle's corners now (called only when a trigger goes out)."""
+        """The ball's state (3,) each [m, m/s] (with several balls ``(n, 3)``) at ``world_ns``;
+        ``paddle()`` gives the paddle's corners now (called only when a trigger goes out)."""
         pending, self._pending = self._pending, None
         if pending is not None and pending[0] >= world_ns:  # a prediction, instant still ahead
             exposure_ns, predicted = pending
@@ -75,7 +87,7 @@ class ExposureTrigger:
         if exposure_ns >= world_ns + period_ns:
             self._pending = (exposure_ns, ball)
 
-    def _ball_at(self, exposure_ns: int, world_ns: int, position: tuple, velocity: tuple
+    def _ball_at(self, exposure_ns: int, world_ns: int, position: Any, velocity: Any
                  ) -> np.ndarray:
         ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity),
                                     (exposure_ns - world_ns) * 1e-9, self._gravity)
@@ -86,7 +98,7 @@ class ExposureTrigger:
         corners = paddle()
         if corners is not None:
             self._paddle_pub.publish(self._exposure.paddle_message(exposure_ns, corners))
-        self._ball_pub.publish(self._exposure.ball_message(exposure_ns, ball))
+        self._ball_pub.publish(self._message(exposure_ns, ball))
 
     def status(self, node_name: str) -> Any:
         return diagnostics.status(

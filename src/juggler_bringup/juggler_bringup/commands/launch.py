@@ -23,6 +23,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="which juggler (default spatial)")
     parser.add_argument("--law", default="original", choices=launcher.LAWS,
                         help="mirror law of the control node (line: original only)")
+    options.add_balls_option(parser)
     parser.add_argument("--duration", type=options.positive_float, default=None, metavar="S",
                         help="stop after S seconds (default: run until SIGINT/SIGTERM)")
     parser.add_argument("--record", default=None, metavar="FILE.mcap", type=options.nonempty_text,
@@ -72,7 +73,8 @@ def plan_from_args(args: argparse.Namespace) -> launcher.GraphPlan:
         launcher.check_record_path(args.record)
     return launcher.graph_plan(args.system, args.law, args.params, args.record,
                                sim=not args.no_sim, overrides=parse_assignments(args.set),
-                               foxglove=args.foxglove, record_exclude=args.record_exclude)
+                               foxglove=args.foxglove, record_exclude=args.record_exclude,
+                               balls=args.balls)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -91,10 +93,11 @@ def run(args: argparse.Namespace) -> int:
     supervisor = launcher.Launcher(nodes, env, stop_timeout=args.stop_timeout)
     for note in getattr(args, "ros_notes", ()):
         supervisor.log(f"note: {note}")
-    supervisor.log(f"{plan.system} juggler, {plan.law} law, domain "
+    balls = f", {plan.balls} balls" if plan.balls > 1 else ""
+    supervisor.log(f"{plan.system} juggler{balls}, {plan.law} law, domain "
                    f"{env.get('ROS_DOMAIN_ID', '0')}, transport {args.transport}, params "
                    f"{', '.join(str(p) for p in plan.params_files)}")
-    collector = launcher.SummaryCollector()
+    collector = launcher.SummaryCollector(balls=plan.balls, phase_target=plan.phase_target)
     try:
         with launcher.SignalsToStop(supervisor):
             outcome = supervisor.run(args.duration)

@@ -93,12 +93,18 @@ class MarkerSet:
     """
 
     def __init__(self, frame_id: str = "world", ball_radius: float = 0.02,
-                 paddle_corners: int = 4, arm_points: int = 3) -> None:
+                 paddle_corners: int = 4, arm_points: int = 3, balls: int = 1) -> None:
+        """``balls`` > 1: the other balls are spheres ``ball_1`` … after the arm (markers
+        3 …), and :meth:`encode` takes their centres ``(balls, 3)``."""
         from juggler_core.ros.cdr_template import CdrTemplate
 
         self.paddle_corners, self.arm_points = paddle_corners, arm_points
+        self.balls = balls
         outline = paddle_corners + 1 if paddle_corners else 0  # closed: back to the first
         fields = {f"ball_{a}": f"markers[0].pose.position.{a}" for a in "xyz"}
+        for ball in range(1, balls):
+            fields.update({f"ball{ball}_{a}": f"markers[{2 + ball}].pose.position.{a}"
+                           for a in "xyz"})
         for index in range(outline):
             fields.update({f"paddle_{index}_{a}": f"markers[1].points[{index}].{a}"
                            for a in "xyz"})
@@ -115,16 +121,27 @@ class MarkerSet:
                         (0.03, 0.0, 0.0))]
             array.markers[1].points = [Point() for _ in range(outline)]
             array.markers[2].points = [Point() for _ in range(arm_points)]
+            array.markers += [_marker(f"ball_{ball}", Marker.SPHERE, frame_id,
+                                      (0.1, 0.8, 0.3, 1.0), (2 * ball_radius,) * 3)
+                              for ball in range(1, balls)]
 
         self._template = CdrTemplate(MarkerArray, shape, fields,
-                                     stamps=[f"markers[{i}].header.stamp" for i in range(3)])
+                                     stamps=[f"markers[{i}].header.stamp"
+                                             for i in range(2 + balls)])
         self._values = dict.fromkeys(fields, 0.0)
 
     def encode(self, stamp_ns: int, ball: Sequence[float], paddle: ArrayLike | None,
                arm: ArrayLike | None) -> bytes:
-        """Ball centre (3,), paddle outline (corners, 3) (closed here), arm points (m, 3) [m],
-        all world frame; the CDR of the MarkerArray."""
+        """Ball centre (3,) (with several balls their centres ``(balls, 3)``), paddle outline
+        (corners, 3) (closed here), arm points (m, 3) [m], all world frame; the CDR of the
+        MarkerArray."""
         values = self._values
+        if self.balls > 1:
+            centres = np.asarray(ball, dtype=float).reshape(self.balls, 3).tolist()
+            ball = centres[0]
+            for index, centre in enumerate(centres[1:], start=1):
+                values[f"ball{index}_x"], values[f"ball{index}_y"], values[f"ball{index}_z"] = \
+                    centre
         values["ball_x"], values["ball_y"], values["ball_z"] = (float(c) for c in ball)
         if paddle is not None and self.paddle_corners:
             corners = np.asarray(paddle, dtype=float).tolist()
