@@ -15,6 +15,7 @@ within 0.08 of the period, margins for a machine three times slower or a single 
 
 from __future__ import annotations
 
+import itertools
 import time
 
 import numpy as np
@@ -22,10 +23,10 @@ import pytest
 from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import PointStamped
 from graph_harness import Probe, Processes, domain
+from juggler_bringup.systems._two_ball import relative_phases
 from juggler_core.ros import qos
 
 from juggler_bringup import launcher
-from juggler_bringup.systems._two_ball import relative_phases
 
 pytestmark = pytest.mark.ros
 
@@ -99,7 +100,7 @@ def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_targe
         hits.sort()
         # both balls alternate: neither is hit twice in a row (after the first impacts)
         order = [ball for _t, ball in hits[2 * SETTLE_IMPACTS:]]
-        assert all(a != b for a, b in zip(order, order[1:], strict=False)), order
+        assert all(a != b for a, b in itertools.pairwise(order)), order
         impacts = [_Hit(t, ball) for t, ball in hits]
         phases = np.array([phase for phase in relative_phases(impacts, float("nan"))
                            [2 * SETTLE_IMPACTS:] if phase is not None and np.isfinite(phase)])

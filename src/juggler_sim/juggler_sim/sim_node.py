@@ -29,8 +29,11 @@ system's multi-ball world (``registry.get(system, n)``) and every per-ball topic
 ``ball_<i>/`` prefix the vision node uses: ``ball_<i>/ground_truth`` (child frame
 ``ball_<i>``) and ``ball_<i>/apex``; ``impacts`` carries the ball in its child frame
 (``ball_<i>``); the exposure trigger is ``sim/exposure/balls`` (PoseArray, identity order),
-the markers have one sphere per ball. The balls are held and released together; when any is
-lost (counted per ball), all are placed at their start again after ``relaunch_delay``.
+the markers have one sphere per ball. New balls are held each at the apex of its flight from
+the start (at rest, as the cameras see them) and let go one after the other so that their
+flights are the start's (:func:`juggler_sim.sim_parts.staggered_start`: the start's relative
+phase kept); when any is lost (counted per ball), all are placed again after
+``relaunch_delay``.
 ``ball/ground_truth``, ``ball/apex`` and ``sim/exposure/ball`` are then not published.
 
 All topic names are relative (remappable); ``/diagnostics`` is absolute. See
@@ -139,6 +142,8 @@ class SimNode(Node):
         self._ball_losses = [0] * self._balls
         self._lost_at_ns = -1
         self._held, self._release_at_ns = True, -1
+        self._waiting: list[tuple[int, int]] = []  # several balls: (ball, let go at [ns])
+        self._hold_states: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._last_tick_ns = -1
         self._decimation: dict[str, int] = {}
         self._counters = {"ground_truth": 0, "markers": 0}
@@ -211,6 +216,8 @@ class SimNode(Node):
                     self._publish_impact(impact, start_ns + round((impact.time - start) * 1e9))
         if self._held:
             self._hold_ball(now)
+        elif self._waiting:
+            self._hold_waiting(now)
         world_ns = now + periods * self._period_ns
         ball_position, ball_velocity = self._ball_state()
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
@@ -235,7 +242,11 @@ class SimNode(Node):
                 self._release_at_ns = now + round(self._values["release_delay"] * 1e9)
             if now >= self._release_at_ns:
                 self._held = False
-                self.get_logger().info("ball released")
+                if self._hold_states is not None:  # several balls: let go one after another
+                    self._waiting = [(index, now + round(offset * 1e9)) for index, offset in
+                                     enumerate(self._hold_states[2].tolist()) if offset > 0.0]
+                self.get_logger().info("ball released" if self._balls == 1 else
+                                       "balls released")
                 return
         try:  # world parameters changed at run time take effect with this new ball
             self._place_ball()
@@ -246,12 +257,29 @@ class SimNode(Node):
         """A new ball at the start, the arm kept; in a world built anew when the parameters
         changed since the last one (they take effect with the next ball)."""
         if self._world_values is self._values:
-            self._world.place_ball(*self._system.start_state(self._values))
+            start = self._system.start_state(self._values)
+            if self._balls > 1:
+                positions, velocities = (np.reshape(x, (self._balls, -1)) for x in start)
+                self._hold_states = sim_parts.staggered_start(
+                    positions, velocities, self._system.vertical_gravity(self._values))
+                start = (self._hold_states[0].reshape(-1), self._hold_states[1].reshape(-1))
+            self._world.place_ball(*start)
             return
         state = self._world.joint_state
         self._world = self._system.make_world(self._values, "servo", state.position,
                                               state.velocity)
         self._world_values = self._values
+
+    def _hold_waiting(self, now: int) -> None:
+        """Several balls: those not let go yet stay at their apexes (see _place_ball)."""
+        assert self._hold_states is not None
+        positions, velocities, _ = self._hold_states
+        waiting = []
+        for index, release_ns in self._waiting:
+            if now < release_ns:
+                self._world.balls[index].place_ball(positions[index], velocities[index])
+                waiting.append((index, release_ns))
+        self._waiting = waiting
 
     def _paddle(self) -> np.ndarray | None:
         """The paddle's corners now, for an exposure (computed only when one is due)."""
@@ -331,6 +359,7 @@ class SimNode(Node):
         elif now - self._lost_at_ns >= self._values["relaunch_delay"] * 1e9:
             self._lost_at_ns = -1
             self._held, self._release_at_ns = True, -1
+            self._waiting = []
             self._hold_ball(now)
             self.get_logger().info("new ball")
 

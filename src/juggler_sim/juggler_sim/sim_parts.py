@@ -108,6 +108,26 @@ class ExposureTrigger:
              "skipped_exposures": self._clock.skipped}, "stereo")
 
 
+def staggered_start(positions: np.ndarray, velocities: np.ndarray, gravity: float
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where several balls are held before a juggle, and when each is let go.
+
+    The balls' start (shapes ``(n, d)``, system coordinates, the vertical last) is one instant
+    of their flights; a held ball is seen at rest by the cameras, so each is held instead at
+    the apex of its flight from the start, at ``t_i = ḃ_z / γ`` (17) from it, and let go
+    ``t_i - min_j t_j`` [s] after the first: from then on the flights are the start's, shifted
+    in time by ``min_j t_j``, and the relative phase of the start is kept.
+
+    Returns:
+        (positions, velocities) at the apexes ``(n, d)``, and the release offsets ``(n,)`` [s].
+    """
+    positions = np.asarray(positions, dtype=float)
+    velocities = np.asarray(velocities, dtype=float)
+    to_apex = ballistics.time_to_apex(velocities[:, -1], gravity)
+    apex_p, apex_v = ballistics.flight(positions, velocities, to_apex, gravity)
+    return apex_p, apex_v, to_apex - to_apex.min()
+
+
 def exposure_params() -> tuple[ParamSpec, ...]:
     """The exposure clock's parameters (frame_rate, exposure_offset)."""
     from juggler_sim.cameras import EXPOSURE_PARAMS
