@@ -28,8 +28,6 @@ from juggler_core.ros import qos
 
 from juggler_bringup import launcher
 
-pytestmark = pytest.mark.ros
-
 JUGGLE_S = 30.0
 TARGET_APEX_M = 0.8  # config/spatial.yaml apex_height
 SETTLE_IMPACTS = 8  # per ball: the apexes and the phase converge over the first bounces
@@ -59,6 +57,7 @@ def _stamp_and_height(message: PointStamped) -> tuple[int, float]:
             float(message.point.z))
 
 
+@pytest.mark.ros
 @pytest.mark.timeout(150)
 @pytest.mark.parametrize("phase_target", [0.4])
 def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_target):
@@ -113,3 +112,88 @@ def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_targe
     finally:
         probe.close()
         processes.close()
+
+
+# -- the parts, without processes (nothing is started: no `ros` mark) ----------------------
+
+def _ros_values(spec: launcher.NodeSpec) -> dict[str, str]:
+    """The ``-p node:name:=value`` settings of a planned node, by name."""
+    pairs = zip(spec.ros_arguments[::2], spec.ros_arguments[1::2], strict=True)
+    return {value.split(":", 1)[1].partition(":=")[0]: value.partition(":=")[2]
+            for flag, value in pairs if flag == "-p"}
+
+
+@pytest.mark.timeout(60)
+def test_plan_passes_balls_and_the_laws_targets_to_the_nodes_that_need_them():
+    plan = launcher.graph_plan("spatial", balls=2,
+                               overrides={"ball_apex_azimuth": "-0.3,0.2"})
+    nodes = {spec.name: _ros_values(spec) for spec in plan.nodes}
+    for name in ("sim_node", "mirror_law_node", "vision_node"):
+        assert nodes[name]["balls"] == "2", nodes[name]
+    assert "balls" not in nodes["camera_node"]  # it renders what each trigger holds
+    points = np.array(json_list(nodes["vision_node"]["ball_set_positions"])).reshape(2, 3)
+    azimuths = np.arctan2(points[:, 1], points[:, 0])
+    assert azimuths == pytest.approx([-0.3, 0.2])
+    assert np.hypot(points[:, 0], points[:, 1]) == pytest.approx([0.5, 0.5])  # apex_radius
+    assert plan.phase_target == pytest.approx(0.5)
+    one = {spec.name: _ros_values(spec) for spec in launcher.graph_plan("spatial").nodes}
+    assert all("balls" not in values for values in one.values())  # one ball: as before
+
+
+def json_list(text: str) -> list[float]:
+    return [float(item) for item in text.strip("[]").split(",")]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"balls": 3}, "balls"),
+    ({"balls": 2, "overrides": {"balls": "2"}}, "balls"),
+    ({"balls": 2, "overrides": {"phase_target": "1.5"}}, "phase_target"),
+    ({"balls": 2, "overrides": {"apex_azimuth": "0.1"}}, "apex_azimuth"),
+])
+def test_a_bad_two_ball_configuration_is_refused_before_any_node_starts(kwargs, name):
+    from juggler_core.errors import ParameterError
+
+    with pytest.raises(ParameterError) as raised:
+        launcher.graph_plan("spatial", **kwargs)
+    assert raised.value.name == name
+
+
+def test_held_balls_are_let_go_so_that_their_flights_are_the_starts():
+    from juggler_core.params import resolve
+    from juggler_sim.sim_parts import staggered_start
+
+    from juggler_core import ballistics, registry
+
+    system = registry.get("spatial", 2)
+    for phase in (0.25, 0.75):
+        values = resolve(system.world_params(), {"initial_phase": phase})
+        start_p, start_v = (x.reshape(2, 3) for x in system.start_state(values))
+        held_p, held_v, offsets = staggered_start(start_p, start_v, 9.81)
+        assert np.all(held_v[:, 2] == 0.0) and min(offsets) == 0.0 and max(offsets) > 0.1
+        shift = float(np.min(start_v[:, 2] / 9.81))
+        for ball in (0, 1):  # a second after the last release: the start's flight, shifted
+            after = 1.0 + float(max(offsets))
+            flown = ballistics.flight(held_p[ball], held_v[ball], after - offsets[ball], 9.81)
+            start = ballistics.flight(start_p[ball], start_v[ball], after + shift, 9.81)
+            assert np.allclose(flown, start, atol=1e-12)
+
+
+def test_several_ball_exposure_and_markers_carry_every_ball():
+    from juggler_core.ros.messages import MarkerSet
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from juggler_sim import exposure
+
+    centres = np.array([[0.48, -0.12, 0.8], [0.48, 0.12, 0.6]])
+    message = exposure.balls_message(1_500_000_000, centres)
+    assert exposure.stamp_ns_of(message) == 1_500_000_000
+    assert np.array_equal(exposure.balls_of(message), centres)
+    markers = MarkerSet(paddle_corners=4, arm_points=3, balls=2)
+    data = markers.encode(7, centres, np.zeros((4, 3)), np.zeros((3, 3)))
+    array = deserialize_message(data, MarkerArray)
+    spheres = [m for m in array.markers if m.type == m.SPHERE]
+    assert [m.ns for m in spheres] == ["ball", "ball_1"]
+    assert [(m.pose.position.y, m.pose.position.z) for m in spheres] == [(-0.12, 0.8),
+                                                                          (0.12, 0.6)]
