@@ -179,6 +179,9 @@ class _Launcher:
 
 
 class _Collector:
+    def __init__(self, **_settings: object) -> None:  # balls, phase_target
+        pass
+
     def close(self) -> None:
         pass
 
