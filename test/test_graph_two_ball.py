@@ -1,0 +1,199 @@
+"""The two-juggle on the graph over DDS: sim, camera, vision and mirror-law nodes juggle two
+balls for 30 s (docs/two_juggle.md §6).
+
+The nodes are started with exactly the commands ``juggler launch spatial --balls 2 --set
+phase_target=...`` uses (:func:`juggler_bringup.launcher.graph_plan`), as separate processes,
+all ended in teardown (SIGINT, then SIGKILL by PID). The probe records ``ball_<i>/apex`` (one
+per impact of ball i, stamped with the impact) and /diagnostics; the relative phase at each
+impact is the in-process runs' (``relative_phases``) on the impact stamps.
+
+Tolerances (measured on a 2-core machine shared with other runs: apex means within 0.5 mm of
+0.8 m, spreads about 1 mm, |phase error| p95 0.003-0.004 of the period): apex means within
+1.5 cm, every settled apex within 5 cm, the phase's median |error| within 0.03 and its p95
+within 0.08 of the period, margins for a machine three times slower or a single core.
+"""
+
+from __future__ import annotations
+
+import itertools
+import time
+
+import numpy as np
+import pytest
+from diagnostic_msgs.msg import DiagnosticArray
+from geometry_msgs.msg import PointStamped
+from graph_harness import Probe, Processes, domain
+from juggler_bringup.systems._two_ball import relative_phases
+from juggler_core.ros import qos
+
+from juggler_bringup import launcher
+
+JUGGLE_S = 30.0
+TARGET_APEX_M = 0.8  # config/spatial.yaml apex_height
+SETTLE_IMPACTS = 8  # per ball: the apexes and the phase converge over the first bounces
+APEX_MEAN_TOLERANCE_M = 0.015
+APEX_TOLERANCE_M = 0.05
+PHASE_MEDIAN_TOLERANCE = 0.03
+PHASE_P95_TOLERANCE = 0.08
+
+
+class _Hit:
+    """An impact as relative_phases reads it."""
+
+    def __init__(self, time_s: float, ball: int) -> None:
+        self.time, self.ball_index = time_s, ball
+
+
+def _status(probe: Probe, name: str) -> dict[str, str]:
+    for array in reversed(probe.messages("/diagnostics")):
+        for item in array.status:
+            if item.name == name:
+                return {kv.key: kv.value for kv in item.values}
+    return {}
+
+
+def _stamp_and_height(message: PointStamped) -> tuple[int, float]:
+    return (message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
+            float(message.point.z))
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(150)
+@pytest.mark.parametrize("phase_target", [0.4])
+def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_target):
+    plan = launcher.graph_plan("spatial", balls=2,
+                               overrides={"phase_target": str(phase_target)})
+    assert plan.balls == 2 and plan.phase_target == pytest.approx(phase_target)
+    domain_id = domain(60)
+    processes = Processes(domain_id, tmp_path)
+    probe = Probe(domain_id)
+    try:
+        for ball in (0, 1):
+            probe.record(PointStamped, f"ball_{ball}/apex", qos.EVENTS, keep=_stamp_and_height)
+        probe.record(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
+        for spec in plan.nodes:
+            processes.start(spec.name, spec.command())
+
+        def logs() -> str:
+            return "\n".join(f"--- {n}\n{processes.log(n)[-2500:]}" for n in processes.children)
+
+        assert probe.wait_for(
+            lambda: _status(probe, "sim_node: world").get("ball") == "flying", 60.0), logs()
+        released = time.monotonic()
+        time.sleep(JUGGLE_S)
+        world = _status(probe, "sim_node: world")
+        assert world.get("balls_lost") == "0", f"ball lost: {world}\n{logs()}"
+        assert world.get("ball_0_state") == world.get("ball_1_state") == "flying", world
+        assert _status(probe, "mirror_law_node: watchdog").get("state") == "tracking"
+
+        hits = []
+        for ball in (0, 1):
+            rows = probe.messages(f"ball_{ball}/apex", since=released)
+            assert len(rows) > SETTLE_IMPACTS + 10, f"ball {ball}: {len(rows)} impacts\n{logs()}"
+            heights = np.array([z for _stamp, z in rows])[SETTLE_IMPACTS:]
+            assert abs(heights.mean() - TARGET_APEX_M) < APEX_MEAN_TOLERANCE_M, (
+                f"ball {ball}: mean apex {heights.mean():.4f} m\n{np.round(heights, 3)}")
+            assert np.all(np.abs(heights - TARGET_APEX_M) < APEX_TOLERANCE_M), (
+                f"ball {ball}: apexes {np.round(heights, 3)}")
+            hits += [(stamp * 1e-9, ball) for stamp, _z in rows]
+        hits.sort()
+        # both balls alternate: neither is hit twice in a row (after the first impacts)
+        order = [ball for _t, ball in hits[2 * SETTLE_IMPACTS:]]
+        assert all(a != b for a, b in itertools.pairwise(order)), order
+        impacts = [_Hit(t, ball) for t, ball in hits]
+        phases = np.array([phase for phase in relative_phases(impacts, float("nan"))
+                           [2 * SETTLE_IMPACTS:] if phase is not None and np.isfinite(phase)])
+        assert len(phases) > 10, phases
+        errors = np.abs((phases - phase_target + 0.5) % 1.0 - 0.5)
+        assert np.median(errors) < PHASE_MEDIAN_TOLERANCE, np.round(phases, 4)
+        assert np.percentile(errors, 95) < PHASE_P95_TOLERANCE, np.round(phases, 4)
+        for name in ("sim_node", "mirror_law_node", "vision_node", "camera_node"):
+            assert processes.children[name].poll() is None, f"{name} died\n{logs()}"
+    finally:
+        probe.close()
+        processes.close()
+
+
+# -- the parts, without processes (nothing is started: no `ros` mark) ----------------------
+
+def _ros_values(spec: launcher.NodeSpec) -> dict[str, str]:
+    """The ``-p node:name:=value`` settings of a planned node, by name."""
+    pairs = zip(spec.ros_arguments[::2], spec.ros_arguments[1::2], strict=True)
+    return {value.split(":", 1)[1].partition(":=")[0]: value.partition(":=")[2]
+            for flag, value in pairs if flag == "-p"}
+
+
+@pytest.mark.timeout(60)
+def test_plan_passes_balls_and_the_laws_targets_to_the_nodes_that_need_them():
+    plan = launcher.graph_plan("spatial", balls=2,
+                               overrides={"ball_apex_azimuth": "-0.3,0.2"})
+    nodes = {spec.name: _ros_values(spec) for spec in plan.nodes}
+    for name in ("sim_node", "mirror_law_node", "vision_node"):
+        assert nodes[name]["balls"] == "2", nodes[name]
+    assert "balls" not in nodes["camera_node"]  # it renders what each trigger holds
+    points = np.array(json_list(nodes["vision_node"]["ball_set_positions"])).reshape(2, 3)
+    azimuths = np.arctan2(points[:, 1], points[:, 0])
+    assert azimuths == pytest.approx([-0.3, 0.2])
+    assert np.hypot(points[:, 0], points[:, 1]) == pytest.approx([0.5, 0.5])  # apex_radius
+    assert plan.phase_target == pytest.approx(0.5)
+    one = {spec.name: _ros_values(spec) for spec in launcher.graph_plan("spatial").nodes}
+    assert all("balls" not in values for values in one.values())  # one ball: as before
+
+
+def json_list(text: str) -> list[float]:
+    return [float(item) for item in text.strip("[]").split(",")]
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize(("kwargs", "name"), [
+    ({"balls": 3}, "balls"),
+    ({"balls": 2, "overrides": {"balls": "2"}}, "balls"),
+    ({"balls": 2, "overrides": {"phase_target": "1.5"}}, "phase_target"),
+    ({"balls": 2, "overrides": {"apex_azimuth": "0.1"}}, "apex_azimuth"),
+])
+def test_a_bad_two_ball_configuration_is_refused_before_any_node_starts(kwargs, name):
+    from juggler_core.errors import ParameterError
+
+    with pytest.raises(ParameterError) as raised:
+        launcher.graph_plan("spatial", **kwargs)
+    assert raised.value.name == name
+
+
+def test_held_balls_are_let_go_so_that_their_flights_are_the_starts():
+    from juggler_core.params import resolve
+    from juggler_sim.sim_parts import staggered_start
+
+    from juggler_core import ballistics, registry
+
+    system = registry.get("spatial", 2)
+    for phase in (0.25, 0.75):
+        values = resolve(system.world_params(), {"initial_phase": phase})
+        start_p, start_v = (x.reshape(2, 3) for x in system.start_state(values))
+        held_p, held_v, offsets = staggered_start(start_p, start_v, 9.81)
+        assert np.all(held_v[:, 2] == 0.0) and min(offsets) == 0.0 and max(offsets) > 0.1
+        shift = float(np.min(start_v[:, 2] / 9.81))
+        for ball in (0, 1):  # a second after the last release: the start's flight, shifted
+            after = 1.0 + float(max(offsets))
+            flown = ballistics.flight(held_p[ball], held_v[ball], after - offsets[ball], 9.81)
+            start = ballistics.flight(start_p[ball], start_v[ball], after + shift, 9.81)
+            assert np.allclose(flown, start, atol=1e-12)
+
+
+def test_several_ball_exposure_and_markers_carry_every_ball():
+    from juggler_core.ros.messages import MarkerSet
+    from rclpy.serialization import deserialize_message
+    from visualization_msgs.msg import MarkerArray
+
+    from juggler_sim import exposure
+
+    centres = np.array([[0.48, -0.12, 0.8], [0.48, 0.12, 0.6]])
+    message = exposure.balls_message(1_500_000_000, centres)
+    assert exposure.stamp_ns_of(message) == 1_500_000_000
+    assert np.array_equal(exposure.balls_of(message), centres)
+    markers = MarkerSet(paddle_corners=4, arm_points=3, balls=2)
+    data = markers.encode(7, centres, np.zeros((4, 3)), np.zeros((3, 3)))
+    array = deserialize_message(data, MarkerArray)
+    spheres = [m for m in array.markers if m.type == m.SPHERE]
+    assert [m.ns for m in spheres] == ["ball", "ball_1"]
+    assert [(m.pose.position.y, m.pose.position.z) for m in spheres] == [(-0.12, 0.8),
+                                                                          (0.12, 0.6)]
