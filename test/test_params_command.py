@@ -72,7 +72,10 @@ def test_set_params_and_balls_reach_the_nodes_that_declare_them(capsys, tmp_path
     sections = _sections(text)
     assert sections["mirror_law_node"]["kappa1"] == 0.05
     assert sections["mirror_law_node"]["estimate_timeout"] == 0.3
-    assert sections["vision_node"]["balls"] == 2 and "balls" not in sections["mirror_law_node"]
+    # the two-juggle's tables: the law's per-ball targets, the tracker's set points from them
+    assert sections["vision_node"]["balls"] == 2 and sections["mirror_law_node"]["balls"] == 2
+    assert "phase_target" in sections["mirror_law_node"]
+    assert len(sections["vision_node"]["ball_set_positions"]) == 6
     assert "kappa1" not in sections["vision_node"]  # only the nodes that declare a name
     assert "(from --set; default 0.04)" in text
 
@@ -101,7 +104,8 @@ def test_json_holds_the_same_values(capsys):
     (["line", "--law", "modified"], "only the original law"),
     (["spatial", "--params", "/nonexistent/x.yaml"], "no such params file"),
     (["spatial", "--balls", "0"], "--balls"),
-    (["spatial", "--balls", "2", "--set", "balls=2"], "both --balls and --set"),
+    (["spatial", "--balls", "2", "--set", "balls=2"], "balls"),
+    (["spatial", "--balls", "3"], "balls"),
     (["nosuch"], "invalid choice"),
 ])
 def test_a_bad_setting_is_one_line_and_exit_2(capsys, argv, needle):

@@ -6,7 +6,7 @@
 The values are those ``juggler launch`` resolves (:func:`juggler_bringup.launcher.graph_plan`,
 with the same checks): each node's table default, then config/graph.yaml,
 config/<system>.yaml, config/cameras.yaml, config/vision.yaml and each ``--params`` file in
-order, then the system, ``--law`` and each ``--set`` (``--balls N`` is ``--set balls=N``).
+order, then the system, ``--law`` and each ``--set``; ``--balls N`` as ``juggler launch --balls N``.
 They are printed as a ROS 2 params file, one ``NODE: {ros__parameters: ...}`` section per
 node, with each parameter's unit, range and meaning, and where its value came from when it is
 not the default, as YAML comments. Every value is written so that both PyYAML (the launcher's
@@ -53,7 +53,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--law", default="original", choices=launcher.LAWS,
                         help="mirror law of the control node (line: original only)")
     parser.add_argument("--balls", type=options.positive_int, default=None, metavar="N",
-                        help="balls juggled at once (the same as --set balls=N)")
+                        help="balls juggled at once (as juggler launch --balls N)")
     parser.add_argument("--params", action="append", default=[], metavar="FILE",
                         type=options.nonempty_text,
                         help="extra ROS 2 params file, as for juggler launch (repeatable)")
@@ -102,8 +102,7 @@ def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (
                          ) -> tuple[tuple[Path, ...], dict[str, NodeParameters]]:
     """The params files and, per node (``nodes``, default :data:`LAUNCHED_NODES`), what it
     would start with under ``juggler launch SYSTEM --law LAW --record ... --params ...
-    --set ...`` (``balls``: as ``--set balls=N``, the launcher taking no ball count of its
-    own).
+    --set ... --balls N``.
 
     The launcher's plan is made (every check it makes, nothing started) and each planned
     node's values are resolved from its own arguments: the ``--params-file`` list and the
@@ -116,12 +115,9 @@ def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (
             name that is not one of the graph's.
     """
     overrides = dict(overrides or {})
-    if balls is not None:
-        if "balls" in overrides:
-            raise ParameterError("balls", "given by both --balls and --set")
-        overrides["balls"] = str(balls)
+    balls = 1 if balls is None else balls
     nodes = tuple(dict.fromkeys(nodes or LAUNCHED_NODES))
-    tables = graph_params.node_tables(system)
+    tables = graph_params.node_tables(system, balls)
     offered = [name for name in (*LAUNCHED_NODES, *OTHER_NODES) if name in tables]
     for name in nodes:
         if name not in offered:
@@ -135,7 +131,7 @@ def effective_parameters(system: str, law: str, params: Sequence[str | Path] = (
         system, law, params, record=_RECORD_PLACEHOLDER,
         overrides={name: value for name, value in overrides.items()
                    if graph_params.declared_by(name, launched)
-                   or not graph_params.declared_by(name, others)})
+                   or not graph_params.declared_by(name, others)}, balls=balls)
     planned = {spec.name: spec for spec in plan.nodes}
     builtins = {spec.name for spec in graph_params.ROS_BUILTIN_PARAMS}
     result: dict[str, NodeParameters] = {}
@@ -273,8 +269,6 @@ def run(args: argparse.Namespace) -> int:
     overrides = parse_assignments(args.set)
     files, nodes = effective_parameters(args.system, args.law, args.params, overrides,
                                         args.node, args.balls)
-    if args.balls is not None:
-        overrides["balls"] = str(args.balls)  # its source: as --set
     if args.json:
         options.write_json(params_json(args.system, args.law, files, nodes, overrides))
     else:
