@@ -258,7 +258,7 @@ class ControllerTick:
 
     def _tracked(self, state: TickState, target: FloatArray, rate: FloatArray) -> TickState:
         """The law's reference clipped into the limits; the safe ramp when it is not finite."""
-        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(rate))):
+        if not (np.isfinite(target).all() and np.isfinite(rate).all()):
             ramp = self._safe_step(state, NOT_FINITE)
             return replace(ramp, non_finite_ticks=state.non_finite_ticks + 1)
         clipped = np.clip(target, self.lower, self.upper)
@@ -281,11 +281,13 @@ class ControllerTick:
         joints_fresh = s.joint_state_timeout_ns <= 0 or (
             self.joint_state_received_ns >= 0
             and int(now_ns[-1]) - self.joint_state_received_ns <= s.joint_state_timeout_ns)
-        limit = s.max_ball_distance
-        valid = (np.all(np.linalg.norm(positions, axis=-1) <= limit)
-                 and np.all(np.linalg.norm(velocities, axis=-1) <= s.max_ball_speed))
-        if not (joints_fresh and valid and np.all(stamps_ns >= 0)
-                and np.all(ages <= s.estimate_timeout_ns)):
+        # squared norms against squared bounds (NaN and inf fail the comparison)
+        valid = (bool(np.einsum("...i,...i->...", positions, positions).max()
+                      <= s.max_ball_distance ** 2)
+                 and bool(np.einsum("...i,...i->...", velocities, velocities).max()
+                          <= s.max_ball_speed ** 2))
+        if not (joints_fresh and valid and stamps_ns.min() >= 0
+                and ages.max() <= s.estimate_timeout_ns):
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
         position, velocity = ballistics.flight(positions, velocities, ages * 1e-9, self.gravity)
         reference = self.controller.reference(position, velocity)

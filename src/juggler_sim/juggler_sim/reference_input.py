@@ -206,8 +206,10 @@ class ReferenceInput:
         if np.any(full):
             # windows of three: the middle of the sorted three (what numpy.median gives)
             last = ends[full]
-            windows = np.stack([stacked[last - 3], stacked[last - 2], stacked[last - 1]])
-            acceleration[full] = np.sort(windows, axis=0)[1]
+            first, second, third = stacked[last - 3], stacked[last - 2], stacked[last - 1]
+            # median of three = max(min(a, b), min(max(a, b), c)): one of the three exactly
+            acceleration[full] = np.maximum(np.minimum(first, second),
+                                            np.minimum(np.maximum(first, second), third))
         for row in np.flatnonzero((ends > 0) & ~full).tolist():
             acceleration[row] = np.median(stacked[:ends[row]], axis=0)
         reference = JointReference(positions, velocities, acceleration)
