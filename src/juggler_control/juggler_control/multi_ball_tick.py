@@ -21,8 +21,6 @@ states ``(m, N, d)``), equal to successive :meth:`estimate` + :meth:`tick` calls
 
 from __future__ import annotations
 
-import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -30,7 +28,6 @@ from numpy.typing import NDArray
 
 from juggler_control.tick import (
     MAX_ESTIMATE_LEAD_NS,
-    NOT_FINITE,
     ControllerTick,
     TickPlan,
     TickSettings,
@@ -124,23 +121,7 @@ class MultiBallTick(ControllerTick):
             position += [b + w * t + 0.5 * a * t * t
                          for b, w, a in zip(p, v, accelerations, strict=True)]
             velocity += [w + a * t for w, a in zip(v, accelerations, strict=True)]
-        reference = self.controller.reference(position, velocity)
-        target, rate = reference.position.tolist(), reference.velocity.tolist()
-        if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
-            ramp = self._safe_step(self.state, NOT_FINITE)
-            self.state = replace(ramp, non_finite_ticks=self.state.non_finite_ticks + 1)
-            return self.state.position, self.state.velocity
-        clipped = False
-        for index, (low, high) in enumerate(self._limits):
-            value = target[index]
-            if value < low or value > high:
-                target[index] = low if value < low else high
-                rate[index] = 0.0
-                clipped = True
-        state = self.state
-        self.state = TickState(np.array(target), np.array(rate), True, "", state.safe_entries,
-                               state.clipped_ticks + clipped, state.non_finite_ticks)
-        return self.state.position, self.state.velocity
+        return self._track(position, velocity)
 
     # -- a batch of ticks ----------------------------------------------------------------
     def plan(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,  # type: ignore[override]

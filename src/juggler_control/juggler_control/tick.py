@@ -230,6 +230,11 @@ class ControllerTick:
         position = [b + v * t + 0.5 * a * t * t for b, v, a in
                     zip(self._ball_position, self._ball_velocity, accelerations, strict=True)]
         velocity = [v + a * t for v, a in zip(self._ball_velocity, accelerations, strict=True)]
+        return self._track(position, velocity)
+
+    def _track(self, position: list[float], velocity: list[float]) -> tuple[FloatArray, FloatArray]:
+        """The law at the ball's state now (plain floats), clipped to the joint limits with a
+        clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step)."""
         reference = self.controller.reference(position, velocity)
         target, rate = reference.position.tolist(), reference.velocity.tolist()
         if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
