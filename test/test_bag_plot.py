@@ -129,3 +129,51 @@ def test_spatial_overlay_is_the_closed_form_return_map_with_its_fixed_point():
     assert 0.0 < slope < 1.0  # the vertical subsystem contracts towards it
     refused, reason = _line_apex_map({"system": "spatial", "restitution": 3.0})
     assert refused is None and "restitution" in reason
+
+
+def test_relative_phases_of_alternating_impacts():
+    from juggler_bringup.bag_plot import relative_phases
+
+    period = 0.6
+    ball0 = np.arange(6) * period
+    ball1 = ball0[:-1] + 0.4 * period + np.array([0.0, 0.03, -0.03, 0.0, 0.06])
+    times = np.concatenate([ball0, ball1])
+    index = np.concatenate([np.zeros(6, int), np.ones(5, int)])
+    t1, phase = relative_phases(times, index)
+    np.testing.assert_allclose(t1, ball1)
+    np.testing.assert_allclose(phase, 0.4 + np.array([0.0, 0.03, -0.03, 0.0, 0.06]) / period)
+    # an impact of ball 1 before the first or after the last of ball 0 has no phase
+    t1, _ = relative_phases(np.array([0.0, -0.1, 0.3, 0.6, 0.9]), np.array([0, 1, 1, 0, 1]))
+    np.testing.assert_allclose(t1, [0.3])
+
+
+@pytest.mark.timeout(60)
+def test_a_two_ball_bag_gets_its_figure(tmp_path, capsys):
+    library = SchemaLibrary()
+    odometry = library.encoder("nav_msgs/msg/Odometry")
+    point = library.encoder("geometry_msgs/msg/PointStamped")
+    t0, period, g = 1_700_000_000.0, 0.6, 9.81
+    with BagWriter(tmp_path / "two.mcap") as bag:
+        for topic, kind in (("/ball_0/state", "nav_msgs/msg/Odometry"),
+                            ("/ball_1/state", "nav_msgs/msg/Odometry"),
+                            ("/ball_0/apex", "geometry_msgs/msg/PointStamped"),
+                            ("/ball_1/apex", "geometry_msgs/msg/PointStamped"),
+                            ("/impacts", "nav_msgs/msg/Odometry")):
+            bag.add_topic(topic, kind, [OfferedQos()])
+        for k in range(8):
+            for ball, offset in ((0, 0.0), (1, 0.5 * period)):
+                t = t0 + k * period + offset
+                ns = round(t * 1e9)
+                impact = _odometry(t, 0.35, 2.9)
+                impact["child_frame_id"] = f"ball_{ball}"
+                bag.write("/impacts", odometry(impact), ns, ns)
+                bag.write(f"/ball_{ball}/apex", point(
+                    {"header": _header(t), "point": {"x": 0.4, "y": 0.0, "z": 0.8}}), ns, ns)
+                for s in np.arange(0.0, period, 0.02):
+                    z = 0.35 + 2.9 * s - 0.5 * g * s * s
+                    ns = round((t + s) * 1e9)
+                    bag.write(f"/ball_{ball}/state", odometry(_odometry(t + s, z, 0.0)), ns, ns)
+    assert cli.main(["plot", str(tmp_path / "two.mcap"), "--out", str(tmp_path / "fig")]) == 0
+    capsys.readouterr()
+    picture = tmp_path / "fig" / "two_ball.png"
+    assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and picture.stat().st_size > 10_000

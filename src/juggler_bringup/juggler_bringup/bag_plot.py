@@ -8,6 +8,10 @@
   overlaid when the bag's /parameter_events carry the line system's parameters.
 - ``joints.png``: /joint_references against /joint_states (sensor_msgs/JointState), position
   per joint, matched by name.
+- With two balls (``juggler launch --balls 2``: /ball_<i>/state, /ball_<i>/apex, /impacts
+  with child frame ``ball_<i>``): ``two_ball.png``, both heights, each ball's apex per impact
+  and the relative phase per impact of ball 1: (t₁ − t₀) / (t₀' − t₀), t₀ and t₀' the impacts
+  of ball 0 before and after it (docs/two_juggle.md).
 
 Messages are decoded with mcap_ros2 from the schemas in the bag: no ROS type support needed.
 A missing topic skips its figure (or curve) with a note; notes are returned, not printed.
@@ -52,6 +56,54 @@ def _series(bag: BagReader, topic: str, value) -> tuple[np.ndarray, np.ndarray]:
         times.append(_stamp(msg, log_time))
         values.append(value(msg))
     return np.asarray(times, dtype=float), np.asarray(values, dtype=float)
+
+
+def relative_phases(impact_times: np.ndarray, ball_index: np.ndarray
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """Per impact of ball 1 that falls between two impacts of ball 0: its time [s] and the
+    fraction of ball 0's period from the impact before it, (t₁ − t₀) / (t₀' − t₀)."""
+    order = np.argsort(impact_times, kind="stable")
+    times, balls = impact_times[order], ball_index[order]
+    first = times[balls == 0]
+    second = times[balls == 1]
+    after = np.searchsorted(first, second, side="right")
+    inside = (after > 0) & (after < len(first))
+    t1, before, following = second[inside], first[after[inside] - 1], first[after[inside]]
+    return t1, (t1 - before) / (following - before)
+
+
+def _two_ball_figure(plt, bag: BagReader, origin: float, out: Path) -> Path | None:
+    heights = {}
+    for ball in (0, 1):
+        topic = f"/ball_{ball}/state"
+        if topic in bag.topics and bag.topics[topic].message_count:
+            heights[ball] = _series(bag, topic, lambda m: m.pose.pose.position.z)
+    if not heights:
+        return None
+    apexes = {ball: _series(bag, f"/ball_{ball}/apex", lambda m: m.point.z)[1]
+              for ball in (0, 1) if f"/ball_{ball}/apex" in bag.topics}
+    impacts = ([], [])
+    if "/impacts" in bag.topics:
+        for log_time, msg in _decoded(bag, "/impacts"):
+            if msg.child_frame_id in ("ball_0", "ball_1"):
+                impacts[0].append(_stamp(msg, log_time))
+                impacts[1].append(int(msg.child_frame_id[-1]))
+    t1, phase = relative_phases(np.asarray(impacts[0], dtype=float),
+                                np.asarray(impacts[1], dtype=int))
+    fig, axes = plt.subplots(3, 1, figsize=(9, 8.5))
+    for ball, (t, z) in heights.items():
+        axes[0].plot(t - origin, z, lw=1.0, label=f"ball {ball} (/ball_{ball}/state)")
+    axes[0].set(xlabel="time [s]", ylabel="height z [m]", title="Two balls: heights")
+    axes[0].legend(loc="upper right")
+    for ball, z in apexes.items():
+        axes[1].plot(np.arange(len(z)), z, "o-", ms=3, label=f"ball {ball}")
+    axes[1].set(xlabel="impact k of the ball", ylabel="apex height [m]", title="Apex per impact")
+    axes[1].legend(loc="upper right")
+    axes[2].plot(t1 - origin, phase, "o-", ms=3)
+    axes[2].set(xlabel="time [s]", ylabel="relative phase [periods]", ylim=(0.0, 1.0),
+                title="Relative phase per impact of ball 1 (from /impacts)")
+    fig.tight_layout()
+    return _save(fig, out / "two_ball.png")
 
 
 def _local_maxima(times: np.ndarray, heights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -237,6 +289,9 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike, *, progress: b
             axes[-1, 0].set_xlabel("time [s]")
             axes[0, 0].set_title("Joint references vs joint states")
             written.append(_save(fig, out / "joints.png"))
+        two_ball = _two_ball_figure(plt, bag, origin, out)
+        if two_ball is not None:
+            written.append(two_ball)
         tracked = [name for name in names if all(name in joints.get(topic, {}) for topic in
                                                   ("/joint_references", "/joint_states"))]
         if tracked:
