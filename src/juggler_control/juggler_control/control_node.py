@@ -165,6 +165,7 @@ class MirrorLawNode(Node):
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
                                                 qos.SERVO_LATEST, raw=True)
         self._joint_check = JOINT_STATE_CHECK_TICKS  # look at the first tick
+        self._joint_look_ns = round(JOINT_STATE_CHECK_TICKS * self._period_s * 1e9)
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
         self._estimate_used = self.create_publisher(TimeReference, "~/estimate_used",
@@ -221,13 +222,7 @@ class MirrorLawNode(Node):
             else:
                 core.estimate(stamp, position[self._axes], velocity[self._axes], received,
                               now_ns=now)
-        # the watchdog needs to know only that joint states arrive (its timeout is hundreds of
-        # ticks): look every JOINT_STATE_CHECK_TICKS ticks, the queue keeps the newest
-        self._joint_check += 1
-        if self._joint_check >= JOINT_STATE_CHECK_TICKS:
-            self._joint_check = 0
-            if self._joint_states.take_latest() is not None:
-                core.joint_states(now)
+        self._look_at_joint_states(now)
         if not core.engaged:
             # Not engaged before the first estimate: the arm holds where it is (a driver holds
             # its position when references stop), and the sim releases no ball before
@@ -264,11 +259,7 @@ class MirrorLawNode(Node):
             if core.estimate(index, stamp, position[self._axes], velocity[self._axes],
                              received, now_ns=now):
                 self._fresh.append((index, stamp, received))
-        self._joint_check += 1
-        if self._joint_check >= JOINT_STATE_CHECK_TICKS:
-            self._joint_check = 0
-            if self._joint_states.take_latest() is not None:
-                core.joint_states(now)
+        self._look_at_joint_states(now)
         if not core.engaged:  # every ball seen once before anything is given out
             return
         with self._lock:
@@ -281,6 +272,19 @@ class MirrorLawNode(Node):
                                                                f"ball_{index}/state"))
                 self._latency.add(received - stamp, published - received)
         self._fresh.clear()
+
+    def _look_at_joint_states(self, now: int) -> None:
+        """The watchdog needs to know only that joint states arrive (its timeout is hundreds of
+        ticks): look every JOINT_STATE_CHECK_TICKS ticks (the queue keeps the newest), and at
+        once when the last look is older than that, so that a stall of this node's own thread
+        is never taken for an arm gone quiet."""
+        self._joint_check += 1
+        last = self._core.joint_state_received_ns
+        if (self._joint_check >= JOINT_STATE_CHECK_TICKS
+                or now - last > self._joint_look_ns):
+            self._joint_check = 0
+            if self._joint_states.take_latest() is not None:
+                self._core.joint_states(now)
 
     def _estimate_arrived(self, timeout_ns: int) -> bool:
         """The paced loop's waiter: block at most ``timeout_ns`` for a new ball estimate."""
