@@ -94,6 +94,7 @@ from juggler_vision.tracker import (
     TRACKER_PARAMS,
     TrackerConfig,
     attention_half_size,
+    checked_image,
     image_radius,
     predicted_pixel_sigma,
 )
@@ -350,19 +351,7 @@ class MultiBallTracker:
 
     # ------------------------------------------------------------------ images
     def _checked(self, image: object | None, index: int) -> NDArray[np.uint8] | None:
-        if image is None:
-            self.counters.missing_images += 1
-            return None
-        if self.geometry is None:
-            return None
-        view = self.geometry.views[index]
-        try:
-            return check_image(image, view.width, view.height)
-        except BadImageError as error:
-            self.counters.bad_images += 1
-            self.counters.missing_images += 1
-            self.counters.last_bad_reason = error.reason
-            return None
+        return checked_image(image, self.geometry, index, self.counters)
 
     def _seen(self, index: int, predicted: BallEstimate | None) -> _Seen | None:
         """A predicted ball in camera ``index`` (``None``: no track, or not in front of it)."""

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from juggler_core.params import ParamSpec, ParamValue, defaults_from, known_values
@@ -97,6 +98,26 @@ class TrackerConfig:
             estimator=EstimatorConfig.from_params(values),
             **known_values(PAIRING_PARAMS, values),
         )
+
+
+def checked_image(image: object | None, geometry: StereoGeometry | None, index: int,
+                  counters: Any) -> NDArray[np.uint8] | None:
+    """Camera ``index``'s image as a (height, width) uint8 array, or ``None`` when it is
+    missing, there is no calibration yet, or it is refused (counted on ``counters``:
+    ``missing_images``, ``bad_images``, ``last_bad_reason``, as both trackers keep them)."""
+    if image is None:
+        counters.missing_images += 1
+        return None
+    if geometry is None:
+        return None
+    view = geometry.views[index]
+    try:
+        return check_image(image, view.width, view.height)
+    except BadImageError as error:
+        counters.bad_images += 1
+        counters.missing_images += 1
+        counters.last_bad_reason = error.reason
+        return None
 
 
 @dataclass
@@ -217,19 +238,7 @@ class StereoBallTracker:
         return self.filter.estimate(time) if self.filter.state != TrackState.LOST else None
 
     def _checked(self, image: object | None, index: int) -> NDArray[np.uint8] | None:
-        if image is None:
-            self.counters.missing_images += 1
-            return None
-        if self.geometry is None:
-            return None
-        view = self.geometry.views[index]
-        try:
-            return check_image(image, view.width, view.height)
-        except BadImageError as error:
-            self.counters.bad_images += 1
-            self.counters.missing_images += 1
-            self.counters.last_bad_reason = error.reason
-            return None
+        return checked_image(image, self.geometry, index, self.counters)
 
     def _search(
         self, image: NDArray[np.uint8], index: int, predicted: BallEstimate | None
