@@ -39,7 +39,7 @@ demo: $(STAMP)
 
 test: $(STAMP) $(CLIENT_STAMP)
 	$(BIN)/ruff check src test bench
-	$(BIN)/python -m pytest -q test
+	$(BIN)/python -m pytest -q --durations=15 test
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py --out bench/results

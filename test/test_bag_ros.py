@@ -60,13 +60,16 @@ def spawn():
 
 
 def _wait_ready(process: subprocess.Popen, timeout: float = 30.0,
-                text: str = "recording to") -> None:
-    """Block until a recorder logs ``text`` (default: that it is recording, its node is up)."""
+                text: str = "recording to") -> str:
+    """Block until a recorder logs ``text`` (default: that it is recording, its node is up).
+
+    Returns the line that holds it."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         ready, _, _ = select.select([process.stderr], [], [], 0.2)
-        if ready and text in process.stderr.readline():
-            return
+        line = process.stderr.readline() if ready else ""
+        if text in line:
+            return line
         assert process.poll() is None, "the recorder exited"
     raise AssertionError(f"the recorder did not log '{text}'")
 
@@ -75,6 +78,32 @@ def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
     _end(process)
     out, err = process.communicate(timeout=10)
     return process.returncode, out, err
+
+
+def _resume_when_recorded(recorder: subprocess.Popen, topic: str) -> str:
+    """Resume a ``--start-paused`` player once ``recorder`` has subscribed to its ``topic``.
+
+    Returns the recorder's log line that says so."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    subscribed = _wait_ready(recorder, text=f"subscribed to {topic}")
+    time.sleep(1.0)  # the new subscription is matched by the player's publisher in turn
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("resume_test_client", context=context)
+        executor = SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        client = node.create_client(Trigger, "/juggler_player/resume")
+        assert client.wait_for_service(timeout_sec=30)
+        future = client.call_async(Trigger.Request())
+        executor.spin_until_future_complete(future, timeout_sec=10)
+        assert future.result() is not None and future.result().success
+    finally:
+        context.try_shutdown()
+    return subscribed
 
 
 def _decoded(path: Path) -> dict[str, list]:
@@ -475,18 +504,23 @@ def test_qos_profile_overrides_for_record_and_play(tmp_path, spawn, capsys):
     recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "qos.mcap",
                       "--qos-profile-overrides-path", str(overrides)], cwd=tmp_path)
     _wait_ready(recorder)
-    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--delay", "2", "--rate",
-                    "4", "--qos-profile-overrides-path", str(overrides)])
+    # Paused until the recorder has found the player: a fixed --delay loses the first messages
+    # on a loaded machine (CI recorded 75 of 200), since the recorder subscribes only after it
+    # discovers the publisher, and that subscription must then be matched in turn.
+    player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--start-paused",
+                    "--qos-profile-overrides-path", str(overrides)])
+    subscribed = _resume_when_recorded(recorder, "/p/a")
+    assert "subscribed to /p/a (std_msgs/msg/String, keep last 5)" in subscribed
     _out, err = player.communicate(timeout=40)
     assert player.returncode == 0, err
     time.sleep(0.3)
     code, _, err = _stop(recorder)
     assert code == 0
-    assert "subscribed to /p/a (std_msgs/msg/String, keep last 5)" in err
     with BagReader(tmp_path / "qos.mcap") as played:
         offered = played.topics["/p/a"].offered_qos[0]
         assert offered.reliability == RELIABILITY_BEST_EFFORT and offered.deadline_ns == 2e9
-        assert played.topics["/p/a"].message_count >= 150  # best effort, depth 5: may drop
+        # best effort, depth 5 at 100 Hz: a recorder stalled for 50 ms would drop some
+        assert played.topics["/p/a"].message_count >= 150
     assert cli.main(["play", str(bag), "--qos-profile-overrides-path",
                      str(tmp_path / "none.yaml")]) == 2
     assert "cannot read the QoS overrides" in capsys.readouterr().err
