@@ -6,8 +6,9 @@ ticks at a time (juggler_bringup.servo_loop). Before it each system had a run lo
 This benchmark runs the same servo juggles with the code of today and with the code of the
 last commit before the change (``BASELINE``, extracted with ``git archive`` into a temporary
 folder and run in a subprocess against the same installed dependencies), interleaved A B A B,
-and reports simulated seconds per wall second of each and their ratio (today / before; ≥ 1:
-no regression). The ratio is the figure that travels between machines.
+and reports simulated seconds per wall second and per CPU second of each, and their ratios
+(today / before; ≥ 1: no regression). The CPU-time ratio is the figure that travels between
+machines and loads (wall time on a shared machine includes the others' work).
 """
 
 from __future__ import annotations
@@ -43,9 +44,10 @@ name, overrides, law, duration = json.loads(sys.argv[1])
 module = systems.load(name)
 values = resolve(module.PARAMS, {k: tuple(v) if isinstance(v, list) else v
                                  for k, v in overrides.items()})
-started = time.perf_counter()
+started, cpu = time.perf_counter(), time.process_time()
 result = module.simulate(values, "servo", law, None, duration, 0)
 print(json.dumps({"rate": result.duration / (time.perf_counter() - started),
+                  "cpu_rate": result.duration / (time.process_time() - cpu),
                   "impacts": len(result.impacts), "dropped": result.dropped}))
 """
 
@@ -87,11 +89,19 @@ def run() -> dict:
             figures[f"{name}_servo_sim_s_per_wall_s"] = statistics.median(rates) if rates \
                 else now[0].get("error", "failed")
             figures[f"{name}_dropped"] = any(r.get("dropped", True) for r in now)
+            cpu_rates = [r["cpu_rate"] for r in now if "cpu_rate" in r]
+            if cpu_rates:
+                figures[f"{name}_servo_sim_s_per_cpu_s"] = statistics.median(cpu_rates)
             old = [r["rate"] for r in before if "rate" in r]
             if old and rates:
                 figures[f"{name}_before_sim_s_per_wall_s"] = statistics.median(old)
                 figures[f"{name}_ratio_now_over_before"] = statistics.median(
                     a / b for a, b in zip(rates, old, strict=False))
+            old_cpu = [r["cpu_rate"] for r in before if "cpu_rate" in r]
+            if old_cpu and cpu_rates:
+                figures[f"{name}_before_sim_s_per_cpu_s"] = statistics.median(old_cpu)
+                figures[f"{name}_cpu_ratio_now_over_before"] = statistics.median(
+                    a / b for a, b in zip(cpu_rates, old_cpu, strict=False))
     return figures
 
 

@@ -298,12 +298,13 @@ class ControllerTick:
         reference = self.controller.reference(position, velocity)
         target = np.asarray(reference.position, dtype=float)
         rate = np.asarray(reference.velocity, dtype=float)
-        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(rate))):
+        if not (np.isfinite(target).all() and np.isfinite(rate).all()):
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
-        clipped = np.clip(target, self.lower, self.upper)
+        # np.clip's own overhead is most of its cost on a batch this size
+        clipped = np.minimum(np.maximum(target, self.lower), self.upper)
         outside = clipped != target
         rate = np.where(outside, 0.0, rate)
-        clipped_count = self.state.clipped_ticks + np.cumsum(np.any(outside, axis=-1))
+        clipped_count = self.state.clipped_ticks + outside.any(axis=-1).cumsum()
         return TickPlan(clipped, rate, _TrackedStates(self.state, clipped, rate, clipped_count))
 
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,

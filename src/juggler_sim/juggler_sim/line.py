@@ -295,7 +295,9 @@ class LineWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: until the ball, falling, is within
-        COAST_MARGIN of the mirror plane (the impacts happen there; at least 16)."""
+        COAST_MARGIN of the mirror plane (the impacts happen there; at least 16: this world
+        steps the periods near an impact one by one, so a longer batch there costs more than
+        the batches it saves, unlike the other worlds' MIN_PLANNED_PERIODS)."""
         gravity = self.config.gravity
         above = self._height - COAST_MARGIN
         rate = self._rate

@@ -33,6 +33,7 @@ from scipy.optimize import brentq
 
 from juggler_core import ballistics
 from juggler_sim import planar, spatial
+from juggler_sim.servo import MIN_PLANNED_PERIODS
 from juggler_sim.spatial_servo import servo_periods
 
 FloatArray = NDArray[np.float64]
@@ -250,8 +251,9 @@ class MultiBallPlanarWorld(MultiBallWorld):
         super().__init__([planar.PlanarWorld(config, p, v, bar_angle, bar_rate)
                           for p, v in zip(positions, velocities, strict=True)])
         self.config = config
-        # as PlanarWorld.horizon: 10 cm above the pivot's level, at least 8 periods
-        self._gravity, self._hit_level, self._margin, self._least = config.gravity, 0.0, 0.1, 8
+        # as PlanarWorld.horizon: 10 cm above the pivot's level, at least MIN_PLANNED_PERIODS
+        self._gravity, self._hit_level, self._margin = config.gravity, 0.0, 0.1
+        self._least = MIN_PLANNED_PERIODS
 
     def step(self, reference: JointReference) -> list[Impact]:
         """One servo period (the bar's effort held), every ball's impacts solved exactly."""
@@ -379,7 +381,7 @@ class MultiBallSpatialWorld(MultiBallWorld):
         self.config = config
         # as SpatialWorld.horizon: 5 cm above the shoulder, at least 16 periods
         self._gravity, self._hit_level = config.gravity, config.arm.shoulder_height
-        self._margin, self._least = 0.05, 16
+        self._margin, self._least = 0.05, MIN_PLANNED_PERIODS
 
     def step(self, reference: JointReference | None) -> list[Impact]:
         """Exactly one servo period for the arm; every ball's impacts solved exactly."""

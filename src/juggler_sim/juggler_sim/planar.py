@@ -40,7 +40,7 @@ from juggler_core.planar_kinematics import (
 from juggler_core.records import Impact
 
 from juggler_core import ballistics
-from juggler_sim.servo import JointServo, ServoConfig
+from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig
 
 if TYPE_CHECKING:
     from juggler_control.planar_law import PlanarMirrorLaw
@@ -330,13 +330,13 @@ class PlanarWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: until the ball has fallen to
-        10 cm above the pivot's level (at least 8)."""
+        10 cm above the pivot's level (at least MIN_PLANNED_PERIODS)."""
         gravity = self.config.gravity
         above = float(self.ball_position[1]) - 0.1
         rate = float(self.ball_velocity[1])
         descent = (rate + math.sqrt(rate * rate + 2.0 * gravity * above)) / gravity \
             if above > 0.0 else 0.0
-        return max(1, min(most, max(8, int(descent / self.period))))
+        return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / self.period))))
 
     def place_ball(self, ball_position: Any, ball_velocity: Any) -> None:
         """A new ball there (x, z), the bar as it is."""

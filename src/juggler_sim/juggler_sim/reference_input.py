@@ -104,8 +104,9 @@ class ReferenceInput:
     def __init__(self, lower: ArrayLike, upper: ArrayLike, timeout_ns: int) -> None:
         self.lower = np.asarray(lower, dtype=float)
         self.upper = np.asarray(upper, dtype=float)
-        self._bounds = list(zip((self.lower - LIMIT_TOLERANCE).tolist(),
-                                (self.upper + LIMIT_TOLERANCE).tolist(), strict=True))
+        self._lowest = self.lower - LIMIT_TOLERANCE
+        self._highest = self.upper + LIMIT_TOLERANCE
+        self._bounds = list(zip(self._lowest.tolist(), self._highest.tolist(), strict=True))
         self.timeout_ns = int(timeout_ns)
         count = len(self.lower)
         self.state = InputState(-1, [0.0] * count, [0.0] * count, [], [0.0] * count)
@@ -183,27 +184,32 @@ class ReferenceInput:
         positions = np.asarray(positions, dtype=float)
         velocities = np.asarray(velocities, dtype=float)
         state = self.state
-        gaps = np.diff(np.concatenate([[state.stamp_ns], now_ns]))
-        regular = bool(np.all((gaps[1:] > 0) & (gaps[1:] <= MAX_DIFFERENCE_GAP_NS))
+        # (array methods, not numpy functions: a batch's budget is tens of microseconds)
+        gaps = np.empty(len(now_ns), dtype=np.int64)
+        gaps[0] = now_ns[0] - state.stamp_ns
+        np.subtract(now_ns[1:], now_ns[:-1], out=gaps[1:])
+        later = gaps[1:]
+        regular = bool(((later > 0) & (later <= MAX_DIFFERENCE_GAP_NS)).all()
                        and (gaps[0] != 0 or state.stamp_ns < 0))
-        inside = bool(np.all(positions >= self.lower - LIMIT_TOLERANCE)
-                      and np.all(positions <= self.upper + LIMIT_TOLERANCE)
-                      and np.all(np.isfinite(velocities)))
+        inside = bool((positions >= self._lowest).all() and (positions <= self._highest).all()
+                      and np.isfinite(velocities).all())
         if not (regular and inside):
             return self._plan_each(now_ns, positions, velocities, measured_position)
         first_continues = state.stamp_ns >= 0 and 0 < gaps[0] <= MAX_DIFFERENCE_GAP_NS
-        previous = np.vstack([np.array(state.velocity)[np.newaxis], velocities[:-1]])
+        previous = np.empty_like(velocities)
+        previous[0] = state.velocity
+        previous[1:] = velocities[:-1]
         differences = (velocities - previous) / (gaps[:, np.newaxis] * 1e-9)
         history = np.array(state.differences).reshape(-1, len(state.velocity)) \
             if first_continues else np.zeros((0, len(state.velocity)))
         if not first_continues:
             differences = differences[1:]
-        stacked = np.vstack([history, differences])
+        stacked = np.concatenate((history, differences))
         # the window of tick i ends after row ends[i] of ``stacked`` (0: no difference yet)
         ends = len(history) + np.arange(len(positions)) + (1 if first_continues else 0)
         acceleration = np.zeros_like(positions)
         full = ends >= 3
-        if np.any(full):
+        if full.any():
             # windows of three: the middle of the sorted three (what numpy.median gives)
             last = ends[full]
             first, second, third = stacked[last - 3], stacked[last - 2], stacked[last - 1]

@@ -26,6 +26,13 @@ from numpy.typing import ArrayLike, NDArray
 
 FloatArray = NDArray[np.float64]
 
+#: The fewest servo periods the planar and spatial worlds plan at once near an impact
+#: (``World.horizon``). A batch costs about a millisecond of fixed numpy work, and the periods
+#: planned past the first impact are discarded: 64 periods near the paddle make a third as many
+#: batches as 16 did (the in-process spatial servo run 1.38x faster, planar 1.14x) at the price
+#: of computing ~50 periods twice.
+MIN_PLANNED_PERIODS = 64
+
 
 @dataclass(frozen=True)
 class ServoConfig:
@@ -87,11 +94,12 @@ class JointServo:
         per joint (:func:`held_effort`): a servo period's budget is microseconds.
         """
         count = len(self._inertia_list)
-        loads = [float(load)] * count if np.ndim(load) == 0 else [float(x) for x in load]
+        loads = ([float(load)] * count if isinstance(load, (int, float)) or np.ndim(load) == 0
+                 else _floats(load))
         positions, velocities = self.position.tolist(), self.velocity.tolist()
-        targets = np.asarray(reference_position, dtype=float).tolist()
-        rates = np.asarray(reference_velocity, dtype=float).tolist()
-        accels = np.asarray(reference_acceleration, dtype=float).tolist()
+        targets = _floats(reference_position)
+        rates = _floats(reference_velocity)
+        accels = _floats(reference_acceleration)
         acceleration, effort, saturated = [], [], False
         for j in range(count):
             a, e, limited = held_effort(
@@ -127,6 +135,13 @@ class JointServo:
                                   zip(positions, velocities, accelerations, strict=True)])
         self.velocity = np.array([w + a * t for w, a in
                                   zip(velocities, accelerations, strict=True)])
+
+
+def _floats(values: ArrayLike) -> list[float]:
+    """A joint vector as plain floats (an array's ``tolist``, without a conversion first)."""
+    if isinstance(values, np.ndarray) and values.dtype == np.float64:
+        return values.tolist()
+    return np.asarray(values, dtype=float).tolist()
 
 
 def held_effort(inertia: float, stiffness: float, damping: float, effort_limit: float,

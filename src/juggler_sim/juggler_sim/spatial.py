@@ -59,7 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from juggler_core import ballistics
-from juggler_sim.servo import JointServo, ServoConfig
+from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig
 from juggler_sim.spatial_servo import servo_periods
 
 if TYPE_CHECKING:
@@ -353,14 +353,14 @@ class SpatialWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: up to the ball's descent to 5 cm
-        above the shoulder, where an impact may come (at least 16)."""
+        above the shoulder, where an impact may come (at least MIN_PLANNED_PERIODS)."""
         c = self.config
         dt = self.period
         above = self.ball_position[2] - c.arm.shoulder_height - 0.05
         vz = self.ball_velocity[2]
         descent = (vz + math.sqrt(vz * vz + 2.0 * c.gravity * above)) / c.gravity \
             if above > 0 else 0.0
-        return max(1, min(most, max(16, int(descent / dt))))
+        return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / dt))))
 
     @property
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
