@@ -301,7 +301,7 @@ class MirrorLawNode(Node):
     def close(self) -> None:
         self._loop.stop()
         self._publish_diagnostics()
-        time.sleep(0.05)  # let the last diagnostics leave before the node goes
+        diagnostics.wait_acknowledged(self._diagnostics)
 
     def _publish_diagnostics(self) -> None:
         stats = self._loop.stats()

@@ -42,7 +42,6 @@ docs/interfaces.md for the contract.
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 import numpy as np
@@ -374,7 +373,7 @@ class SimNode(Node):
     def close(self) -> None:
         self._loop.stop()
         self._publish_diagnostics()
-        time.sleep(0.05)  # let the last diagnostics leave before the node goes
+        diagnostics.wait_acknowledged(self._diagnostics)
 
     def _publish_diagnostics(self) -> None:
         stats = self._loop.stats()

@@ -87,3 +87,17 @@ def loop_status(name: str, stats: Any, hardware_id: str = "", minimum_ratio: flo
     return status(f"{name}: servo loop", level,
                   f"{stats.achieved_rate_hz:.1f} Hz of {stats.rate_hz:g} Hz",
                   loop_values(stats), hardware_id)
+
+
+#: How long a stopping node waits for its last diagnostics to be acknowledged [s].
+FINAL_ACK_TIMEOUT_S = 1.0
+
+
+def wait_acknowledged(publisher: Any, timeout_s: float = FINAL_ACK_TIMEOUT_S) -> bool:
+    """Block until every subscriber has acknowledged what ``publisher`` (reliable) sent, or
+    ``timeout_s`` passes; True when acknowledged. A node's final diagnostics (its loop's
+    figures, which the launcher's summary reports) must not be lost because the node's
+    participant went away first; a fixed sleep is too short on a loaded machine."""
+    from rclpy.duration import Duration
+
+    return bool(publisher.wait_for_all_acked(Duration(nanoseconds=round(timeout_s * 1e9))))
