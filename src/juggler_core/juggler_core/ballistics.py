@@ -9,6 +9,7 @@ Gravity ``gravity`` (γ in the paper) is the magnitude of the acceleration along
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -51,6 +52,17 @@ def flight(
 def time_to_apex(vertical_velocity: ArrayLike, gravity: float) -> FloatArray:
     """t_a(w) = ḃ_z / γ (17): time from now to the apex (negative once past it) [s]."""
     return np.asarray(vertical_velocity, dtype=float) / gravity
+
+
+def descent_time(height: float, vertical_velocity: float, gravity: float) -> float:
+    """Time [s] until a free ball ``height`` [m] above a level (negative: below it), rising or
+    falling at ``vertical_velocity`` [m/s], next comes down through that level: the later
+    root of height + ḃ_z t - γ t²/2 = 0 (3). 0 when it is below the level and never reaches
+    it, or below and falling; a ball rising from below counts from its return."""
+    squared = vertical_velocity * vertical_velocity + 2.0 * gravity * height
+    if squared <= 0.0 or (height <= 0.0 and vertical_velocity <= 0.0):
+        return 0.0
+    return (vertical_velocity + math.sqrt(squared)) / gravity
 
 
 def apex(

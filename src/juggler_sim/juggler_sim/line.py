@@ -295,14 +295,12 @@ class LineWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: until the ball, falling, is within
-        COAST_MARGIN of the mirror plane (the impacts happen there; at least 16: this world
+        COAST_MARGIN of the mirror plane (the impacts happen there; a ball rising from an
+        impact counts from its return there; at least 16: this world
         steps the periods near an impact one by one, so a longer batch there costs more than
         the batches it saves, unlike the other worlds' MIN_PLANNED_PERIODS)."""
-        gravity = self.config.gravity
-        above = self._height - COAST_MARGIN
-        rate = self._rate
-        descent = (rate + math.sqrt(rate * rate + 2.0 * gravity * above)) / gravity \
-            if above > 0.0 else 0.0
+        descent = ballistics.descent_time(self._height - COAST_MARGIN, self._rate,
+                                          self.config.gravity)
         return max(1, min(most, max(16, int(descent / self.config.period))))
 
     def advance(self, position: Any, velocity: Any, acceleration: Any

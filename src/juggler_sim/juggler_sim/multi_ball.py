@@ -125,13 +125,9 @@ class MultiBallWorld:
         to ``_margin`` above its hit level (a ball rising from an impact counts from its
         return there, not from now), at least the one-ball worlds' minimum."""
         gravity, level, margin = self._gravity, self._hit_level, self._margin
-        descent = math.inf
-        for ball in self.balls:
-            height = float(ball.ball_position[-1]) - level - margin
-            rate = float(ball.ball_velocity[-1])
-            squared = rate * rate + 2.0 * gravity * height
-            time = (rate + math.sqrt(squared)) / gravity if squared > 0.0 else 0.0
-            descent = min(descent, time if rate > 0.0 or height > 0.0 else 0.0)
+        descent = min(ballistics.descent_time(float(ball.ball_position[-1]) - level - margin,
+                                              float(ball.ball_velocity[-1]), gravity)
+                      for ball in self.balls)
         return max(1, min(most, max(self._least, int(descent / self.period))))
 
     def _tagged(self, index: int, impacts: list[Impact]) -> list[Impact]:

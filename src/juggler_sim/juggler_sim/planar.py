@@ -330,12 +330,10 @@ class PlanarWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: until the ball has fallen to
-        10 cm above the pivot's level (at least MIN_PLANNED_PERIODS)."""
-        gravity = self.config.gravity
-        above = float(self.ball_position[1]) - 0.1
-        rate = float(self.ball_velocity[1])
-        descent = (rate + math.sqrt(rate * rate + 2.0 * gravity * above)) / gravity \
-            if above > 0.0 else 0.0
+        10 cm above the pivot's level (a ball rising from an impact counts from its return
+        there; at least MIN_PLANNED_PERIODS)."""
+        descent = ballistics.descent_time(float(self.ball_position[1]) - 0.1,
+                                          float(self.ball_velocity[1]), self.config.gravity)
         return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / self.period))))
 
     def place_ball(self, ball_position: Any, ball_velocity: Any) -> None:

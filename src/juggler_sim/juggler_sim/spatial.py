@@ -353,14 +353,14 @@ class SpatialWorld:
 
     def horizon(self, most: int) -> int:
         """Periods (1 to ``most``) worth planning at once: up to the ball's descent to 5 cm
-        above the shoulder, where an impact may come (at least MIN_PLANNED_PERIODS)."""
+        above the shoulder, where an impact may come (a ball rising from an impact counts
+        from its return there; at least MIN_PLANNED_PERIODS). Any horizon is exact: the
+        world stops at the first impact and the rest of the plan is discarded."""
         c = self.config
-        dt = self.period
-        above = self.ball_position[2] - c.arm.shoulder_height - 0.05
-        vz = self.ball_velocity[2]
-        descent = (vz + math.sqrt(vz * vz + 2.0 * c.gravity * above)) / c.gravity \
-            if above > 0 else 0.0
-        return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / dt))))
+        descent = ballistics.descent_time(
+            float(self.ball_position[2]) - c.arm.shoulder_height - 0.05,
+            float(self.ball_velocity[2]), c.gravity)
+        return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / self.period))))
 
     @property
     def joint_limits(self) -> tuple[FloatArray, FloatArray]:
