@@ -1,14 +1,17 @@
 """Recheck a recorded run: the mirror-law node's own tick code, run again over the bag's inputs.
 
-A bag of the graph holds every estimate the mirror-law node received (``/ball/state``), every
-reference it published (``/joint_references``, stamped with its tick's deadline) and, for each
-estimate, the first tick whose reference used it (``/mirror_law_node/estimate_used``,
-sensor_msgs/TimeReference: header.stamp = that tick, time_ref = the estimate's stamp). So each
-recorded tick can be run again offline, in-process, by the same code
-(:class:`juggler_control.tick.ControllerTick`), with the same inputs, at the recorded tick
-stamp: the estimate in effect at tick t is the one of the newest event at or before t. Same
-code, same inputs, same outputs: the references must agree to round-off (1e-9), whatever the
-timing of the run was. A difference means the law, its parameters or the tick code changed.
+A bag of the graph holds every estimate the mirror-law node received (``/ball/state``; with
+``balls`` = n ≥ 2, ``/ball_<i>/state`` for i < n), every reference it published
+(``/joint_references``, stamped with its tick's deadline) and, for each estimate, the first
+tick whose reference used it (``/mirror_law_node/estimate_used``, sensor_msgs/TimeReference:
+header.stamp = that tick, time_ref = the estimate's stamp, source = the estimate's topic,
+``ball/state`` or ``ball_<i>/state``). So each recorded tick can be run again offline,
+in-process, by the same code (:class:`juggler_control.tick.ControllerTick`, or
+:class:`juggler_control.multi_ball_tick.MultiBallTick` for several balls), with the same
+inputs, at the recorded tick stamp: the estimate of ball i in effect at tick t is the one of
+ball i's newest event at or before t. Same code, same inputs, same outputs: the references
+must agree to round-off (1e-9), whatever the timing of the run was. A difference means the
+law, its parameters or the tick code changed.
 
 What the recheck assumes (docs/hardware.md, "Replaying a run"): the node's parameters are the
 ones given (by default those the launcher passes for the system: ``config/*.yaml``); joint
@@ -18,12 +21,15 @@ during the run.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from juggler_bag.reader import BagReader
+from juggler_control.multi_ball_tick import MultiBallTick
 from juggler_control.tick import ControllerTick, TickSettings
 from juggler_core.errors import BagError
 from juggler_core.params import known_values, load_params_file, resolve
@@ -35,6 +41,13 @@ from juggler_core import registry
 ESTIMATES = "/ball/state"
 REFERENCES = "/joint_references"
 ESTIMATE_USED = f"/{control_node.NODE_NAME}/estimate_used"
+#: A per-ball estimate topic of a several-ball run (docs/interfaces.md, "Two balls").
+BALL_ESTIMATES = re.compile(r"/ball_(\d+)/state")
+
+
+def ball_estimates_topic(ball: int) -> str:
+    """The estimate topic of ball ``ball`` of a several-ball run (``/ball_<i>/state``)."""
+    return f"/ball_{ball}/state"
 
 
 @dataclass(frozen=True)
@@ -48,83 +61,159 @@ class Recheck:
     max_position_difference: float
     max_velocity_difference: float
     worst_tick_ns: int
+    balls: int = 1
+
+
+def balls_of_topics(topics: Mapping[str, Any] | list[str]) -> int:
+    """How many balls a bag with these topic names juggled: n when it holds
+    ``/ball_0/state`` … ``/ball_<n-1>/state``, 1 when it holds none.
+
+    Raises:
+        BagError: per-ball topics that are not ``0 … n-1`` (a ball's estimates missing).
+    """
+    indices = sorted(int(match.group(1)) for name in topics
+                     if (match := BALL_ESTIMATES.fullmatch(name)))
+    if not indices:
+        return 1
+    if indices != list(range(len(indices))) or len(indices) < 2:
+        raise BagError("the per-ball estimate topics are "
+                       f"{', '.join(ball_estimates_topic(i) for i in indices)}: not those of "
+                       "a run of 2 or more balls (/ball_0/state, /ball_1/state, ...)")
+    return len(indices)
+
+
+def bag_balls(path: str | Path) -> int:
+    """The ball count of the run recorded in ``path`` (:func:`balls_of_topics`).
+
+    Raises:
+        BagError: a missing or unreadable bag.
+    """
+    with _open(Path(path)) as bag:
+        return balls_of_topics(list(bag.topics))
 
 
 def mirror_law_values(system: str, law: str, params: tuple[str | Path, ...] = (),
-                      overrides: Mapping[str, str] | None = None) -> dict[str, Any]:
-    """The mirror-law node's resolved parameters as the launcher would give them: the params
-    files in the launcher's order (its node section and ``/**``), then ``overrides``."""
+                      overrides: Mapping[str, str] | None = None,
+                      balls: int = 1) -> dict[str, Any]:
+    """The mirror-law node's resolved parameters as the launcher would give them for a run of
+    ``balls`` balls: the params files in the launcher's order (its node section and ``/**``),
+    then ``overrides``.
+
+    Raises:
+        ParameterError: ``balls``: a count the system does not offer; a bad override.
+    """
     from juggler_bringup import launcher
 
-    entry = registry.get(system)
-    table = registry.merge_tables(control_node.NODE_PARAMS, entry.law_params())
+    entry = registry.get(system, balls)
+    table = control_node.parameter_table(entry)
     merged: dict[str, Any] = {}
     for path in launcher.params_files(system, params):
         merged.update(load_params_file(path, control_node.NODE_NAME))
     merged.update({"system": system, "law": law, **(overrides or {})})
+    if balls > 1:
+        merged["balls"] = balls
     return resolve(table, known_values(table, merged))
 
 
-def _read(path: Path) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], list[tuple[int, int]],
-                              list[tuple[int, tuple[str, ...], tuple, tuple]]]:
-    from mcap.exceptions import McapError
-    from mcap.reader import make_reader
+def _open(path: Path) -> BagReader:
+    if not path.exists():
+        raise BagError(f"{path}: no such bag")
+    return BagReader(path)  # its BagError names the file and the damage
 
-    estimates: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-    used: list[tuple[int, int]] = []
-    references: list[tuple[int, tuple[str, ...], tuple, tuple]] = []
-    try:
-        with open(path, "rb") as stream:
-            reader = make_reader(stream)
-            for _schema, channel, message in reader.iter_messages(
-                    topics=[ESTIMATES, REFERENCES, ESTIMATE_USED]):
-                if channel.topic == ESTIMATES:
+
+@dataclass
+class _Recorded:
+    """What the recheck reads from a bag: per ball, estimates by stamp [ns] → (position (3,),
+    velocity (3,)) in the world frame; the events (tick [ns], ball, estimate stamp [ns]) and
+    the references (stamp [ns], joint names, positions, velocities), both sorted."""
+
+    estimates: list[dict[int, tuple[np.ndarray, np.ndarray]]]
+    used: list[tuple[int, int, int]]
+    references: list[tuple[int, tuple[str, ...], tuple, tuple]]
+
+
+def _read(path: Path, balls: int) -> _Recorded:
+    topics = [ESTIMATES] if balls == 1 else [ball_estimates_topic(i) for i in range(balls)]
+    ball_of_topic = {topic: index for index, topic in enumerate(topics)}
+    # the events' source names the topic (without the leading slash); a one-ball node's is
+    # always ball/state, so a one-ball bag's events are taken as ball 0's whatever they say
+    ball_of_source = {topic[1:]: index for topic, index in ball_of_topic.items()}
+    recorded = _Recorded([{} for _ in range(balls)], [], [])
+    with _open(path) as bag:
+        if balls > 1 and not set(topics) <= set(bag.topics):
+            found = balls_of_topics(list(bag.topics))
+            raise BagError(f"{path}: holds no {', '.join(sorted(set(topics) - set(bag.topics)))}"
+                           f" (a run of {found} ball{'s' if found > 1 else ''}, not {balls})")
+        try:
+            for message in bag.messages([*topics, REFERENCES, ESTIMATE_USED]):
+                if message.topic in ball_of_topic:
                     stamp, position, velocity = odometry_state(message.data)
-                    estimates.setdefault(stamp, (position, velocity))
-                elif channel.topic == REFERENCES:
+                    recorded.estimates[ball_of_topic[message.topic]].setdefault(
+                        stamp, (position, velocity))
+                elif message.topic == REFERENCES:
                     stamp, names, position, velocity, _ = read_joint_state(message.data)
-                    references.append((stamp, names, position, velocity))
+                    recorded.references.append((stamp, names, position, velocity))
                 else:
-                    tick, estimate, _ = read_time_reference(message.data)
-                    used.append((tick, estimate))
-    except FileNotFoundError:
-        raise BagError(f"{path}: no such bag") from None
-    except (OSError, McapError, CdrError, ValueError) as error:
-        raise BagError(f"{path}: cannot be rechecked ({error})") from None
-    return estimates, sorted(used), sorted(references)
+                    tick, estimate, source = read_time_reference(message.data)
+                    ball = 0 if balls == 1 else ball_of_source.get(source)
+                    if ball is None:
+                        raise BagError(f"{path}: an {ESTIMATE_USED} event names the source "
+                                       f"'{source}', not one of "
+                                       f"{', '.join(ball_of_source)} of a {balls}-ball run")
+                    recorded.used.append((tick, ball, estimate))
+        except (CdrError, ValueError) as error:
+            raise BagError(f"{path}: cannot be rechecked ({error})") from None
+    recorded.used.sort()
+    recorded.references.sort()
+    return recorded
 
 
 def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
-    """Run the recorded ticks of ``path`` again with the mirror-law node's ``values``.
+    """Run the recorded ticks of ``path`` again with the mirror-law node's ``values`` (their
+    ``balls``, default 1, says which estimate topics and which tick).
 
     Raises:
-        BagError: the bag cannot be read, or holds no estimate-used events or references.
+        BagError: the bag cannot be read, holds no estimate-used events or references, or not
+            the estimate topics of ``balls`` balls.
     """
     path = Path(path)
-    estimates, used, references = _read(path)
+    balls = int(values.get("balls", 1))
+    recorded = _read(path, balls)
+    estimates, used, references = recorded.estimates, recorded.used, recorded.references
     if not used or not references:
         raise BagError(f"{path}: no {ESTIMATE_USED} events or no {REFERENCES}: not a bag of "
                        "the mirror-law node (or recorded before it recorded them)")
-    system = registry.get(str(values["system"]))
+    system = registry.get(str(values["system"]), balls)
     controller = system.make_controller(values, str(values["law"]))
     period = 1.0 / float(values["servo_rate"])
     # joint states are taken to have arrived throughout (see the module docstring)
     settings = replace(TickSettings.from_params(values, period), joint_state_timeout_ns=0)
-    tick = ControllerTick(controller, settings)
+    if balls == 1:
+        tick: ControllerTick = ControllerTick(controller, settings)
+    else:
+        tick = MultiBallTick(controller, settings)
     axes = np.asarray(system.axes)
     order: dict[tuple[str, ...], list[int]] = {}
-    event, in_effect = 0, -1
+    event, in_effect = 0, [-1] * balls
+    ticked = [-1] * balls  # the estimate each ball's last tick.estimate gave
     worst = (0.0, 0.0, -1)
     compared = 0
     for stamp, names, position, velocity in references:
         while event < len(used) and used[event][0] <= stamp:
-            in_effect = used[event][1]
+            _tick, ball, estimate = used[event]
+            in_effect[ball] = estimate
             event += 1
-        if in_effect < 0 or in_effect not in estimates:
-            continue  # before the first estimate used (nothing is published then), or lost
-        if tick.estimate_stamp_ns != in_effect:
-            p, v = estimates[in_effect]
-            tick.estimate(in_effect, p[axes], v[axes], in_effect)
+        if any(stamp_in < 0 or stamp_in not in estimates[ball]
+               for ball, stamp_in in enumerate(in_effect)):
+            continue  # before every ball's first estimate used (nothing is published), or lost
+        for ball, stamp_in in enumerate(in_effect):
+            if ticked[ball] != stamp_in:
+                p, v = estimates[ball][stamp_in]
+                if balls == 1:
+                    tick.estimate(stamp_in, p[axes], v[axes], stamp_in)
+                else:
+                    tick.estimate(ball, stamp_in, p[axes], v[axes], stamp_in)
+                ticked[ball] = stamp_in
         got_p, got_v = tick.tick(stamp)
         if names not in order:
             order[names] = [names.index(name) for name in system.joint_names]
@@ -135,4 +224,4 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
         if dp > worst[0]:
             worst = (dp, worst[1], stamp)
         worst = (worst[0], max(worst[1], dv), worst[2])
-    return Recheck(compared, len(used), worst[0], worst[1], worst[2])
+    return Recheck(compared, len(used), worst[0], worst[1], worst[2], balls)
