@@ -5,7 +5,9 @@ The nodes are started with exactly the commands ``juggler launch spatial --balls
 phase_target=...`` uses (:func:`juggler_bringup.launcher.graph_plan`), as separate processes,
 all ended in teardown (SIGINT, then SIGKILL by PID). The probe records ``ball_<i>/apex`` (one
 per impact of ball i, stamped with the impact) and /diagnostics; the relative phase at each
-impact is the in-process runs' (``relative_phases``) on the impact stamps.
+impact is the in-process runs' (``relative_phases``) on the impact stamps. The run is recorded
+(``--record``, the images and other high-rate topics it does not need left out) and ``juggler recheck`` runs its mirror-law ticks
+again offline (test_replay_offline's check, for the two-ball law): one graph run serves both.
 
 Tolerances (measured on a 2-core machine shared with other runs: apex means within 0.5 mm of
 0.8 m, spreads about 1 mm, |phase error| p95 0.003-0.004 of the period): apex means within
@@ -16,7 +18,10 @@ within 0.08 of the period, margins for a machine three times slower or a single 
 from __future__ import annotations
 
 import itertools
+import json
 import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,6 +41,9 @@ APEX_MEAN_TOLERANCE_M = 0.015
 APEX_TOLERANCE_M = 0.05
 PHASE_MEDIAN_TOLERANCE = 0.03
 PHASE_P95_TOLERANCE = 0.08
+#: Left out of the bag (the recorder's load on the graph's two cores): the bag keeps what the
+#: recheck reads (ball_<i>/state, joint_references, estimate_used) and the events.
+NOT_RECORDED = r"/camera/.*|.*/ground_truth|.*/detection|/joint_states|/markers|/sim/.*"
 
 
 class _Hit:
@@ -58,15 +66,33 @@ def _stamp_and_height(message: PointStamped) -> tuple[int, float]:
             float(message.point.z))
 
 
-@pytest.mark.ros
-@pytest.mark.timeout(240)
-@pytest.mark.parametrize("phase_target", [0.4])
-def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_target):
-    plan = launcher.graph_plan("spatial", balls=2,
+@dataclass(frozen=True)
+class TwoBallRun:
+    """What one recorded run of the two-ball graph left: the ``ball_<i>/apex`` rows (stamp
+    [ns], height [m]) after the release of the window that counted, the last diagnostics of
+    the sim's world and the mirror-law node's watchdog, the bag, the set phase target."""
+
+    phase_target: float
+    apexes: dict[int, list[tuple[int, float]]]
+    world: dict[str, str]
+    watchdog: dict[str, str]
+    alive: dict[str, bool]
+    bag: Path
+    logs: str
+
+
+@pytest.fixture(scope="module", params=[0.4])
+def two_ball_run(request, tmp_path_factory) -> TwoBallRun:
+    """``juggler launch spatial --balls 2 --set phase_target=P --record BAG`` (the camera
+    images and the other high-rate topics the recheck needs not left out of the bag), juggling for JUGGLE_S after the release; every node ended."""
+    phase_target = request.param
+    folder = tmp_path_factory.mktemp("two_ball_graph")
+    bag = folder / "two_ball.mcap"
+    plan = launcher.graph_plan("spatial", balls=2, record=bag, record_exclude=NOT_RECORDED,
                                overrides={"phase_target": str(phase_target)})
     assert plan.balls == 2 and plan.phase_target == pytest.approx(phase_target)
     domain_id = domain(60)
-    processes = Processes(domain_id, tmp_path)
+    processes = Processes(domain_id, folder)
     probe = Probe(domain_id)
     try:
         for ball in (0, 1):
@@ -90,35 +116,78 @@ def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(tmp_path, phase_targe
             if world.get("balls_lost") == lost_before:
                 break
             assert attempt + 1 < ATTEMPTS, f"ball lost in every window: {world}\n{logs()}"
-        assert world.get("ball_0_state") == world.get("ball_1_state") == "flying", world
-        assert _status(probe, "mirror_law_node: watchdog").get("state") == "tracking"
-
-        hits = []
-        for ball in (0, 1):
-            rows = probe.messages(f"ball_{ball}/apex", since=released)
-            assert len(rows) > SETTLE_IMPACTS + 10, f"ball {ball}: {len(rows)} impacts\n{logs()}"
-            heights = np.array([z for _stamp, z in rows])[SETTLE_IMPACTS:]
-            assert abs(heights.mean() - TARGET_APEX_M) < APEX_MEAN_TOLERANCE_M, (
-                f"ball {ball}: mean apex {heights.mean():.4f} m\n{np.round(heights, 3)}")
-            assert np.all(np.abs(heights - TARGET_APEX_M) < APEX_TOLERANCE_M), (
-                f"ball {ball}: apexes {np.round(heights, 3)}")
-            hits += [(stamp * 1e-9, ball) for stamp, _z in rows]
-        hits.sort()
-        # both balls alternate: neither is hit twice in a row (after the first impacts)
-        order = [ball for _t, ball in hits[2 * SETTLE_IMPACTS:]]
-        assert all(a != b for a, b in itertools.pairwise(order)), order
-        impacts = [_Hit(t, ball) for t, ball in hits]
-        phases = np.array([phase for phase in relative_phases(impacts, float("nan"))
-                           [2 * SETTLE_IMPACTS:] if phase is not None and np.isfinite(phase)])
-        assert len(phases) > 10, phases
-        errors = np.abs((phases - phase_target + 0.5) % 1.0 - 0.5)
-        assert np.median(errors) < PHASE_MEDIAN_TOLERANCE, np.round(phases, 4)
-        assert np.percentile(errors, 95) < PHASE_P95_TOLERANCE, np.round(phases, 4)
-        for name in ("sim_node", "mirror_law_node", "vision_node", "camera_node"):
-            assert processes.children[name].poll() is None, f"{name} died\n{logs()}"
+        watchdog = _status(probe, "mirror_law_node: watchdog")
+        apexes = {ball: probe.messages(f"ball_{ball}/apex", since=released) for ball in (0, 1)}
+        alive = {name: process.poll() is None for name, process in processes.children.items()}
+        # the mirror-law node first (its last ticks tracking), the recorder last (it has
+        # everything the nodes published)
+        for name in ("mirror_law_node", "vision_node", "camera_node", "sim_node"):
+            processes.stop(name)
+        processes.stop("recorder", timeout=20.0)
+        return TwoBallRun(phase_target, apexes, world, watchdog, alive, bag, logs())
     finally:
         probe.close()
         processes.close()
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(240)
+def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(two_ball_run):
+    run, phase_target = two_ball_run, two_ball_run.phase_target
+    world = run.world
+    assert world.get("ball_0_state") == world.get("ball_1_state") == "flying", world
+    assert run.watchdog.get("state") == "tracking", run.watchdog
+    hits = []
+    for ball in (0, 1):
+        rows = run.apexes[ball]
+        assert len(rows) > SETTLE_IMPACTS + 10, f"ball {ball}: {len(rows)} impacts\n{run.logs}"
+        heights = np.array([z for _stamp, z in rows])[SETTLE_IMPACTS:]
+        assert abs(heights.mean() - TARGET_APEX_M) < APEX_MEAN_TOLERANCE_M, (
+            f"ball {ball}: mean apex {heights.mean():.4f} m\n{np.round(heights, 3)}")
+        assert np.all(np.abs(heights - TARGET_APEX_M) < APEX_TOLERANCE_M), (
+            f"ball {ball}: apexes {np.round(heights, 3)}")
+        hits += [(stamp * 1e-9, ball) for stamp, _z in rows]
+    hits.sort()
+    # both balls alternate: neither is hit twice in a row (after the first impacts)
+    order = [ball for _t, ball in hits[2 * SETTLE_IMPACTS:]]
+    assert all(a != b for a, b in itertools.pairwise(order)), order
+    impacts = [_Hit(t, ball) for t, ball in hits]
+    phases = np.array([phase for phase in relative_phases(impacts, float("nan"))
+                       [2 * SETTLE_IMPACTS:] if phase is not None and np.isfinite(phase)])
+    assert len(phases) > 10, phases
+    errors = np.abs((phases - phase_target + 0.5) % 1.0 - 0.5)
+    assert np.median(errors) < PHASE_MEDIAN_TOLERANCE, np.round(phases, 4)
+    assert np.percentile(errors, 95) < PHASE_P95_TOLERANCE, np.round(phases, 4)
+    for name in ("sim_node", "mirror_law_node", "vision_node", "camera_node", "recorder"):
+        assert run.alive[name], f"{name} died\n{run.logs}"
+
+
+@pytest.mark.ros
+@pytest.mark.timeout(120)
+def test_the_recorded_two_ball_ticks_run_again_give_the_recorded_references(two_ball_run,
+                                                                              capsys):
+    """``juggler recheck BAG`` on the run's bag (the ball count read from its topics): every
+    recorded tick of the two-ball law, run again offline by MultiBallTick, bit for bit; a
+    changed phase gain is found."""
+    from juggler_bringup import cli, recheck
+
+    code = cli.main(["recheck", str(two_ball_run.bag), "--set",
+                     f"phase_target={two_ball_run.phase_target}", "--json"])
+    figures = json.loads(capsys.readouterr().out)
+    assert figures["balls"] == 2, figures
+    assert figures["ticks_compared"] > 800 * JUGGLE_S and figures["estimates_used"] > 1500
+    # The node announces an estimate only at a tracking tick (control_node._tick_balls): after
+    # a safe-pose stretch (a ball lost and released again) the other ball's estimate taken
+    # while it waited is unannounced and the ticks that resume tracking cannot be rechecked.
+    if int(two_ball_run.watchdog.get("safe_entries", "0")) == 0:
+        assert code == 0 and figures["agree"], figures
+        assert figures["max_position_difference"] == figures["max_velocity_difference"] == 0
+
+    values = recheck.mirror_law_values("spatial", "original", balls=2, overrides={
+        "phase_target": str(two_ball_run.phase_target), "phase_gain": "0.25"})
+    changed = recheck.recheck(two_ball_run.bag, values)
+    assert changed.balls == 2 and changed.ticks == figures["ticks_compared"]
+    assert changed.max_position_difference > 1e-6, changed
 
 
 # -- the parts, without processes (nothing is started: no `ros` mark) ----------------------

@@ -196,8 +196,9 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
     order: dict[tuple[str, ...], list[int]] = {}
     event, in_effect = 0, [-1] * balls
     ticked = [-1] * balls  # the estimate each ball's last tick.estimate gave
-    worst = (0.0, 0.0, -1)
-    compared = 0
+    stamps: list[int] = []
+    rechecked: list[tuple[np.ndarray, np.ndarray]] = []
+    recorded_rows: list[tuple[list[float], list[float]]] = []
     for stamp, names, position, velocity in references:
         while event < len(used) and used[event][0] <= stamp:
             _tick, ball, estimate = used[event]
@@ -214,14 +215,20 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
                 else:
                     tick.estimate(ball, stamp_in, p[axes], v[axes], stamp_in)
                 ticked[ball] = stamp_in
-        got_p, got_v = tick.tick(stamp)
+        rechecked.append(tick.tick(stamp))
         if names not in order:
             order[names] = [names.index(name) for name in system.joint_names]
         index = order[names]
-        dp = float(np.max(np.abs(got_p - np.asarray(position)[index])))
-        dv = float(np.max(np.abs(got_v - np.asarray(velocity)[index])))
-        compared += 1
-        if dp > worst[0]:
-            worst = (dp, worst[1], stamp)
-        worst = (worst[0], max(worst[1], dv), worst[2])
-    return Recheck(compared, len(used), worst[0], worst[1], worst[2], balls)
+        recorded_rows.append(([position[i] for i in index], [velocity[i] for i in index]))
+        stamps.append(stamp)
+    if not stamps:
+        return Recheck(0, len(used), 0.0, 0.0, -1, balls)
+    # (m, n) differences, compared once at the end (the ticks in order, as the node ran them)
+    position_differences = np.max(np.abs(np.array([p for p, _ in rechecked])
+                                          - np.array([p for p, _ in recorded_rows])), axis=1)
+    velocity_differences = np.abs(np.array([v for _, v in rechecked])
+                                  - np.array([v for _, v in recorded_rows]))
+    worst = int(np.argmax(position_differences))
+    largest = float(position_differences[worst])
+    return Recheck(len(stamps), len(used), largest, float(np.max(velocity_differences)),
+                   stamps[worst] if largest > 0 else -1, balls)
