@@ -5,9 +5,10 @@ The nodes are started with exactly the commands ``juggler launch spatial --balls
 phase_target=...`` uses (:func:`juggler_bringup.launcher.graph_plan`), as separate processes,
 all ended in teardown (SIGINT, then SIGKILL by PID). The probe records ``ball_<i>/apex`` (one
 per impact of ball i, stamped with the impact) and /diagnostics; the relative phase at each
-impact is the in-process runs' (``relative_phases``) on the impact stamps. The run is recorded
-(``--record``, the images and other high-rate topics it does not need left out) and ``juggler recheck`` runs its mirror-law ticks
-again offline (test_replay_offline's check, for the two-ball law): one graph run serves both.
+impact is the in-process runs' (``relative_phases``) on the impact stamps. The run is
+recorded (``--record``, without the images and other high-rate topics the recheck does not
+read) and ``juggler recheck`` runs its mirror-law ticks again offline (test_replay_offline's
+check, for the two-ball law): one graph run serves both.
 
 Tolerances (measured on a 2-core machine shared with other runs: apex means within 0.5 mm of
 0.8 m, spreads about 1 mm, |phase error| p95 0.003-0.004 of the period): apex means within
@@ -83,8 +84,8 @@ class TwoBallRun:
 
 @pytest.fixture(scope="module", params=[0.4])
 def two_ball_run(request, tmp_path_factory) -> TwoBallRun:
-    """``juggler launch spatial --balls 2 --set phase_target=P --record BAG`` (the camera
-    images and the other high-rate topics the recheck needs not left out of the bag), juggling for JUGGLE_S after the release; every node ended."""
+    """``juggler launch spatial --balls 2 --set phase_target=P --record BAG`` (the topics of
+    NOT_RECORDED left out), juggling for JUGGLE_S after the release; every node ended."""
     phase_target = request.param
     folder = tmp_path_factory.mktemp("two_ball_graph")
     bag = folder / "two_ball.mcap"
