@@ -274,3 +274,54 @@ def test_several_ball_exposure_and_markers_carry_every_ball():
     assert [m.ns for m in spheres] == ["ball", "ball_1"]
     assert [(m.pose.position.y, m.pose.position.z) for m in spheres] == [(-0.12, 0.8),
                                                                           (0.12, 0.6)]
+
+
+# -- juggler demo graph --balls 2 (nothing is started) -------------------------------------
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("system", ["spatial", "planar"])
+def test_demo_graph_with_two_balls_launches_the_two_ball_graph_with_the_recorder(tmp_path,
+                                                                                 system):
+    from juggler_bringup.commands import demo, launch
+
+    from juggler_bringup import cli
+
+    args = cli.build_parser().parse_args(["demo", "graph", "--system", system, "--balls", "2",
+                                          "--duration", "20"])
+    assert (args.mode, args.system, args.balls, args.duration) == ("graph", system, 2, 20.0)
+    demo.check_graph_demo(args.system, args.law, args.duration, args.balls)
+    command = demo.launch_command(tmp_path / "run.mcap", args.system, args.law, args.duration,
+                                  args.balls)
+    assert command[3] == "launch"
+    plan = launch.plan_from_args(cli.build_parser().parse_args(command[3:]))
+    assert plan.system == system and plan.balls == 2 and plan.phase_target == 0.5
+    nodes = {spec.name: _ros_values(spec) for spec in plan.nodes}
+    assert "recorder" in nodes and nodes["mirror_law_node"]["balls"] == "2"
+    one = demo.launch_command(tmp_path / "one.mcap", "spatial", "original", 30.0)
+    assert "--balls" not in one  # make demo: one ball, as before
+
+
+@pytest.mark.timeout(60)
+@pytest.mark.parametrize("argv, named", [
+    (["graph", "--balls", "0"], "0 is not offered by spatial"),
+    (["graph", "--balls", "3", "--system", "planar"], "3 is not offered by planar"),
+    (["graph", "--balls", "2", "--system", "line"], "2 is not offered by line"),
+    (["line", "--balls", "2"], "the line demo juggles one ball"),
+    (["graph", "--balls", "two"], "invalid int value"),
+])
+def test_a_bad_demo_ball_count_is_one_line_and_exit_2_before_anything_starts(
+        tmp_path, capsys, monkeypatch, argv, named):
+    from juggler_bringup.commands import demo
+
+    from juggler_bringup import cli
+
+    def no_launch(*_args, **_kwargs):
+        raise AssertionError("the demo started the graph")
+
+    monkeypatch.setattr(demo.subprocess, "call", no_launch)
+    out = tmp_path / "demo_output"
+    assert cli.main(["demo", *argv, "--out", str(out)]) == 2
+    captured = capsys.readouterr()
+    assert captured.out == "" and len(captured.err.strip().splitlines()) == 1, captured.err
+    assert named in captured.err and "balls" in captured.err, captured.err
+    assert not out.exists()

@@ -4,7 +4,10 @@
 (sim, vision and mirror-law nodes as separate processes, over DDS on loopback) with the
 recorder on, prints the launcher's summary, then plots the bag: ball height (estimate and
 ground truth), apex per impact, the measured return map, joint references vs states and the
-joint tracking error. ``juggler demo line`` runs the line juggler in-process instead.
+joint tracking error. ``juggler demo graph --balls 2`` juggles two balls (the two-juggle,
+docs/two_juggle.md; spatial or planar): the summary gains each ball's apex and the relative
+phase, the plots ``two_ball.png`` (both heights, each ball's apex, the phase per impact).
+``juggler demo line`` runs the line juggler in-process instead.
 """
 
 from __future__ import annotations
@@ -23,6 +26,7 @@ from juggler_bringup import launcher, options
 from juggler_bringup.commands.bifurcation import plot as plot_bifurcation
 from juggler_bringup.systems import line as line_system
 from juggler_control import line_law
+from juggler_core import registry
 
 HELP = "the main job: juggle on the ROS 2 graph with recording, then plot the bag"
 
@@ -34,6 +38,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--system", default="spatial", choices=launcher.SYSTEMS,
                         help="which juggler the graph runs (default spatial)")
     parser.add_argument("--law", default="original", choices=launcher.LAWS)
+    parser.add_argument("--balls", type=int, default=1, metavar="N",
+                        help="balls the graph juggles (default 1; 2: the two-juggle, spatial "
+                        "or planar)")
     parser.add_argument("--duration", type=options.positive_float, default=30.0, metavar="S",
                         help="how long the graph juggles (default 30 s)")
     parser.add_argument("--out", default="demo_output", metavar="DIR",
@@ -133,22 +140,41 @@ def line_demo(out: str | Path, impacts: int = 40, bifurcation_steps: int = 400) 
     return summary
 
 
-def graph_demo(out: str | Path, system: str, law: str, duration: float) -> int:
-    """Launch the graph with recording into a new bag in ``out``, then plot it.
+def check_graph_demo(system: str, law: str, duration: float, balls: int = 1) -> None:
+    """Refuse a graph demo the launcher would refuse, before anything is made or started.
+
+    Raises:
+        ParameterError: ``duration`` not positive; ``balls``: a count the system does not
+            offer (line: 1 only; spatial, planar: 1 or 2); ``law``: one the system lacks.
+    """
+    if not duration > 0:
+        raise ParameterError("duration", "must be positive")
+    registry.get(system, balls).check_law(law)
+
+
+def launch_command(bag: str | Path, system: str, law: str, duration: float,
+                   balls: int = 1) -> list[str]:
+    """The ``juggler launch`` command line of a graph demo recording into ``bag``."""
+    command = [sys.executable, "-m", "juggler_bringup.cli", "launch", system, "--law", law,
+               "--duration", f"{duration:g}", "--record", str(bag)]
+    return command + (["--balls", str(balls)] if balls != 1 else [])
+
+
+def graph_demo(out: str | Path, system: str, law: str, duration: float, balls: int = 1) -> int:
+    """Launch the graph (``balls`` balls) with recording into a new bag in ``out``, then plot
+    it (with two balls: ``two_ball.png`` too).
 
     Returns the launcher's exit code (non-zero when a node died). Every run writes a new,
     time-stamped bag, so an earlier demo's recording is never overwritten.
     """
     from juggler_bringup.bag_plot import plot_bag
 
-    if not duration > 0:
-        raise ParameterError("duration", "must be positive")
+    check_graph_demo(system, law, duration, balls)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    bag = out / f"juggle_{system}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
-    command = [sys.executable, "-m", "juggler_bringup.cli", "launch", system, "--law", law,
-               "--duration", f"{duration:g}", "--record", str(bag)]
-    returncode = subprocess.call(command)
+    juggle = f"juggle_{system}" + (f"_{balls}_balls" if balls != 1 else "")
+    bag = out / f"{juggle}_{time.strftime('%Y%m%d-%H%M%S')}.mcap"
+    returncode = subprocess.call(launch_command(bag, system, law, duration, balls))
     if not bag.exists():
         print(f"demo: no bag was written ({bag})", file=sys.stderr)
         return returncode or 1
@@ -161,6 +187,11 @@ def graph_demo(out: str | Path, system: str, law: str, duration: float) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.mode == "line" and args.balls != 1:
+        raise ParameterError("balls", f"{args.balls}: the line demo juggles one ball (use "
+                             "juggler demo graph --balls 2)")
+    if args.mode == "graph":
+        check_graph_demo(args.system, args.law, args.duration, args.balls)
     options.output_folder(args.out)
     if args.mode == "line":
         for line in line_demo(args.out):
@@ -168,4 +199,4 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for note in getattr(args, "ros_notes", ()):
         print(f"demo: note: {note}", file=sys.stderr)
-    return graph_demo(args.out, args.system, args.law, args.duration)
+    return graph_demo(args.out, args.system, args.law, args.duration, args.balls)
