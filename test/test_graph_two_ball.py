@@ -184,6 +184,11 @@ def test_the_recorded_two_ball_ticks_run_again_give_the_recorded_references(two_
         assert code == 0 and figures["agree"], figures
         assert figures["max_position_difference"] == figures["max_velocity_difference"] == 0
 
+    # --balls against the bag's own count: one line, exit 2
+    assert cli.main(["recheck", str(two_ball_run.bag), "--balls", "1"]) == 2
+    refused = capsys.readouterr().err.strip().splitlines()
+    assert len(refused) == 1 and "holds the estimates of 2 balls" in refused[0], refused
+
     values = recheck.mirror_law_values("spatial", "original", balls=2, overrides={
         "phase_target": str(two_ball_run.phase_target), "phase_gain": "0.25"})
     changed = recheck.recheck(two_ball_run.bag, values)
@@ -274,6 +279,20 @@ def test_several_ball_exposure_and_markers_carry_every_ball():
     assert [m.ns for m in spheres] == ["ball", "ball_1"]
     assert [(m.pose.position.y, m.pose.position.z) for m in spheres] == [(-0.12, 0.8),
                                                                           (0.12, 0.6)]
+
+
+def test_the_recheck_reads_the_ball_count_from_the_estimate_topics():
+    from juggler_core.errors import BagError
+
+    from juggler_bringup import recheck
+
+    one = ["/ball/state", "/joint_references", "/mirror_law_node/estimate_used"]
+    assert recheck.balls_of_topics(one) == 1
+    two = ["/ball_1/state", "/ball_0/state", "/ball_0/apex", "/joint_references"]
+    assert recheck.balls_of_topics(two) == 2
+    for partial in (["/ball_1/state"], ["/ball_0/state"], ["/ball_0/state", "/ball_2/state"]):
+        with pytest.raises(BagError, match="not those of a run of 2 or more balls"):
+            recheck.balls_of_topics(partial)
 
 
 # -- juggler demo graph --balls 2 (nothing is started) -------------------------------------
