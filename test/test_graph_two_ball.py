@@ -177,12 +177,10 @@ def test_the_recorded_two_ball_ticks_run_again_give_the_recorded_references(two_
     figures = json.loads(capsys.readouterr().out)
     assert figures["balls"] == 2, figures
     assert figures["ticks_compared"] > 800 * JUGGLE_S and figures["estimates_used"] > 1500
-    # The node announces an estimate only at a tracking tick (control_node._tick_balls): after
-    # a safe-pose stretch (a ball lost and released again) the other ball's estimate taken
-    # while it waited is unannounced and the ticks that resume tracking cannot be rechecked.
-    if int(two_ball_run.watchdog.get("safe_entries", "0")) == 0:
-        assert code == 0 and figures["agree"], figures
-        assert figures["max_position_difference"] == figures["max_velocity_difference"] == 0
+    # bit for bit, safe-pose stretches included (the node announces the estimates tracking
+    # resumes with)
+    assert code == 0 and figures["agree"], figures
+    assert figures["max_position_difference"] == figures["max_velocity_difference"] == 0
 
     # --balls against the bag's own count: one line, exit 2
     assert cli.main(["recheck", str(two_ball_run.bag), "--balls", "1"]) == 2

@@ -159,7 +159,9 @@ class MirrorLawNode(Node):
         self._ball_estimates = [PolledSubscription(self, Odometry, f"ball_{index}/state",
                                                    qos.BALL_STATE, raw=True)
                                 for index in range(balls if balls > 1 else 0)]
-        self._fresh: list[tuple[int, int, int]] = []  # (ball, stamp, received) not yet used
+        # each ball's newest estimate not yet used by a tracking tick: ball -> (stamp,
+        # received); announced (one event each, as one ball) when tracking uses it
+        self._fresh: dict[int, tuple[int, int]] = {}
         self.bad_estimates = 0
         # the watchdog only needs to know that joint states arrive: taken raw, not decoded
         self._joint_states = PolledSubscription(self, JointState, "joint_states",
@@ -258,7 +260,7 @@ class MirrorLawNode(Node):
                 continue
             if core.estimate(index, stamp, position[self._axes], velocity[self._axes],
                              received, now_ns=now):
-                self._fresh.append((index, stamp, received))
+                self._fresh[index] = (stamp, received)
         self._look_at_joint_states(now)
         if not core.engaged:  # every ball seen once before anything is given out
             return
@@ -266,12 +268,14 @@ class MirrorLawNode(Node):
             position, velocity = core.tick(now)
         self._publisher.publish(self._encoder.encode(now, position, velocity))
         if core.state.tracking and self._fresh:
+            # kept through a safe-pose stretch: the estimates tracking resumes with are
+            # announced too, so that juggler recheck can run those ticks again
             published = time.time_ns()
-            for index, stamp, received in self._fresh:  # one event per estimate, as one ball
+            for index, (stamp, received) in sorted(self._fresh.items()):
                 self._estimate_used.publish(time_reference_cdr(now, stamp,
                                                                f"ball_{index}/state"))
                 self._latency.add(received - stamp, published - received)
-        self._fresh.clear()
+            self._fresh.clear()
 
     def _look_at_joint_states(self, now: int) -> None:
         """The watchdog needs to know only that joint states arrive (its timeout is hundreds of
