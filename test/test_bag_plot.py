@@ -174,6 +174,9 @@ def test_a_two_ball_bag_gets_its_figure(tmp_path, capsys):
                     ns = round((t + s) * 1e9)
                     bag.write(f"/ball_{ball}/state", odometry(_odometry(t + s, z, 0.0)), ns, ns)
     assert cli.main(["plot", str(tmp_path / "two.mcap"), "--out", str(tmp_path / "fig")]) == 0
-    capsys.readouterr()
+    printed = capsys.readouterr()
+    # the one-ball figures are not a two-ball bag's: skipped without a note about /ball/...
+    assert "/ball/state" not in printed.out + printed.err and "no apex data" not in printed.out
+    assert not (tmp_path / "fig" / "apex.png").exists()
     picture = tmp_path / "fig" / "two_ball.png"
     assert picture.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and picture.stat().st_size > 10_000

@@ -214,9 +214,13 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike, *, progress: b
             notes.append(f"{topic} is not in the bag: skipped")
             return False
 
+        # a two-ball bag (ball_<i>/...): its heights and apexes are two_ball.png's, and the
+        # one-ball figures are skipped without a note
+        one_ball = not any(name.startswith("/ball_") and name.endswith("/state")
+                           for name in bag.topics)
         height = {}
         for topic, label in (("/ball/state", "estimate"), ("/ball/ground_truth", "ground truth")):
-            if have(topic):
+            if one_ball and have(topic):
                 height[topic] = (label, *_series(bag, topic, lambda m: m.pose.pose.position.z))
         origin = min([s[1][0] for s in height.values() if len(s[1])] or [start or 0.0])
         if height:
@@ -228,7 +232,9 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike, *, progress: b
             written.append(_save(fig, out / "ball_height.png"))
 
         apex_z, source = np.zeros(0), ""
-        if "/ball/apex" in bag.topics and bag.topics["/ball/apex"].message_count:
+        if not one_ball:
+            pass
+        elif "/ball/apex" in bag.topics and bag.topics["/ball/apex"].message_count:
             apex_z = _series(bag, "/ball/apex", lambda m: m.point.z)[1]
             source = "/ball/apex"
         else:
@@ -262,7 +268,7 @@ def plot_bag(path: str | os.PathLike, out_dir: str | os.PathLike, *, progress: b
             written.append(_save(fig, out / "return_map.png"))
         elif source:
             notes.append("fewer than two apexes: no return map")
-        else:
+        elif one_ball:
             notes.append("no apex data: no apex or return-map figure")
 
         joints = {}
