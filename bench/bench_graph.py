@@ -10,8 +10,9 @@ processes over DDS on loopback) and reports:
   node's processing time per pair come from their /diagnostics too;
 - **cross-checks from the bag's stamps** (every message's publish_time is its DDS source
   timestamp, log_time the recorder's receive time): servo periods delivered (every
-  /joint_references and /joint_states message is stamped with its tick's deadline on the servo
-  grid, so the distinct stamps over the span count the periods delivered; target >= 99.5 %),
+  /joint_references message is stamped with its tick's deadline on the servo
+  grid, so the distinct stamps over the span count the periods delivered; target >= 99.5 %;
+  /joint_states goes at the sim's ``joint_state_rate``, its rate is reported),
   exposure → images published, exposure → estimate published, estimate published → next
   reference published, and the arrival jitter |inter-arrival − period| of /joint_references at
   the recorder (which includes DDS delivery, the recorder's own scheduling and the early ticks);
@@ -77,7 +78,9 @@ def bag_figures(path: Path, period_ns: int, skip_s: float = 5.0) -> dict[str, fl
     states = np.array(data["/joint_states"], dtype=np.int64).reshape(-1, 3)
     states = states[states[:, 0] >= start]
     figures["references_delivered_pct"] = 100.0 * _delivered(references[:, 2], period_ns)
-    figures["joint_states_delivered_pct"] = 100.0 * _delivered(states[:, 2], period_ns)
+    if len(states) > 1:  # at the sim's joint_state_rate (its delivered periods: its loop's)
+        span_s = (states[-1, 2] - states[0, 2]) * 1e-9
+        figures["joint_states_rate_hz"] = (len(states) - 1) / span_s if span_s > 0 else 0.0
     arrivals = np.sort(references[:, 0])
     jitter = np.abs(np.diff(arrivals) - period_ns) * 1e-6
     figures["references_arrival_jitter_p99_ms"] = float(np.percentile(jitter, 99))

@@ -7,7 +7,7 @@ the default config) runs for ``DURATION_S`` through :class:`juggler_bringup.laun
   time of the measuring window (``WARMUP_S`` after start to the end), in % of one core; the
   other nodes' shares alongside for context.
 - **Loss per topic**, over the same window: what the nodes say they published (their own
-  counters in /diagnostics, recorded in the bag: the sim's servo ``ticks`` = /joint_states, its
+  counters in /diagnostics, recorded in the bag: the sim's ``joint_states_published``, its
   ``exposures`` + ``corrections`` = each sim/exposure topic, its ``impacts`` = /impacts and
   /ball/apex; the camera node's ``frames`` = each image and CameraInfo topic; the mirror
   law's ``ticks`` = /joint_references; /ball/state is counted by the mirror-law node as
@@ -58,7 +58,7 @@ WARMUP_S = 6.0  # every topic has a publisher and is subscribed by then
 DOMAIN_OFFSET = 52
 CLOCK_TICK = os.sysconf("SC_CLK_TCK")
 COUNTED = {  # topic: (status name, counter key)
-    "/joint_states": ("sim_node: servo loop", "ticks"),
+    "/joint_states": ("sim_node: world", "joint_states_published"),
     "/joint_references": ("mirror_law_node: servo loop", "ticks"),
     "/camera/left/image_raw": ("camera_node: cameras", "frames"),
     "/camera/right/image_raw": ("camera_node: cameras", "frames"),

@@ -4,7 +4,8 @@ Every servo tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_r
 own thread) the node
 
 1. takes the arm's state at the tick for ``joint_states`` (sensor_msgs/JointState, stamp =
-   the tick),
+   the tick; every tick at ``joint_state_rate`` / ``servo_rate``, 250 Hz by default: only the
+   references must go at the servo rate),
 2. takes the newest ``joint_references`` sample (matched by joint name), extrapolates it with
    its velocity to the tick time; with none younger than ``reference_timeout`` the arm
    **holds** the position it had when they stopped,
@@ -74,6 +75,10 @@ NODE_PARAMS: tuple[ParamSpec, ...] = (
     ParamSpec("servo_priority", "int", 0, "SCHED_FIFO priority of the servo thread (0: normal "
               "scheduling; needs CAP_SYS_NICE; read-only)", minimum=0, maximum=98),
     *REFERENCE_INPUT_PARAMS,
+    ParamSpec("joint_state_rate", "float", 250.0, "rate of joint_states (the arm's measured "
+              "state, as a driver's joint-state broadcaster sends it; the servo runs at "
+              "servo_rate whatever this is)", "Hz", minimum=0.0, maximum=10000.0,
+              exclusive_minimum=True),
     ParamSpec("ground_truth_rate", "float", 200.0, "rate of /ball/ground_truth", "Hz",
               minimum=0.0, maximum=10000.0, exclusive_minimum=True),
     ParamSpec("marker_rate", "float", 30.0, "rate of the RViz/Foxglove markers", "Hz",
@@ -145,7 +150,11 @@ class SimNode(Node):
         self._hold_states: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._last_tick_ns = -1
         self._decimation: dict[str, int] = {}
-        self._counters = {"ground_truth": 0, "markers": 0}
+        # joint_states at joint_state_rate (first at the first tick): only the references
+        # must go at the servo rate (the mirror-law node's watchdog needs to know that states
+        # arrive; plots and bags are the other readers)
+        self._counters = {"ground_truth": 0, "markers": 0, "joint_states": -1}
+        self._joint_states_published = 0
         self._set_decimation(values)
         # references are taken as CDR bytes and read in place (juggler_core.ros.cdr)
         self._references = PolledSubscription(self, JointState, "joint_references",
@@ -185,7 +194,8 @@ class SimNode(Node):
 
     # -- parameters -----------------------------------------------------------------------
     def _set_decimation(self, values: dict[str, Any]) -> None:
-        for key, name in (("ground_truth", "ground_truth_rate"), ("markers", "marker_rate")):
+        for key, name in (("ground_truth", "ground_truth_rate"), ("markers", "marker_rate"),
+                          ("joint_states", "joint_state_rate")):
             self._decimation[key] = max(1, round(self._rate / float(values[name])))
 
     def _apply(self, values: dict[str, Any], _built: Any) -> None:
@@ -203,8 +213,12 @@ class SimNode(Node):
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
         state = self._world.joint_state
+        counters = self._counters
+        counters["joint_states"] += 1
+        send_states = counters["joint_states"] % self._decimation["joint_states"] == 0
         # the state at now, sent after the trigger below (hand-built CDR: the servo path)
-        joint_states = self._joint_cdr.encode(now, state.position, state.velocity, state.effort)
+        joint_states = (self._joint_cdr.encode(now, state.position, state.velocity,
+                                               state.effort) if send_states else None)
         self._take_references(now)
         reference = self._reference.at(now, state.position)
         for period in range(periods):
@@ -222,7 +236,9 @@ class SimNode(Node):
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
             self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
                                self._paddle)
-        self._joint_pub.publish(joint_states)
+        if joint_states is not None:
+            self._joint_pub.publish(joint_states)
+            self._joint_states_published += 1
         self._after_step(world_ns, ball_position, ball_velocity)
 
     def _ball_state(self) -> tuple[Any, Any]:
@@ -381,6 +397,7 @@ class SimNode(Node):
         apexes = np.asarray(self._apexes[-200:])
         world_values = {
             "system": self._system.name, "impacts": self._impacts,
+            "joint_states_published": self._joint_states_published,
             "ball": "held" if self._held else "lost" if self._lost_at_ns >= 0 else "flying",
             "balls_lost": self._balls_lost, "last_loss_reason": self._last_loss,
             "apex_mean_m": float(apexes.mean()) if apexes.size else float("nan"),
