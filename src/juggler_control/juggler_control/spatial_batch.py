@@ -7,8 +7,8 @@ Two vectorised maps over apex states s = (b̄_x, b̄_y, b̄_z, ḃ̄_x, ḃ̄_y)
   finding, a handful of square roots and one sine/cosine per start);
 - :func:`numerical_step`: either law (the original law (13) has the transcendental impact
   condition (1 + k) ε_b = l1(t), like (14)), every start stepped together: the condition
-  sampled on each flight, the first descending sign change bracketed and refined by
-  Chandrupatla's method (``scipy.optimize.elementwise.find_root``) to round-off.
+  sampled on each flight, the first descending sign change bracketed and refined to round-off
+  by Newton's method on the condition's analytic time derivative, kept inside the bracket.
 
 Both reproduce what the world (``juggler_sim.spatial``, exact ideal tracking) does from the
 same start, including how a start is lost, and say so per start in a status code (the
@@ -33,7 +33,6 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import elementwise
 
 from juggler_control.spatial_law import SpatialLawConfig
 
@@ -145,22 +144,22 @@ def _after_impact(config: SpatialLawConfig, limits: Limits, status: IntArray,
                   out: tuple[FloatArray, FloatArray, FloatArray], separation: FloatArray,
                   distance: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The world's checks of an impact, in its order (on ``status`` in place); returns
-    (next apex states ``(n, 5)``, rise time t_a [s])."""
+    (next apex states as rows ``(5, n)``, rise time t_a [s])."""
     arm = config.arm
     gravity = config.gravity
     cx, cy, cz = contact
     ox, oy, oz = out
     rise = oz / gravity
     # (17): up to the next apex
-    apex = np.stack([cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy], axis=-1)
+    apex = np.stack([cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy])
     ok = status == STATUS_OK
     checks = (
         ((distance < arm.paddle_inner_radius) | (distance > arm.paddle_outer_radius),
          STATUS_MISSED),
         (separation < MIN_SEPARATION_SPEED, STATUS_REST),
         (oz <= 0.0, STATUS_DRIVEN_DOWN),
-        (apex[:, 2] < limits.min_apex_height, STATUS_LOW_APEX),
-        (apex[:, 2] > limits.workspace_height, STATUS_WORKSPACE),
+        (apex[2] < limits.min_apex_height, STATUS_LOW_APEX),
+        (apex[2] > limits.workspace_height, STATUS_WORKSPACE),
     )
     for failed, code in checks:
         hit = ok & failed
@@ -400,13 +399,23 @@ class _Flight(NamedTuple):
     shoulder_terms: tuple[FloatArray, FloatArray]  # original: (l1 at t = 0, l̇1); modified: (h, 0)
     roll_terms: tuple[FloatArray, FloatArray]      # (l2 at t = 0, l̇2) (modified: (ψ, 0))
 
+    def take(self, rows: IntArray) -> _Flight:
+        """The flights ``rows``."""
+        def at(a: FloatArray) -> FloatArray:
+            return a[rows] if np.ndim(a) else a
 
-def _flight(config: SpatialLawConfig, law: str, position: FloatArray, velocity: FloatArray,
-            g: Gains) -> _Flight:
+        return _Flight(tuple(map(at, self.p)), tuple(map(at, self.w)), at(self.k),
+                       tuple(map(at, self.shoulder_terms)), tuple(map(at, self.roll_terms)))
+
+
+def _flight(config: SpatialLawConfig, law: str, position: tuple[FloatArray, ...],
+            velocity: tuple[FloatArray, ...], g: Gains) -> _Flight:
+    """The flights from ``position`` (b (3) [m]) with ``velocity`` (ḃ (3) [m/s]), each
+    component ``(n,)``."""
     c = config
     gravity, height_s = c.gravity, c.arm.shoulder_height
-    p = (position[:, 0], position[:, 1], position[:, 2] - height_s)
-    w = (velocity[:, 0], velocity[:, 1], velocity[:, 2])
+    p = (position[0], position[1], position[2] - height_s)
+    w = (velocity[0], velocity[1], velocity[2])
     # (5): η = ½ ḃ_z² + γ p_z, constant along the flight
     k = g.kappa0 + g.kappa1 * (c.target_energy - 0.5 * w[2] ** 2 - gravity * p[2])
     radial, lateral, radial_rate, lateral_rate = _target_frame(c, p[0], p[1], w[0], w[1])
@@ -428,63 +437,128 @@ def _flight(config: SpatialLawConfig, law: str, position: FloatArray, velocity: 
     return _Flight(p, w, k, shoulder_terms, roll_terms)
 
 
-def _joints_along(law: str, gravity: float, f: _Flight, t: FloatArray, index: tuple = ()
+def _ball_at(gravity: float, f: _Flight, t: FloatArray
+             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """b - S at times ``t`` [s] after the flights' starts (free flight) [m]."""
+    return (f.p[0] + f.w[0] * t, f.p[1] + f.w[1] * t,
+            f.p[2] + t * (f.w[2] - (0.5 * gravity) * t))
+
+
+def _roll_at(f: _Flight, t: FloatArray | float) -> FloatArray:
+    """The roll ψ = l2(t) [rad] (linear in time; constant for the modified law)."""
+    return f.roll_terms[0] + f.roll_terms[1] * t
+
+
+def _joints_along(law: str, gravity: float, f: _Flight, t: FloatArray
                   ) -> tuple[FloatArray, ...]:
     """(b - S (3), elevation ε_b, shoulder, roll) at times ``t`` of the flights ``f``."""
-    def at(a: FloatArray) -> FloatArray:
-        return a[index] if index else a
-
-    px = at(f.p[0]) + at(f.w[0]) * t
-    py = at(f.p[1]) + at(f.w[1]) * t
-    pz = at(f.p[2]) + at(f.w[2]) * t - 0.5 * gravity * t * t
-    horizontal = np.hypot(px, py)
+    px, py, pz = _ball_at(gravity, f, t)
+    horizontal = np.sqrt(px * px + py * py)
     elevation = np.arctan2(pz, horizontal)
-    k = at(f.k)
-    first, rate = at(f.shoulder_terms[0]), at(f.shoulder_terms[1])
+    first, rate = f.shoulder_terms
     if law == "original":
-        shoulder = -k * elevation + first + rate * t
+        shoulder = -f.k * elevation + first + rate * t
     else:
-        shoulder = -k * elevation + (1.0 + k) * np.arctan2(first, horizontal)
-    roll = at(f.roll_terms[0]) + at(f.roll_terms[1]) * t
-    return px, py, pz, elevation, shoulder, roll
+        shoulder = -f.k * elevation + (1.0 + f.k) * np.arctan2(first, horizontal)
+    return px, py, pz, elevation, shoulder, _roll_at(f, t)
+
+
+def _mirror_angle(f: _Flight) -> tuple[FloatArray, FloatArray]:
+    """The original law's θ(t) = l1(t)/(1 + k) = θ0 + θ̇ t: (θ0 [rad], θ̇ [rad/s])."""
+    one_k = 1.0 + f.k
+    return f.shoulder_terms[0] / one_k, f.shoulder_terms[1] / one_k
 
 
 def _sampled_crossings(law: str, gravity: float, f: _Flight, times: FloatArray
-                       ) -> NDArray[np.bool_]:
-    """Where ε_b - shoulder changes sign from + to - between samples ``(n, m)``: ``(n, m-1)``.
+                       ) -> tuple[NDArray[np.bool_], IntArray, FloatArray, FloatArray]:
+    """The first + → - sign change of ε_b - shoulder between the samples ``times``
+    ``(m, n)`` (sample-major, each flight's samples uniform from 0): (found ``(n,)``, the
+    sample before it ``(n,)``, the :func:`_impact_gap` there and at the next sample).
 
     ε_b - shoulder = (1 + k)(ε_b - θ) with θ = l1(t)/(1 + k) (original) or atan2(h, ρ_h)
     (modified), and ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ has its sign (|ε_b - θ| < π):
-    no arc tangent per sample (the modified law's sign is that of p_z - h). Worked out
-    sample-major (``(m, n)``, each sample's row contiguous).
+    no arc tangent per sample (the modified law's sign is that of p_z - h).
     """
-    t = np.ascontiguousarray(times.T)
-    pz = f.p[2] + f.w[2] * t - 0.5 * gravity * t * t
+    n = times.shape[1]
+    _, _, pz = _ball_at(gravity, f, times)
     if law == "original":
-        px = f.p[0] + f.w[0] * t
-        py = f.p[1] + f.w[1] * t
-        one_k = 1.0 + f.k
-        # θ_j = θ_0 + j δ on the row's uniform samples: cos θ_j, sin θ_j by rotating by δ
-        first = np.broadcast_to(f.shoulder_terms[0] / one_k, t.shape[1:])
-        step = np.broadcast_to(f.shoulder_terms[1] / one_k, t.shape[1:]) * (t[1] - t[0])
-        cos, sin = np.empty_like(t), np.empty_like(t)
-        cos[0], sin[0] = np.cos(first), np.sin(first)
-        turn_cos, turn_sin = np.cos(step), np.sin(step)
-        for j in range(1, len(t)):
-            cos[j] = cos[j - 1] * turn_cos - sin[j - 1] * turn_sin
-            sin[j] = sin[j - 1] * turn_cos + cos[j - 1] * turn_sin
-        sign = pz * cos - np.sqrt(px * px + py * py) * sin
+        px, py, _ = _ball_at(gravity, f, times)
+        start, rate = _mirror_angle(f)
+        # e^{iθ_j} on the row's uniform samples θ_j = θ0 + j δ: the first turned by e^{iδ}
+        turn = np.empty(times.shape, dtype=complex)
+        step = rate * times[1]
+        turn.real[0], turn.imag[0] = np.cos(start), np.sin(start)
+        turn.real[1:], turn.imag[1:] = np.cos(step), np.sin(step)
+        np.multiply.accumulate(turn, axis=0, out=turn)
+        sign = pz * turn.real - np.sqrt(px * px + py * py) * turn.imag
     else:
         sign = pz - f.shoulder_terms[0]
-    return ((sign[:-1] > 0.0) & (sign[1:] <= 0.0)).T
+    crossing = (sign[:-1] > 0.0) & (sign[1:] <= 0.0)
+    first = np.argmax(crossing, axis=0)
+    columns = np.arange(n)
+    return crossing[first, columns], first, sign[first, columns], sign[first + 1, columns]
+
+
+def _impact_gap(law: str, gravity: float, f: _Flight, t: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """The sign function of :func:`_sampled_crossings` at times ``t`` and its time derivative:
+    p_z cos θ - ρ_h sin θ (original, θ = θ0 + θ̇ t) or p_z - h (modified) [m], and [m/s]."""
+    px, py, pz = _ball_at(gravity, f, t)
+    vz = f.w[2] - gravity * t
+    if law != "original":
+        return pz - f.shoulder_terms[0], vz
+    start, rate = _mirror_angle(f)
+    theta = start + rate * t
+    cos, sin = np.cos(theta), np.sin(theta)
+    horizontal = np.sqrt(px * px + py * py)
+    horizontal_rate = (px * f.w[0] + py * f.w[1]) / horizontal
+    return (pz * cos - horizontal * sin,
+            (vz - horizontal * rate) * cos - (pz * rate + horizontal_rate) * sin)
+
+
+#: The impact time is refined until a step is at most this many round-offs of it.
+ROOT_ULPS = 4.0
+#: At most this many refinements (bisection alone narrows 16 ms to round-off in ~50).
+ROOT_ITERATIONS = 100
+
+
+def _impact_times(law: str, gravity: float, f: _Flight, low: FloatArray, high: FloatArray,
+                  gap_low: FloatArray, gap_high: FloatArray) -> FloatArray:
+    """The zero of :func:`_impact_gap` in each bracket [low, high] [s] (gap + at low, - or 0
+    at high; the flights ``f`` those of the brackets, ``(r,)`` each), to round-off: Newton's
+    method on the gap's analytic derivative from the secant point, kept inside the bracket
+    (a step leaving it is a bisection); NaN where it does not settle."""
+    root = np.full(len(low), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = low + (high - low) * (gap_low / (gap_low - gap_high))
+    active = np.arange(len(low))
+    for _ in range(ROOT_ITERATIONS):
+        if not len(active):
+            break
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gap, rate = _impact_gap(law, gravity, f, t)
+            above = gap > 0.0
+            low, high = np.where(above, t, low), np.where(above, high, t)
+            newton = t - gap / rate
+            tolerance = ROOT_ULPS * np.finfo(float).eps * np.abs(t)
+            settled = (np.abs(newton - t) <= tolerance) | (gap == 0.0)
+            collapsed = ~settled & (high - low <= tolerance)
+            inside = (newton > low) & (newton < high)
+            t = np.where(inside, newton, 0.5 * (low + high))
+        done = settled | collapsed
+        root[active[done]] = np.where(settled[done], newton[done], t[done])
+        if done.any():
+            keep = np.flatnonzero(~done)
+            active, t, low, high = active[keep], t[keep], low[keep], high[keep]
+            f = f.take(keep)
+    return root
 
 
 def _mirror_bound(law: str, f: _Flight, duration: FloatArray) -> FloatArray:
     """max |θ(t)| over the flight [rad] (θ of :func:`_sampled_crossings`), or a bound of it."""
     if law == "original":
-        one_k = 1.0 + f.k
-        start = f.shoulder_terms[0]
-        return np.maximum(np.abs(start), np.abs(start + f.shoulder_terms[1] * duration)) / one_k
+        start, rate = _mirror_angle(f)
+        return np.maximum(np.abs(start), np.abs(start + rate * duration))
     near = _segment_near(f.p[0], f.p[1], f.p[0] + f.w[0] * duration, f.p[1] + f.w[1] * duration)
     return np.abs(f.shoulder_terms[0]) / near
 
@@ -496,26 +570,36 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
 
     The impact is the first descending zero of ε_b(t) - shoulder(t) (where the paddle's plane
     crosses the ball, the yaw being on the ball's azimuth), sampled at most SAMPLE_SPACING
-    apart from the flight's start to the floor and refined by Chandrupatla's method; joint
-    limits are checked on the same samples up to the impact (a sample near a limit, or a limit
-    only just after the impact, is left to the simulation).
+    apart from the flight's start to the floor and refined to round-off (Newton's method kept
+    in the bracket, :func:`_impact_times`); joint limits are checked on the same samples up
+    to the impact (a sample near a limit, or a limit only just after the impact, is left to
+    the simulation).
     """
-    c = config
     b = np.atleast_2d(np.asarray(position, dtype=float))
     w = np.atleast_2d(np.asarray(velocity, dtype=float))
-    n = len(b)
-    g = gains_for(c, n) if gains is None else gains
+    g = gains_for(config, len(b)) if gains is None else gains
+    apex, fall, rise, contact, out, status = _numerical(config, law, tuple(b.T), tuple(w.T), g,
+                                                        limits)
+    return _result(apex.T, fall, rise, contact, out, status)
+
+
+def _numerical(config: SpatialLawConfig, law: str, position: tuple[FloatArray, ...],
+               velocity: tuple[FloatArray, ...], g: Gains, limits: Limits) -> tuple:
+    """:func:`numerical_step` on the components (each ``(n,)``) of the flight starts: returns
+    (apex ``(5, n)``, τ, t_a, contact (3), velocity out (3), status)."""
+    c = config
+    n = len(position[0])
     gravity, arm = c.gravity, c.arm
-    f = _flight(c, law, b, w, g)
+    f = _flight(c, law, position, velocity, g)
     status = np.zeros(n, dtype=np.int64)
-    floor = (w[:, 2] + np.sqrt(np.maximum(w[:, 2] ** 2 + 2.0 * gravity * b[:, 2], 0.0))) / gravity
+    bz, wz = position[2], velocity[2]
+    floor = (wz + np.sqrt(np.maximum(wz * wz + 2.0 * gravity * bz, 0.0))) / gravity
     count = max(2, math.ceil(float(np.max(floor, initial=0.0)) / SAMPLE_SPACING) + 1)
-    times = floor[:, None] * np.linspace(0.0, 1.0, count)[None, :]
+    grid = np.linspace(0.0, 1.0, count)
+    times = grid[:, None] * floor[None, :]  # (count, n), sample-major
     k = np.broadcast_to(f.k, (n,))
     with np.errstate(invalid="ignore", divide="ignore"):
-        crossing = _sampled_crossings(law, gravity, f, times)
-        found = crossing.any(axis=1)
-        first = np.argmax(crossing, axis=1)
+        found, first, gap_low, gap_high = _sampled_crossings(law, gravity, f, times)
         # The shoulder, -k ε_b + (1 + k) θ(t), θ = l1/(1 + k) (original) or atan2(h, ρ_h):
         # |shoulder| ≤ |k| π/2 + (1 + k) max |θ|; rows where that is not clear of the limits
         # are checked on the samples themselves.
@@ -526,49 +610,42 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
     check = np.flatnonzero(found & ~clear)
     if len(check):
         with np.errstate(invalid="ignore", divide="ignore"):
-            *_, shoulder, _ = _joints_along(law, gravity, f, times[check],
-                                            (check[:, None],))
-        samples = np.arange(count)[None, :]
-        upto = samples <= first[check, None]
-        hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=1)
+            *_, shoulder, _ = _joints_along(law, gravity, f.take(check), times[:, check])
+        samples = np.arange(count)[:, None]
+        upto = samples <= first[check]
+        hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=0)
         near = np.any(((shoulder < arm.lower[1] + LIMIT_MARGIN)
                        | (shoulder > arm.upper[1] - LIMIT_MARGIN))
-                      & (samples <= first[check, None] + 1), axis=1)
+                      & (samples <= first[check] + 1), axis=0)
         status[check[hard]] = STATUS_LIMIT
         status[check[near & ~hard]] = STATUS_UNDECIDED
-    yaw_ok = _yaw_ok(c, b[:, 0], b[:, 1], b[:, 0] + w[:, 0] * floor, b[:, 1] + w[:, 1] * floor)
+    yaw_ok = _yaw_ok(c, position[0], position[1], position[0] + velocity[0] * floor,
+                     position[1] + velocity[1] * floor)
     status[(status == STATUS_OK) & ~yaw_ok] = STATUS_UNDECIDED
     rows = np.flatnonzero(found)
     fall = np.full(n, np.nan)
     if len(rows):
-        low = times[rows, first[rows]]
-        high = times[rows, first[rows] + 1]
-
-        def gap(t: FloatArray, index: IntArray) -> FloatArray:
-            *_, e, q1, _ = _joints_along(law, gravity, f, t, (index.astype(np.int64),))
-            return e - q1
-
-        root = elementwise.find_root(gap, (low, high), args=(rows.astype(float),))
-        fall[rows] = np.where(root.success, root.x, np.nan)
-        status[rows[~root.success]] = STATUS_UNDECIDED  # a sign change the sampling misread
+        span = floor[rows]
+        fall[rows] = _impact_times(law, gravity, f.take(rows), span * grid[first[rows]],
+                                   span * grid[first[rows] + 1], gap_low[rows], gap_high[rows])
+    status[found & np.isnan(fall)] = STATUS_UNDECIDED  # a sign change the sampling misread
     with np.errstate(invalid="ignore", divide="ignore"):
-        index = np.arange(n)
         t = np.where(np.isfinite(fall), fall, 0.0)
-        px, py, pz, _, shoulder, roll = _joints_along(law, gravity, f, t, (index,))
+        px, py, pz = _ball_at(gravity, f, t)
         # The roll is linear in time (constant for the modified law): limits at the ends.
-        first_roll = _joints_along(law, gravity, f, np.zeros(n), (index,))[-1]
-        late_roll = _joints_along(law, gravity, f, t + LIMIT_OVERSHOOT, (index,))[-1]
+        roll = _roll_at(f, t)
+        first_roll, late_roll = _roll_at(f, 0.0), _roll_at(f, t + LIMIT_OVERSHOOT)
 
-        def outside(q: FloatArray, margin: float = 0.0) -> NDArray[np.bool_]:
-            return ~((q > arm.lower[2] + margin) & (q < arm.upper[2] - margin))
+        def outside(q: FloatArray) -> NDArray[np.bool_]:
+            return ~((q > arm.lower[2]) & (q < arm.upper[2]))
 
-        hit = (status == STATUS_OK) & (outside(first_roll) | outside(roll))
-        status[hit] = STATUS_LIMIT
-        status[(status == STATUS_OK) & (outside(late_roll) | (np.abs(roll) >= 0.5 * math.pi)
-                                        | ~(np.abs(shoulder) < 0.5 * math.pi))
-               ] = STATUS_UNDECIDED
         horizontal_sq = px * px + py * py
         horizontal = np.sqrt(horizontal_sq)
+        hit = (status == STATUS_OK) & (outside(first_roll) | outside(roll))
+        status[hit] = STATUS_LIMIT
+        # at the impact the shoulder is the ball's elevation, inside ±π/2 off the base axis
+        status[(status == STATUS_OK) & (outside(late_roll) | (np.abs(roll) >= 0.5 * math.pi)
+                                        | ~(horizontal > 0.0))] = STATUS_UNDECIDED
         vx, vy = f.w[0], f.w[1]
         vz = f.w[2] - gravity * t
         azimuth_rate = (px * vy - py * vx) / horizontal_sq
@@ -582,13 +659,16 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
             shoulder_rate = (-f.k * elevation_rate - (1.0 + f.k) * height * horizontal_rate
                              / (horizontal_sq + height * height))
         distance = np.sqrt(distance_sq)
-        frame = (px / horizontal, py / horizontal, np.cos(shoulder), np.sin(shoulder),
-                 np.cos(roll), np.sin(roll))
+        # the paddle's frame: yaw φ_b, shoulder = ε_b (cos ρ_h/ρ, sin p_z/ρ), roll |ψ| < π/2
+        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
+        sin_roll = np.sin(roll)
+        frame = (px * inverse_h, py * inverse_h, horizontal * inverse_d, pz * inverse_d,
+                 np.sqrt(1.0 - sin_roll * sin_roll), sin_roll)
         out, separation = _bounce(c.restitution, (vx, vy, vz), frame, distance, azimuth_rate,
                                   shoulder_rate)
         contact = (px, py, pz + arm.shoulder_height)
         apex, rise = _after_impact(c, limits, status, contact, out, separation, distance)
-    return _result(apex, fall, rise, contact, out, status)
+    return apex, fall, rise, contact, out, status
 
 
 # --- many impacts ---------------------------------------------------------------------------
@@ -602,8 +682,7 @@ def start_status(config: SpatialLawConfig, states: ArrayLike, law: str,
     s = np.atleast_2d(np.asarray(states, dtype=float))
     g = gains_for(c, len(s)) if gains is None else gains
     k = g.kappa0 + g.kappa1 * (c.target_energy - c.gravity * (s[:, 2] - c.arm.shoulder_height))
-    velocity = np.column_stack([s[:, 3], s[:, 4], np.zeros(len(s))])
-    f = _flight(c, law, s[:, :3], velocity, g)
+    f = _flight(c, law, (s[:, 0], s[:, 1], s[:, 2]), (s[:, 3], s[:, 4], np.zeros(len(s))), g)
     with np.errstate(invalid="ignore", divide="ignore"):
         *_, elevation, shoulder, roll = _joints_along(law, c.gravity, f, np.zeros(len(s)))
         gap = np.cos(roll) * np.sin(elevation - shoulder)
@@ -701,10 +780,7 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
         if fast:
             apex, _, _, contact, out, code = _closed_form(c, state, g, limits, start)
         else:
-            result = numerical_step(c, law, np.stack(start, axis=-1),
-                                    np.stack(velocity, axis=-1), g, limits)
-            apex, contact = np.ascontiguousarray(result.apex.T), tuple(result.contact.T)
-            out, code = tuple(result.velocity_out.T), result.status
+            apex, _, _, contact, out, code = _numerical(c, law, start, velocity, g, limits)
         stepped = len(alive)
         ok = code == STATUS_OK
         if not ok.all():
