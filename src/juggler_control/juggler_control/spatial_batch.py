@@ -469,34 +469,69 @@ def _mirror_angle(f: _Flight) -> tuple[FloatArray, FloatArray]:
     return f.shoulder_terms[0] / one_k, f.shoulder_terms[1] / one_k
 
 
-def _sampled_crossings(law: str, gravity: float, f: _Flight, times: FloatArray
+#: Samples × starts worked out together by :func:`_sampled_crossings` (arrays of at most
+#: 128 kB: the allocator then reuses its memory instead of faulting fresh pages in).
+SAMPLE_BLOCK = 16384
+
+
+def _sampled_crossings(law: str, gravity: float, f: _Flight, floor: FloatArray,
+                       grid: FloatArray
                        ) -> tuple[NDArray[np.bool_], IntArray, FloatArray, FloatArray]:
-    """The first + → - sign change of ε_b - shoulder between the samples ``times``
-    ``(m, n)`` (sample-major, each flight's samples uniform from 0): (found ``(n,)``, the
-    sample before it ``(n,)``, the :func:`_impact_gap` there and at the next sample).
+    """The first + → - sign change of ε_b - shoulder between the samples ``grid`` ``(m,)``
+    (from 0 to 1) of each flight's span ``floor`` ``(n,)`` [s]: (found ``(n,)``, the sample
+    before it ``(n,)``, the :func:`_impact_gap` there and at the next sample).
 
     ε_b - shoulder = (1 + k)(ε_b - θ) with θ = l1(t)/(1 + k) (original) or atan2(h, ρ_h)
     (modified), and ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ has its sign (|ε_b - θ| < π):
-    no arc tangent per sample (the modified law's sign is that of p_z - h).
+    no arc tangent per sample (the modified law's sign is that of p_z - h), and no cosine
+    either: e^{iθ_j} on the uniform samples θ_j = θ0 + j δ is e^{iθ0} turned j times by
+    e^{iδ}. Worked out SAMPLE_BLOCK samples × starts at a time, sample-major.
     """
-    n = times.shape[1]
-    _, _, pz = _ball_at(gravity, f, times)
-    if law == "original":
-        px, py, _ = _ball_at(gravity, f, times)
+    n, count = len(floor), len(grid)
+    found = np.zeros(n, dtype=bool)
+    first = np.zeros(n, dtype=np.int64)
+    gap_low, gap_high = np.full(n, np.nan), np.full(n, np.nan)
+    block = max(2, SAMPLE_BLOCK // max(n, 1))
+    original = law == "original"
+    if original:
         start, rate = _mirror_angle(f)
-        # e^{iθ_j} on the row's uniform samples θ_j = θ0 + j δ: the first turned by e^{iδ}
-        turn = np.empty(times.shape, dtype=complex)
-        step = rate * times[1]
-        turn.real[0], turn.imag[0] = np.cos(start), np.sin(start)
-        turn.real[1:], turn.imag[1:] = np.cos(step), np.sin(step)
-        np.multiply.accumulate(turn, axis=0, out=turn)
-        sign = pz * turn.real - np.sqrt(px * px + py * py) * turn.imag
-    else:
-        sign = pz - f.shoulder_terms[0]
-    crossing = (sign[:-1] > 0.0) & (sign[1:] <= 0.0)
-    first = np.argmax(crossing, axis=0)
-    columns = np.arange(n)
-    return crossing[first, columns], first, sign[first, columns], sign[first + 1, columns]
+        step = rate * (floor * grid[1])
+        turn = np.cos(step) + 1j * np.sin(step)
+        heading = None  # e^{iθ_j} at the last sample worked out
+    previous = None
+    for j0 in range(0, count, block):
+        times = grid[j0:j0 + block, None] * floor
+        px, py, pz = _ball_at(gravity, f, times)
+        if original:
+            rotation = np.empty(times.shape, dtype=complex)
+            for row in rotation:
+                if heading is None:
+                    row.real, row.imag = np.cos(start), np.sin(start)
+                else:
+                    np.multiply(heading, turn, out=row)
+                heading = row
+            sign = _mirror_gap(pz, np.sqrt(px * px + py * py), rotation.real, rotation.imag)
+        else:
+            sign = pz - f.shoulder_terms[0]
+        if previous is not None:
+            sign = np.concatenate([previous[None], sign])
+        crossing = (sign[:-1] > 0.0) & (sign[1:] <= 0.0)
+        new = crossing.any(axis=0) & ~found
+        if new.any():
+            columns = np.flatnonzero(new)
+            at = np.argmax(crossing[:, columns], axis=0)
+            first[columns] = at + (j0 - (previous is not None))
+            gap_low[columns], gap_high[columns] = sign[at, columns], sign[at + 1, columns]
+            found |= new
+        previous = sign[-1]
+    return found, first, gap_low, gap_high
+
+
+def _mirror_gap(pz: FloatArray, horizontal: FloatArray, cos: FloatArray, sin: FloatArray
+                ) -> FloatArray:
+    """ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ [m] from the ball's height p_z and distance ρ_h
+    from the base axis [m] and the cosine and sine of the original law's θ (13)."""
+    return pz * cos - horizontal * sin
 
 
 def _impact_gap(law: str, gravity: float, f: _Flight, t: FloatArray
@@ -512,7 +547,7 @@ def _impact_gap(law: str, gravity: float, f: _Flight, t: FloatArray
     cos, sin = np.cos(theta), np.sin(theta)
     horizontal = np.sqrt(px * px + py * py)
     horizontal_rate = (px * f.w[0] + py * f.w[1]) / horizontal
-    return (pz * cos - horizontal * sin,
+    return (_mirror_gap(pz, horizontal, cos, sin),
             (vz - horizontal * rate) * cos - (pz * rate + horizontal_rate) * sin)
 
 
@@ -596,10 +631,9 @@ def _numerical(config: SpatialLawConfig, law: str, position: tuple[FloatArray, .
     floor = (wz + np.sqrt(np.maximum(wz * wz + 2.0 * gravity * bz, 0.0))) / gravity
     count = max(2, math.ceil(float(np.max(floor, initial=0.0)) / SAMPLE_SPACING) + 1)
     grid = np.linspace(0.0, 1.0, count)
-    times = grid[:, None] * floor[None, :]  # (count, n), sample-major
     k = np.broadcast_to(f.k, (n,))
     with np.errstate(invalid="ignore", divide="ignore"):
-        found, first, gap_low, gap_high = _sampled_crossings(law, gravity, f, times)
+        found, first, gap_low, gap_high = _sampled_crossings(law, gravity, f, floor, grid)
         # The shoulder, -k ε_b + (1 + k) θ(t), θ = l1/(1 + k) (original) or atan2(h, ρ_h):
         # |shoulder| ≤ |k| π/2 + (1 + k) max |θ|; rows where that is not clear of the limits
         # are checked on the samples themselves.
@@ -610,7 +644,8 @@ def _numerical(config: SpatialLawConfig, law: str, position: tuple[FloatArray, .
     check = np.flatnonzero(found & ~clear)
     if len(check):
         with np.errstate(invalid="ignore", divide="ignore"):
-            *_, shoulder, _ = _joints_along(law, gravity, f.take(check), times[:, check])
+            *_, shoulder, _ = _joints_along(law, gravity, f.take(check),
+                                            grid[:, None] * floor[check])
         samples = np.arange(count)[:, None]
         upto = samples <= first[check]
         hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=0)
