@@ -31,6 +31,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -144,14 +145,14 @@ def _after_impact(config: SpatialLawConfig, limits: Limits, status: IntArray,
                   out: tuple[FloatArray, FloatArray, FloatArray], separation: FloatArray,
                   distance: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The world's checks of an impact, in its order (on ``status`` in place); returns
-    (next apex states as rows ``(5, n)``, rise time t_a [s])."""
+    (next apex states' components (5), rise time t_a [s])."""
     arm = config.arm
     gravity = config.gravity
     cx, cy, cz = contact
     ox, oy, oz = out
     rise = oz / gravity
     # (17): up to the next apex
-    apex = np.stack([cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy])
+    apex = (cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy)
     ok = status == STATUS_OK
     checks = (
         ((distance < arm.paddle_inner_radius) | (distance > arm.paddle_outer_radius),
@@ -201,104 +202,133 @@ def closed_form_step(config: SpatialLawConfig, states: ArrayLike, gains: Gains |
     g = gains_for(config, n) if gains is None else gains
     start = s[:, :3] if flight_start is None else np.atleast_2d(np.asarray(flight_start, float))
     starts = tuple(np.ascontiguousarray(start[:, i]) for i in range(3))
-    apex, fall, rise, contact, out, status = _closed_form(config, np.ascontiguousarray(s.T), g,
-                                                          limits, starts)
-    return _result(apex.T, fall, rise, contact, out, status)
+    apex, fall, rise, contact, out, status = _closed_form(config, tuple(s.T), g, limits,
+                                                          starts)
+    return _result(apex, fall, rise, contact, out, status)
 
 
-def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: Limits,
-                 start: tuple[FloatArray, ...]) -> tuple:
-    """:func:`closed_form_step` on the states as rows (x, y, z, u, v) of ``(5, n)`` and the
-    flight starts (x, y, z), each ``(n,)``: returns (apex ``(5, n)``, τ, t_a, contact (3),
-    velocity out (3), status).
+def _closed_form(config: SpatialLawConfig, state: tuple[FloatArray, ...], g: Gains,
+                 limits: Limits, start: tuple[FloatArray, ...]) -> tuple:
+    """:func:`closed_form_step` on the states' components (x, y, z, u, v) and the flight
+    starts (x, y, z), each ``(n,)``: returns (apex (5), τ, t_a, contact (3), velocity out (3),
+    status), each component ``(n,)``.
 
-    Written for speed (about 150 array operations per call, one sine per start): no arc
-    tangent (the shoulder's cosine and sine are ρ_h/ρ and h/ρ at the contact), the joints
-    bounded with a cheap sufficient condition, the loss reasons worked out only for the starts
-    that fail a check.
+    One compiled pass over the starts (:func:`_closed_form_kernel`); the loss reasons are
+    worked out only for the starts that fail its checks.
     """
     c = config
     arm = c.arm
-    x, y, z, u, v = state
-    gravity, height_s = c.gravity, c.arm.shoulder_height
-    cos_t, sin_t = math.cos(c.apex_azimuth), math.sin(c.apex_azimuth)
-    radius = c.apex_radius
-    # (5) at the apex, η = γ H̄ with H̄ = z - S_z: k = κ0 + κ1 (η* - γ H̄), affine in z.
-    # The modified law's apex terms, h = ρ* l1(w̄)/(1 + k) with l1 = κ_r x̄ + κ_ṙ ẋ and
-    # ψ = l2(w̄) = κ_l ȳ + κ_l̇ ẏ, x̄ = (b - b*)·e_r, ȳ = b·e_t: affine in the state too.
-    radial, rate = radius * g.radial_gain, radius * g.radial_rate_gain
-    lateral, lateral_rate = g.lateral_gain, g.lateral_rate_gain
-    k_offset = g.kappa0 + g.kappa1 * (c.target_energy + gravity * height_s)
-    k = k_offset - (g.kappa1 * gravity) * z
-    numerator = ((radial * cos_t) * x + (radial * sin_t) * y + (rate * cos_t) * u
-                 + (rate * sin_t) * v - radial * radius)
-    roll = ((lateral * cos_t) * y - (lateral * sin_t) * x + (lateral_rate * cos_t) * v
-            - (lateral_rate * sin_t) * u)
-    height = numerator / (1.0 + k)
-    above = z - height_s  # H̄
-    drop = above - height
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # (16) from the apex: p_z(τ) = h
-        fall = np.sqrt(drop * (2.0 / gravity))
-        px, py = x + u * fall, y + v * fall
-        vz = fall * -gravity
-        horizontal_sq = px * px + py * py
-        horizontal = np.sqrt(horizontal_sq)
-        distance = np.sqrt(horizontal_sq + height * height)
-        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
-        c0, s0 = px * inverse_h, py * inverse_h
-        azimuth_rate = (px * v - py * u) * (inverse_h * inverse_h)
-        # shoulder = -k ε_b + (1 + k) atan2(h, ρ_h): q̇1 = (-k ρ_h ḃ_z - h ρ̇_h)/ρ² at ε_b = q1
-        shoulder_rate = (-k * horizontal * vz - height * (px * u + py * v) * inverse_h) * (
-            inverse_d * inverse_d)
-        # the paddle's frame at q = (φ_b, atan2(h, ρ_h), ψ): cos q1 = ρ_h/ρ, sin q1 = h/ρ
-        c1, s1 = horizontal * inverse_d, height * inverse_d
-        s2 = np.sin(roll)
-        c2 = np.sqrt(1.0 - s2 * s2)  # |ψ| < π/2 where decided
-        out, separation = _bounce(c.restitution, (u, v, vz), (c0, s0, c1, s1, c2, s2),
-                                  distance, azimuth_rate, shoulder_rate)
-        rise = out[2] * (1.0 / gravity)
-        # (17): up to the next apex
-        apex = np.empty_like(state)
-        np.add(px, out[0] * rise, out=apex[0])
-        np.add(py, out[1] * rise, out=apex[1])
-        np.add(height_s + height, (0.5 * gravity) * rise * rise, out=apex[2])
-        apex[3], apex[4] = out[0], out[1]
-        # The joints over the flight (start → contact + overshoot): the roll is constant; the
-        # yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k) atan(|h|/ρ_min).
-        lower, upper = arm.joint_lower_limit, arm.joint_upper_limit
-        reach = min(upper[1], -lower[1]) - LIMIT_MARGIN
-        spare = float(np.max(np.abs(k), initial=0.0))  # the worst |k| of the batch
-        top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
-        slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
-        # A fast, conservative filter (NaN fails it): every margin positive. The starts that
-        # fail it get their exact status from _reasons.
-        inner, outer = arm.paddle_inner_radius, arm.paddle_outer_radius
-        margin = np.minimum(drop, height + height_s)
-        margin = np.minimum(margin, 1.0 - np.abs(k))
-        margin = np.minimum(margin, (horizontal - _path_bound(start, z, u, v, fall, gravity))
-                            * slope - np.abs(height))
-        margin = np.minimum(margin, min(upper[2], -lower[2]) - np.abs(roll))
-        margin = np.minimum(margin, 0.5 * (outer - inner) - np.abs(distance - 0.5 * (outer
-                                                                                  + inner)))
-        margin = np.minimum(margin, separation - MIN_SEPARATION_SPEED)
-        margin = np.minimum(margin, out[2])
-        margin = np.minimum(margin, apex[2] - limits.min_apex_height)
-        fine = np.minimum(margin, limits.workspace_height - apex[2]) > 0.0
-    status = np.zeros(len(x), dtype=np.int64)
+    n = len(state[0])
+    per_start = any(np.ndim(gain) for gain in g)
+    gains = (np.stack([np.broadcast_to(np.asarray(gain, dtype=float), (n,)) for gain in g])
+             if per_start else np.array([[float(gain)] for gain in g]))
+    lower, upper = arm.joint_lower_limit, arm.joint_upper_limit
+    constants = (c.gravity, arm.shoulder_height, math.cos(c.apex_azimuth),
+                 math.sin(c.apex_azimuth), c.apex_radius, c.target_energy, c.restitution,
+                 arm.paddle_inner_radius, arm.paddle_outer_radius, min(upper[2], -lower[2]),
+                 min(upper[1], -lower[1]) - LIMIT_MARGIN, limits.min_apex_height,
+                 limits.workspace_height)
+    inputs = tuple(np.ascontiguousarray(a, dtype=float) for a in (*state, *start))
+    (apex_x, apex_y, apex_z, fall, rise, px, py, contact_z, out_x, out_y, out_z, drop, height,
+     k, roll, distance, separation, fine, slope) = _closed_form_kernel(*inputs, gains,
+                                                                      constants)
+    status = np.zeros(n, dtype=np.int64)
     covers = _yaw_covers(c)
     if not covers:
         fine &= _yaw_ok(c, start[0], start[1], px, py)
     bad = np.flatnonzero(~fine)
     if len(bad):
+        u, v = inputs[3], inputs[4]
         near = _segment_near(start[0][bad], start[1][bad], px[bad] + u[bad] * LIMIT_OVERSHOOT,
                              py[bad] + v[bad] * LIMIT_OVERSHOOT)
         status[bad] = _reasons(c, limits, bad, drop, height, k, roll, near, slope, distance,
-                               separation, out[2], apex[2])
+                               separation, out_z, apex_z)
         if not covers:
             status[bad[~_yaw_ok(c, start[0][bad], start[1][bad], px[bad], py[bad])
                        & (status[bad] != STATUS_LIMIT)]] = STATUS_UNDECIDED
-    return apex, fall, rise, (px, py, height_s + height), out, status
+    return ((apex_x, apex_y, apex_z, out_x, out_y), fall, rise, (px, py, contact_z),
+            (out_x, out_y, out_z), status)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _closed_form_kernel(x, y, z, u, v, start_x, start_y, start_z, gains, constants):
+    """The modified law's Φ (18) start by start, on components ``(n,)``; ``gains`` ``(6, 1)``
+    (the same for all) or ``(6, n)``, rows as :data:`GAIN_NAMES`. Returns the apex, τ, t_a,
+    the contact, the velocity out, the terms the loss reasons need, a conservative check that
+    every margin is positive (``fine``: the start is juggled), and the shoulder's slope bound.
+
+    NaN fails every check. The joints over the flight (start → contact + overshoot): the
+    roll is constant; the yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k)
+    atan(|h|/ρ_min), ρ_min ≥ ρ_h(contact) less the flight's horizontal path.
+    """
+    (gravity, height_s, cos_t, sin_t, radius, target_energy, restitution, inner, outer,
+     roll_reach, reach, min_apex, workspace) = constants
+    n = x.shape[0]
+    each = gains.shape[1] > 1
+    (apex_x, apex_y, apex_z, falls, rises, contact_x, contact_y, contact_z, out_xs, out_ys,
+     out_zs, drops, heights, ks, rolls, distances, separations) = [np.empty(n) for _ in range(17)]
+    fine = np.empty(n, dtype=np.bool_)
+    # (5) at the apex, η = γ H̄ with H̄ = z - S_z: k = κ0 + κ1 (η* - γ H̄), affine in z.
+    spare = 0.0  # the worst |k| of the batch
+    for i in range(n):
+        j = i if each else 0
+        k = gains[0, j] + gains[1, j] * (target_energy + gravity * height_s) \
+            - (gains[1, j] * gravity) * z[i]
+        if abs(k) > spare:
+            spare = abs(k)
+    top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
+    slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
+    for i in range(n):
+        j = i if each else 0
+        xi, yi, zi, ui, vi = x[i], y[i], z[i], u[i], v[i]
+        k = gains[0, j] + gains[1, j] * (target_energy + gravity * height_s) \
+            - (gains[1, j] * gravity) * zi
+        # The modified law's apex terms, h = ρ* l1(w̄)/(1 + k) with l1 = κ_r x̄ + κ_ṙ ẋ and
+        # ψ = l2(w̄) = κ_l ȳ + κ_l̇ ẏ, x̄ = (b - b*)·e_r, ȳ = b·e_t (17)
+        radial, rate = radius * gains[2, j], radius * gains[3, j]
+        lateral, lateral_rate = gains[4, j], gains[5, j]
+        numerator = ((radial * cos_t) * xi + (radial * sin_t) * yi + (rate * cos_t) * ui
+                     + (rate * sin_t) * vi - radial * radius)
+        roll = ((lateral * cos_t) * yi - (lateral * sin_t) * xi + (lateral_rate * cos_t) * vi
+                - (lateral_rate * sin_t) * ui)
+        height = numerator / (1.0 + k)
+        drop = (zi - height_s) - height  # H̄ - h
+        # (16) from the apex: p_z(τ) = h
+        fall = math.sqrt(drop * (2.0 / gravity))
+        px, py = xi + ui * fall, yi + vi * fall
+        vz = fall * -gravity
+        horizontal_sq = px * px + py * py
+        horizontal = math.sqrt(horizontal_sq)
+        distance = math.sqrt(horizontal_sq + height * height)
+        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
+        azimuth_rate = (px * vi - py * ui) * (inverse_h * inverse_h)
+        # shoulder = -k ε_b + (1 + k) atan2(h, ρ_h): q̇1 = (-k ρ_h ḃ_z - h ρ̇_h)/ρ² at ε_b = q1
+        shoulder_rate = (-k * horizontal * vz - height * (px * ui + py * vi) * inverse_h) * (
+            inverse_d * inverse_d)
+        # the paddle's frame at q = (φ_b, atan2(h, ρ_h), ψ): cos q1 = ρ_h/ρ, sin q1 = h/ρ
+        sin_roll = math.sin(roll)
+        frame = (px * inverse_h, py * inverse_h, horizontal * inverse_d, height * inverse_d,
+                 math.sqrt(1.0 - sin_roll * sin_roll), sin_roll)  # |ψ| < π/2 where decided
+        (out_x, out_y, out_z), separation = _bounce_one(restitution, (ui, vi, vz), frame,
+                                                        distance, azimuth_rate, shoulder_rate)
+        rise = out_z * (1.0 / gravity)
+        # (17): up to the next apex
+        top_z = (height_s + height) + (0.5 * gravity) * rise * rise
+        path = math.sqrt(ui * ui + vi * vi) * (
+            math.sqrt(max(2.0 * (zi - start_z[i]) / gravity, 0.0)) + fall + LIMIT_OVERSHOOT)
+        fine[i] = (drop > 0.0 and height + height_s > 0.0 and 1.0 - abs(k) > 0.0
+                   and (horizontal - path) * slope - abs(height) > 0.0
+                   and roll_reach - abs(roll) > 0.0
+                   and 0.5 * (outer - inner) - abs(distance - 0.5 * (outer + inner)) > 0.0
+                   and separation - MIN_SEPARATION_SPEED > 0.0 and out_z > 0.0
+                   and top_z - min_apex > 0.0 and workspace - top_z > 0.0)
+        apex_x[i], apex_y[i], apex_z[i] = px + out_x * rise, py + out_y * rise, top_z
+        falls[i], rises[i], contact_x[i], contact_y[i] = fall, rise, px, py
+        contact_z[i] = height_s + height
+        out_xs[i], out_ys[i], out_zs[i], drops[i], heights[i] = out_x, out_y, out_z, drop, height
+        ks[i], rolls[i], distances[i], separations[i] = k, roll, distance, separation
+    return (apex_x, apex_y, apex_z, falls, rises, contact_x, contact_y, contact_z, out_xs,
+            out_ys, out_zs, drops, heights, ks, rolls, distances, separations, fine, slope)
 
 
 def _reasons(config: SpatialLawConfig, limits: Limits, rows: IntArray, drop, height, k, roll,
@@ -349,17 +379,8 @@ def _bounce(restitution: float, incoming: tuple[FloatArray, ...], frame: tuple[F
     return (bx - impulse * nx, by - impulse * ny, bz - impulse * nz), -restitution * approach
 
 
-def _path_bound(start: tuple[FloatArray, ...], z: FloatArray, u: FloatArray, v: FloatArray,
-                fall: FloatArray, gravity: float) -> float:
-    """The longest horizontal path of a flight of the batch, start → contact + overshoot [m]:
-    the fastest horizontal speed times the longest flight (the rise from the start's height
-    to the apex, then the fall). The contact's distance from the base axis less it bounds
-    the flight's least distance from below (:func:`_segment_near` is exact)."""
-    if not len(z):
-        return 0.0
-    speed = math.sqrt(float(np.max(u * u + v * v)))
-    rise = math.sqrt(max(2.0 * float(np.max(z - start[2])) / gravity, 0.0))
-    return speed * (rise + float(np.nanmax(fall, initial=0.0)) + LIMIT_OVERSHOOT)
+#: :func:`_bounce` compiled for one start (in :func:`_closed_form_kernel`).
+_bounce_one = numba.njit(cache=True, error_model="numpy")(_bounce)
 
 
 def _segment_near(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
@@ -377,12 +398,12 @@ def _yaw_covers(config: SpatialLawConfig) -> bool:
     return bool(lower <= config.apex_azimuth - math.pi and upper >= config.apex_azimuth + math.pi)
 
 
-def _result(apex: FloatArray, fall: FloatArray, rise: FloatArray,
+def _result(apex: tuple[FloatArray, ...], fall: FloatArray, rise: FloatArray,
             contact: tuple[FloatArray, ...], out: tuple[FloatArray, ...],
             status: IntArray) -> BatchStep:
     ok = status == STATUS_OK
     nan = np.where(ok, 1.0, np.nan)
-    return BatchStep(apex * nan[:, None], fall * nan, rise * nan,
+    return BatchStep(np.stack(apex, axis=-1) * nan[:, None], fall * nan, rise * nan,
                      np.stack(contact, axis=-1) * nan[:, None],
                      np.stack(out, axis=-1) * nan[:, None], status)
 
@@ -615,13 +636,13 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
     g = gains_for(config, len(b)) if gains is None else gains
     apex, fall, rise, contact, out, status = _numerical(config, law, tuple(b.T), tuple(w.T), g,
                                                         limits)
-    return _result(apex.T, fall, rise, contact, out, status)
+    return _result(apex, fall, rise, contact, out, status)
 
 
 def _numerical(config: SpatialLawConfig, law: str, position: tuple[FloatArray, ...],
                velocity: tuple[FloatArray, ...], g: Gains, limits: Limits) -> tuple:
     """:func:`numerical_step` on the components (each ``(n,)``) of the flight starts: returns
-    (apex ``(5, n)``, τ, t_a, contact (3), velocity out (3), status)."""
+    (apex (5), τ, t_a, contact (3), velocity out (3), status), components ``(n,)``."""
     c = config
     n = len(position[0])
     gravity, arm = c.gravity, c.arm
@@ -750,7 +771,7 @@ class BatchRun:
 
 
 #: Starts stepped together per sub-batch (their temporaries stay in the processor's cache).
-CHUNK = 4096
+CHUNK = 8192
 
 
 def iterate(config: SpatialLawConfig, law: str, states: ArrayLike, impacts: int,
@@ -804,8 +825,8 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
         error = np.linalg.norm(s[:, :3] - point, axis=1)
     tail = np.full((kept, n, 5), np.nan)
     alive = np.flatnonzero(status == STATUS_OK)
-    state = np.ascontiguousarray(s[alive].T)
-    start = tuple(state[:3])
+    state = tuple(np.ascontiguousarray(s[alive].T))
+    start = state[:3]
     velocity = (state[3], state[4], np.zeros(len(alive)))
     g = every.take(alive)
     done = 0
@@ -825,13 +846,13 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
             status[alive[lost]] = code[lost]
             alive = alive[ok]
             g = g.take(ok)
-            apex = apex[:, ok]
+            apex = tuple(a[ok] for a in apex)
             contact = tuple(a[ok] for a in contact)
             out = tuple(a[ok] for a in out)
         state, start, velocity = apex, contact, out
         done = step + 1
         if point is not None or kept or step == impacts - 1:
-            stacked = state.T
+            stacked = np.stack(state, axis=-1)
             final[alive] = stacked
             if point is not None:
                 distance = np.linalg.norm(stacked[:, :3] - point, axis=1)
