@@ -5,11 +5,21 @@ Every figure is the median of several repeats, units in the names. The vectorise
 same run (``*_speedup``): the closed-form batch against one closed-form evaluation at a time,
 the numerical batch against the single ideal run, the batch basin against the basin run
 start by start through the simulation.
+
+The machine is shared: the figures with targets (closed-form batch >= 1e7 impacts/s, basin of
+either law >= 1e4 points/s, numerical batch >= 1e5 impacts/s) are also given per second of
+this process's CPU time (``*_per_cpu_s``, ``time.process_time``), which a loaded machine
+changes far less than the wall time. The closed form's compiled kernel is loaded (or compiled,
+on a fresh checkout) by its first call: that call is timed on its own
+(``closed_form_batch_first_call_s``) and the rates are those of the calls after it.
 """
 
 from __future__ import annotations
 
 import os
+import statistics
+import time
+from collections.abc import Callable
 
 import numpy as np
 from _timing import median_rate
@@ -22,6 +32,18 @@ from juggler_control import spatial_return_map as rm
 
 #: Starts of the batch figures, impacts each.
 CLOSED_FORM_BATCH, NUMERICAL_BATCH, BATCH_IMPACTS = 16384, 4096, 20
+
+
+def median_rates(work: Callable[[], float], repeats: int = 5) -> tuple[float, float]:
+    """Medians of (amount of work / wall time) and (amount / this process's CPU time) over
+    ``repeats`` calls of ``work()`` (which returns the amount)."""
+    wall, cpu = [], []
+    for _ in range(repeats):
+        started, used = time.perf_counter(), time.process_time()
+        done = work()
+        wall.append(done / (time.perf_counter() - started))
+        cpu.append(done / max(time.process_time() - used, 1e-9))
+    return statistics.median(wall), statistics.median(cpu)
 
 
 def run() -> dict:
@@ -74,6 +96,9 @@ def run() -> dict:
 
     short = {**values, "basin_impacts": 40}
     load = os.getloadavg()[0]
+    started = time.perf_counter()
+    batch("modified", 64)  # loads (or compiles) the closed form's kernel
+    first_call = time.perf_counter() - started
     figures = {
         "ideal_original_impacts_per_s": median_rate(lambda: ideal("original")),
         "ideal_modified_impacts_per_s": median_rate(lambda: ideal("modified")),
@@ -83,18 +108,22 @@ def run() -> dict:
                                                               3),
         "servo_1khz_step_per_tick_sim_s_per_wall_s": median_rate(one_period_at_a_time, 3),
         "closed_form_return_map_evaluations_per_s": median_rate(closed_map),
-        "closed_form_batch_impacts_per_s": median_rate(
-            lambda: batch("modified", CLOSED_FORM_BATCH)),
-        "numerical_batch_original_impacts_per_s": median_rate(
-            lambda: batch("original", NUMERICAL_BATCH), 3),
         "numerical_batch_modified_impacts_per_s": median_rate(
             lambda: batch("modified", NUMERICAL_BATCH, closed_form=False), 3),
     }
+    figures["closed_form_batch_first_call_s"] = first_call
+    (figures["closed_form_batch_impacts_per_s"],
+     figures["closed_form_batch_impacts_per_cpu_s"]) = median_rates(
+        lambda: batch("modified", CLOSED_FORM_BATCH), 7)
+    (figures["numerical_batch_original_impacts_per_s"],
+     figures["numerical_batch_original_impacts_per_cpu_s"]) = median_rates(
+        lambda: batch("original", NUMERICAL_BATCH), 3)
     for law in ("original", "modified"):
         figures[f"basin_single_run_{law}_points_per_s"] = median_rate(
             lambda law=law: single_basin(law), 3)
-        figures[f"basin_batch_{law}_points_per_s"] = median_rate(
-            lambda law=law: batch_basin(law), 3)
+        (figures[f"basin_batch_{law}_points_per_s"],
+         figures[f"basin_batch_{law}_points_per_cpu_s"]) = median_rates(
+            lambda law=law: batch_basin(law), 5)
         figures[f"basin_batch_{law}_speedup"] = (figures[f"basin_batch_{law}_points_per_s"]
                                                  / figures[f"basin_single_run_{law}_points_per_s"])
     figures["machine_load_1min_at_start"] = load
