@@ -136,3 +136,54 @@ def test_settling_is_counted_in_impacts():
     outside = np.flatnonzero(distance > 1e-3)
     assert run.settled_after[1] == outside[-1] + 1 > 0
     assert run.final_error[1] == pytest.approx(distance[-1])
+
+
+def flights(law, count, seed):
+    """Flights of ``law`` from the contacts of one step of random starts, and their spans."""
+    config = spatial.make_controller(VALUES, law).config
+    starts = random_starts(config, count, seed, scale=(0.05, 0.05, 0.05, 0.05, 0.05))
+    step = sb.numerical_step(config, law, starts[:, :3], apex_velocity(starts), limits=LIMITS)
+    ok = step.status == sb.STATUS_OK
+    position, velocity = tuple(step.contact[ok].T), tuple(step.velocity_out[ok].T)
+    f = sb._flight(config, law, position, velocity, sb.gains_for(config, int(ok.sum())))
+    gravity = config.gravity
+    floor = (velocity[2] + np.sqrt(velocity[2] ** 2 + 2 * gravity * position[2])) / gravity
+    return config, f, floor
+
+
+@pytest.mark.parametrize("law", spatial.LAWS)
+def test_the_sampled_crossings_do_not_depend_on_the_block(law, monkeypatch):
+    config, f, floor = flights(law, 60, 8)
+    grid = np.linspace(0.0, 1.0, 50)
+    whole = sb._sampled_crossings(law, config.gravity, f, floor, grid)
+    monkeypatch.setattr(sb, "SAMPLE_BLOCK", 1)  # two samples a block: every seam is crossed
+    pieces = sb._sampled_crossings(law, config.gravity, f, floor, grid)
+    assert whole[0].mean() > 0.9
+    for a, b in zip(whole, pieces, strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("law", spatial.LAWS)
+def test_the_impact_times_are_the_zeros_of_the_gap(law):
+    from scipy.optimize import brentq
+
+    config, f, floor = flights(law, 40, 9)
+    grid = np.linspace(0.0, 1.0, 50)
+    found, first, gap_low, gap_high = sb._sampled_crossings(law, config.gravity, f, floor, grid)
+    rows = np.flatnonzero(found)
+    low, high = floor[rows] * grid[first[rows]], floor[rows] * grid[first[rows] + 1]
+    flights_found = f.take(rows)
+    # from the secant point, and from a poor start at the bracket's end (bisection steps)
+    for start_low, start_high in ((gap_low[rows], gap_high[rows]),
+                                  (np.ones(len(rows)), np.full(len(rows), -1e-300))):
+        times = sb._impact_times(law, config.gravity, flights_found, low, high, start_low,
+                                 start_high)
+        assert np.all((times >= low) & (times <= high))
+        for i in range(len(rows)):
+            one = flights_found.take(np.array([i]))
+
+            def gap(t, one=one):
+                return float(sb._impact_gap(law, config.gravity, one, np.array([t]))[0][0])
+
+            expected = brentq(gap, low[i], high[i], xtol=1e-15, rtol=1e-15)
+            assert abs(times[i] - expected) < 1e-13
