@@ -4,7 +4,8 @@ Two vectorised maps over apex states s = (b̄_x, b̄_y, b̄_z, ḃ̄_x, ḃ̄_y)
 (docs/spatial_juggler.md §4 and §4a):
 
 - :func:`closed_form_step`: the modified law's Φ written out component by component (no root
-  finding, a handful of square roots and one sine/cosine per start);
+  finding, a handful of square roots and one sine per start), one compiled pass (numba) over
+  the starts;
 - :func:`numerical_step`: either law (the original law (13) has the transcendental impact
   condition (1 + k) ε_b = l1(t), like (14)), every start stepped together: the condition
   sampled on each flight, the first descending sign change bracketed and refined to round-off
@@ -20,8 +21,14 @@ impacts, dropping starts as they are lost.
 Gains may be arrays: ``gains={"kappa1": array (n,)}`` overrides a configured gain per start
 (for bifurcation diagrams and sweeps over gains), names as in ``SpatialLawConfig``.
 
-Pure numpy/scipy; juggler_control never imports juggler_sim, so the world's loss thresholds
-(``min_apex_height``, ``workspace_height``) come in as :class:`Limits`.
+Speed (bench/bench_spatial.py): the closed form is one loop over the starts compiled by numba
+(numpy's ~150 array operations a step, each a pass over memory, could not reach 1e7
+impacts/s); the numerical map stays numpy, its (samples, starts) arrays worked out in blocks
+small enough that the allocator reuses memory rather than faulting fresh pages in. The
+compiled kernel is cached beside this file (``__pycache__``) by its first call.
+
+Pure numpy/scipy/numba; juggler_control never imports juggler_sim, so the world's loss
+thresholds (``min_apex_height``, ``workspace_height``) come in as :class:`Limits`.
 """
 
 from __future__ import annotations
