@@ -4,11 +4,12 @@ Two vectorised maps over apex states s = (b̄_x, b̄_y, b̄_z, ḃ̄_x, ḃ̄_y)
 (docs/spatial_juggler.md §4 and §4a):
 
 - :func:`closed_form_step`: the modified law's Φ written out component by component (no root
-  finding, a handful of square roots and one sine/cosine per start);
+  finding, a handful of square roots and one sine per start), one compiled pass (numba) over
+  the starts;
 - :func:`numerical_step`: either law (the original law (13) has the transcendental impact
   condition (1 + k) ε_b = l1(t), like (14)), every start stepped together: the condition
-  sampled on each flight, the first descending sign change bracketed and refined by
-  Chandrupatla's method (``scipy.optimize.elementwise.find_root``) to round-off.
+  sampled on each flight, the first descending sign change bracketed and refined to round-off
+  by Newton's method on the condition's analytic time derivative, kept inside the bracket.
 
 Both reproduce what the world (``juggler_sim.spatial``, exact ideal tracking) does from the
 same start, including how a start is lost, and say so per start in a status code (the
@@ -20,8 +21,14 @@ impacts, dropping starts as they are lost.
 Gains may be arrays: ``gains={"kappa1": array (n,)}`` overrides a configured gain per start
 (for bifurcation diagrams and sweeps over gains), names as in ``SpatialLawConfig``.
 
-Pure numpy/scipy; juggler_control never imports juggler_sim, so the world's loss thresholds
-(``min_apex_height``, ``workspace_height``) come in as :class:`Limits`.
+Speed (bench/bench_spatial.py): the closed form is one loop over the starts compiled by numba
+(numpy's ~150 array operations a step, each a pass over memory, could not reach 1e7
+impacts/s); the numerical map stays numpy, its (samples, starts) arrays worked out in blocks
+small enough that the allocator reuses memory rather than faulting fresh pages in. The
+compiled kernel is cached beside this file (``__pycache__``) by its first call.
+
+Pure numpy/scipy/numba; juggler_control never imports juggler_sim, so the world's loss
+thresholds (``min_apex_height``, ``workspace_height``) come in as :class:`Limits`.
 """
 
 from __future__ import annotations
@@ -31,9 +38,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import elementwise
 
 from juggler_control.spatial_law import SpatialLawConfig
 
@@ -145,22 +152,22 @@ def _after_impact(config: SpatialLawConfig, limits: Limits, status: IntArray,
                   out: tuple[FloatArray, FloatArray, FloatArray], separation: FloatArray,
                   distance: FloatArray) -> tuple[FloatArray, FloatArray]:
     """The world's checks of an impact, in its order (on ``status`` in place); returns
-    (next apex states ``(n, 5)``, rise time t_a [s])."""
+    (next apex states' components (5), rise time t_a [s])."""
     arm = config.arm
     gravity = config.gravity
     cx, cy, cz = contact
     ox, oy, oz = out
     rise = oz / gravity
     # (17): up to the next apex
-    apex = np.stack([cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy], axis=-1)
+    apex = (cx + ox * rise, cy + oy * rise, cz + 0.5 * oz * rise, ox, oy)
     ok = status == STATUS_OK
     checks = (
         ((distance < arm.paddle_inner_radius) | (distance > arm.paddle_outer_radius),
          STATUS_MISSED),
         (separation < MIN_SEPARATION_SPEED, STATUS_REST),
         (oz <= 0.0, STATUS_DRIVEN_DOWN),
-        (apex[:, 2] < limits.min_apex_height, STATUS_LOW_APEX),
-        (apex[:, 2] > limits.workspace_height, STATUS_WORKSPACE),
+        (apex[2] < limits.min_apex_height, STATUS_LOW_APEX),
+        (apex[2] > limits.workspace_height, STATUS_WORKSPACE),
     )
     for failed, code in checks:
         hit = ok & failed
@@ -202,104 +209,133 @@ def closed_form_step(config: SpatialLawConfig, states: ArrayLike, gains: Gains |
     g = gains_for(config, n) if gains is None else gains
     start = s[:, :3] if flight_start is None else np.atleast_2d(np.asarray(flight_start, float))
     starts = tuple(np.ascontiguousarray(start[:, i]) for i in range(3))
-    apex, fall, rise, contact, out, status = _closed_form(config, np.ascontiguousarray(s.T), g,
-                                                          limits, starts)
-    return _result(apex.T, fall, rise, contact, out, status)
+    apex, fall, rise, contact, out, status = _closed_form(config, tuple(s.T), g, limits,
+                                                          starts)
+    return _result(apex, fall, rise, contact, out, status)
 
 
-def _closed_form(config: SpatialLawConfig, state: FloatArray, g: Gains, limits: Limits,
-                 start: tuple[FloatArray, ...]) -> tuple:
-    """:func:`closed_form_step` on the states as rows (x, y, z, u, v) of ``(5, n)`` and the
-    flight starts (x, y, z), each ``(n,)``: returns (apex ``(5, n)``, τ, t_a, contact (3),
-    velocity out (3), status).
+def _closed_form(config: SpatialLawConfig, state: tuple[FloatArray, ...], g: Gains,
+                 limits: Limits, start: tuple[FloatArray, ...]) -> tuple:
+    """:func:`closed_form_step` on the states' components (x, y, z, u, v) and the flight
+    starts (x, y, z), each ``(n,)``: returns (apex (5), τ, t_a, contact (3), velocity out (3),
+    status), each component ``(n,)``.
 
-    Written for speed (about 150 array operations per call, one sine per start): no arc
-    tangent (the shoulder's cosine and sine are ρ_h/ρ and h/ρ at the contact), the joints
-    bounded with a cheap sufficient condition, the loss reasons worked out only for the starts
-    that fail a check.
+    One compiled pass over the starts (:func:`_closed_form_kernel`); the loss reasons are
+    worked out only for the starts that fail its checks.
     """
     c = config
     arm = c.arm
-    x, y, z, u, v = state
-    gravity, height_s = c.gravity, c.arm.shoulder_height
-    cos_t, sin_t = math.cos(c.apex_azimuth), math.sin(c.apex_azimuth)
-    radius = c.apex_radius
-    # (5) at the apex, η = γ H̄ with H̄ = z - S_z: k = κ0 + κ1 (η* - γ H̄), affine in z.
-    # The modified law's apex terms, h = ρ* l1(w̄)/(1 + k) with l1 = κ_r x̄ + κ_ṙ ẋ and
-    # ψ = l2(w̄) = κ_l ȳ + κ_l̇ ẏ, x̄ = (b - b*)·e_r, ȳ = b·e_t: affine in the state too.
-    radial, rate = radius * g.radial_gain, radius * g.radial_rate_gain
-    lateral, lateral_rate = g.lateral_gain, g.lateral_rate_gain
-    k_offset = g.kappa0 + g.kappa1 * (c.target_energy + gravity * height_s)
-    k = k_offset - (g.kappa1 * gravity) * z
-    numerator = ((radial * cos_t) * x + (radial * sin_t) * y + (rate * cos_t) * u
-                 + (rate * sin_t) * v - radial * radius)
-    roll = ((lateral * cos_t) * y - (lateral * sin_t) * x + (lateral_rate * cos_t) * v
-            - (lateral_rate * sin_t) * u)
-    height = numerator / (1.0 + k)
-    above = z - height_s  # H̄
-    drop = above - height
-    with np.errstate(invalid="ignore", divide="ignore"):
-        # (16) from the apex: p_z(τ) = h
-        fall = np.sqrt(drop * (2.0 / gravity))
-        px, py = x + u * fall, y + v * fall
-        vz = fall * -gravity
-        horizontal_sq = px * px + py * py
-        horizontal = np.sqrt(horizontal_sq)
-        distance = np.sqrt(horizontal_sq + height * height)
-        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
-        c0, s0 = px * inverse_h, py * inverse_h
-        azimuth_rate = (px * v - py * u) * (inverse_h * inverse_h)
-        # shoulder = -k ε_b + (1 + k) atan2(h, ρ_h): q̇1 = (-k ρ_h ḃ_z - h ρ̇_h)/ρ² at ε_b = q1
-        shoulder_rate = (-k * horizontal * vz - height * (px * u + py * v) * inverse_h) * (
-            inverse_d * inverse_d)
-        # the paddle's frame at q = (φ_b, atan2(h, ρ_h), ψ): cos q1 = ρ_h/ρ, sin q1 = h/ρ
-        c1, s1 = horizontal * inverse_d, height * inverse_d
-        s2 = np.sin(roll)
-        c2 = np.sqrt(1.0 - s2 * s2)  # |ψ| < π/2 where decided
-        out, separation = _bounce(c.restitution, (u, v, vz), (c0, s0, c1, s1, c2, s2),
-                                  distance, azimuth_rate, shoulder_rate)
-        rise = out[2] * (1.0 / gravity)
-        # (17): up to the next apex
-        apex = np.empty_like(state)
-        np.add(px, out[0] * rise, out=apex[0])
-        np.add(py, out[1] * rise, out=apex[1])
-        np.add(height_s + height, (0.5 * gravity) * rise * rise, out=apex[2])
-        apex[3], apex[4] = out[0], out[1]
-        # The joints over the flight (start → contact + overshoot): the roll is constant; the
-        # yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k) atan(|h|/ρ_min).
-        lower, upper = arm.joint_lower_limit, arm.joint_upper_limit
-        reach = min(upper[1], -lower[1]) - LIMIT_MARGIN
-        spare = float(np.max(np.abs(k), initial=0.0))  # the worst |k| of the batch
-        top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
-        slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
-        # A fast, conservative filter (NaN fails it): every margin positive. The starts that
-        # fail it get their exact status from _reasons.
-        inner, outer = arm.paddle_inner_radius, arm.paddle_outer_radius
-        margin = np.minimum(drop, height + height_s)
-        margin = np.minimum(margin, 1.0 - np.abs(k))
-        margin = np.minimum(margin, (horizontal - _path_bound(start, z, u, v, fall, gravity))
-                            * slope - np.abs(height))
-        margin = np.minimum(margin, min(upper[2], -lower[2]) - np.abs(roll))
-        margin = np.minimum(margin, 0.5 * (outer - inner) - np.abs(distance - 0.5 * (outer
-                                                                                  + inner)))
-        margin = np.minimum(margin, separation - MIN_SEPARATION_SPEED)
-        margin = np.minimum(margin, out[2])
-        margin = np.minimum(margin, apex[2] - limits.min_apex_height)
-        fine = np.minimum(margin, limits.workspace_height - apex[2]) > 0.0
-    status = np.zeros(len(x), dtype=np.int64)
+    n = len(state[0])
+    per_start = any(np.ndim(gain) for gain in g)
+    gains = (np.stack([np.broadcast_to(np.asarray(gain, dtype=float), (n,)) for gain in g])
+             if per_start else np.array([[float(gain)] for gain in g]))
+    lower, upper = arm.joint_lower_limit, arm.joint_upper_limit
+    constants = (c.gravity, arm.shoulder_height, math.cos(c.apex_azimuth),
+                 math.sin(c.apex_azimuth), c.apex_radius, c.target_energy, c.restitution,
+                 arm.paddle_inner_radius, arm.paddle_outer_radius, min(upper[2], -lower[2]),
+                 min(upper[1], -lower[1]) - LIMIT_MARGIN, limits.min_apex_height,
+                 limits.workspace_height)
+    inputs = tuple(np.ascontiguousarray(a, dtype=float) for a in (*state, *start))
+    (apex_x, apex_y, apex_z, fall, rise, px, py, contact_z, out_x, out_y, out_z, drop, height,
+     k, roll, distance, separation, fine, slope) = _closed_form_kernel(*inputs, gains,
+                                                                      constants)
+    status = np.zeros(n, dtype=np.int64)
     covers = _yaw_covers(c)
     if not covers:
         fine &= _yaw_ok(c, start[0], start[1], px, py)
     bad = np.flatnonzero(~fine)
     if len(bad):
+        u, v = inputs[3], inputs[4]
         near = _segment_near(start[0][bad], start[1][bad], px[bad] + u[bad] * LIMIT_OVERSHOOT,
                              py[bad] + v[bad] * LIMIT_OVERSHOOT)
         status[bad] = _reasons(c, limits, bad, drop, height, k, roll, near, slope, distance,
-                               separation, out[2], apex[2])
+                               separation, out_z, apex_z)
         if not covers:
             status[bad[~_yaw_ok(c, start[0][bad], start[1][bad], px[bad], py[bad])
                        & (status[bad] != STATUS_LIMIT)]] = STATUS_UNDECIDED
-    return apex, fall, rise, (px, py, height_s + height), out, status
+    return ((apex_x, apex_y, apex_z, out_x, out_y), fall, rise, (px, py, contact_z),
+            (out_x, out_y, out_z), status)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _closed_form_kernel(x, y, z, u, v, start_x, start_y, start_z, gains, constants):
+    """The modified law's Φ (18) start by start, on components ``(n,)``; ``gains`` ``(6, 1)``
+    (the same for all) or ``(6, n)``, rows as :data:`GAIN_NAMES`. Returns the apex, τ, t_a,
+    the contact, the velocity out, the terms the loss reasons need, a conservative check that
+    every margin is positive (``fine``: the start is juggled), and the shoulder's slope bound.
+
+    NaN fails every check. The joints over the flight (start → contact + overshoot): the
+    roll is constant; the yaw is on the ball's azimuth; |shoulder| ≤ |k| π/2 + (1 + k)
+    atan(|h|/ρ_min), ρ_min ≥ ρ_h(contact) less the flight's horizontal path.
+    """
+    (gravity, height_s, cos_t, sin_t, radius, target_energy, restitution, inner, outer,
+     roll_reach, reach, min_apex, workspace) = constants
+    n = x.shape[0]
+    each = gains.shape[1] > 1
+    (apex_x, apex_y, apex_z, falls, rises, contact_x, contact_y, contact_z, out_xs, out_ys,
+     out_zs, drops, heights, ks, rolls, distances, separations) = [np.empty(n) for _ in range(17)]
+    fine = np.empty(n, dtype=np.bool_)
+    # (5) at the apex, η = γ H̄ with H̄ = z - S_z: k = κ0 + κ1 (η* - γ H̄), affine in z.
+    spare = 0.0  # the worst |k| of the batch
+    for i in range(n):
+        j = i if each else 0
+        k = gains[0, j] + gains[1, j] * (target_energy + gravity * height_s) \
+            - (gains[1, j] * gravity) * z[i]
+        if abs(k) > spare:
+            spare = abs(k)
+    top = (reach - spare * 0.5 * math.pi) / (1.0 + spare)
+    slope = math.tan(top) if 0.0 < top < 0.5 * math.pi else (math.inf if top > 0 else 0.0)
+    for i in range(n):
+        j = i if each else 0
+        xi, yi, zi, ui, vi = x[i], y[i], z[i], u[i], v[i]
+        k = gains[0, j] + gains[1, j] * (target_energy + gravity * height_s) \
+            - (gains[1, j] * gravity) * zi
+        # The modified law's apex terms, h = ρ* l1(w̄)/(1 + k) with l1 = κ_r x̄ + κ_ṙ ẋ and
+        # ψ = l2(w̄) = κ_l ȳ + κ_l̇ ẏ, x̄ = (b - b*)·e_r, ȳ = b·e_t (17)
+        radial, rate = radius * gains[2, j], radius * gains[3, j]
+        lateral, lateral_rate = gains[4, j], gains[5, j]
+        numerator = ((radial * cos_t) * xi + (radial * sin_t) * yi + (rate * cos_t) * ui
+                     + (rate * sin_t) * vi - radial * radius)
+        roll = ((lateral * cos_t) * yi - (lateral * sin_t) * xi + (lateral_rate * cos_t) * vi
+                - (lateral_rate * sin_t) * ui)
+        height = numerator / (1.0 + k)
+        drop = (zi - height_s) - height  # H̄ - h
+        # (16) from the apex: p_z(τ) = h
+        fall = math.sqrt(drop * (2.0 / gravity))
+        px, py = xi + ui * fall, yi + vi * fall
+        vz = fall * -gravity
+        horizontal_sq = px * px + py * py
+        horizontal = math.sqrt(horizontal_sq)
+        distance = math.sqrt(horizontal_sq + height * height)
+        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
+        azimuth_rate = (px * vi - py * ui) * (inverse_h * inverse_h)
+        # shoulder = -k ε_b + (1 + k) atan2(h, ρ_h): q̇1 = (-k ρ_h ḃ_z - h ρ̇_h)/ρ² at ε_b = q1
+        shoulder_rate = (-k * horizontal * vz - height * (px * ui + py * vi) * inverse_h) * (
+            inverse_d * inverse_d)
+        # the paddle's frame at q = (φ_b, atan2(h, ρ_h), ψ): cos q1 = ρ_h/ρ, sin q1 = h/ρ
+        sin_roll = math.sin(roll)
+        frame = (px * inverse_h, py * inverse_h, horizontal * inverse_d, height * inverse_d,
+                 math.sqrt(1.0 - sin_roll * sin_roll), sin_roll)  # |ψ| < π/2 where decided
+        (out_x, out_y, out_z), separation = _bounce_one(restitution, (ui, vi, vz), frame,
+                                                        distance, azimuth_rate, shoulder_rate)
+        rise = out_z * (1.0 / gravity)
+        # (17): up to the next apex
+        top_z = (height_s + height) + (0.5 * gravity) * rise * rise
+        path = math.sqrt(ui * ui + vi * vi) * (
+            math.sqrt(max(2.0 * (zi - start_z[i]) / gravity, 0.0)) + fall + LIMIT_OVERSHOOT)
+        fine[i] = (drop > 0.0 and height + height_s > 0.0 and 1.0 - abs(k) > 0.0
+                   and (horizontal - path) * slope - abs(height) > 0.0
+                   and roll_reach - abs(roll) > 0.0
+                   and 0.5 * (outer - inner) - abs(distance - 0.5 * (outer + inner)) > 0.0
+                   and separation - MIN_SEPARATION_SPEED > 0.0 and out_z > 0.0
+                   and top_z - min_apex > 0.0 and workspace - top_z > 0.0)
+        apex_x[i], apex_y[i], apex_z[i] = px + out_x * rise, py + out_y * rise, top_z
+        falls[i], rises[i], contact_x[i], contact_y[i] = fall, rise, px, py
+        contact_z[i] = height_s + height
+        out_xs[i], out_ys[i], out_zs[i], drops[i], heights[i] = out_x, out_y, out_z, drop, height
+        ks[i], rolls[i], distances[i], separations[i] = k, roll, distance, separation
+    return (apex_x, apex_y, apex_z, falls, rises, contact_x, contact_y, contact_z, out_xs,
+            out_ys, out_zs, drops, heights, ks, rolls, distances, separations, fine, slope)
 
 
 def _reasons(config: SpatialLawConfig, limits: Limits, rows: IntArray, drop, height, k, roll,
@@ -350,17 +386,8 @@ def _bounce(restitution: float, incoming: tuple[FloatArray, ...], frame: tuple[F
     return (bx - impulse * nx, by - impulse * ny, bz - impulse * nz), -restitution * approach
 
 
-def _path_bound(start: tuple[FloatArray, ...], z: FloatArray, u: FloatArray, v: FloatArray,
-                fall: FloatArray, gravity: float) -> float:
-    """The longest horizontal path of a flight of the batch, start → contact + overshoot [m]:
-    the fastest horizontal speed times the longest flight (the rise from the start's height
-    to the apex, then the fall). The contact's distance from the base axis less it bounds
-    the flight's least distance from below (:func:`_segment_near` is exact)."""
-    if not len(z):
-        return 0.0
-    speed = math.sqrt(float(np.max(u * u + v * v)))
-    rise = math.sqrt(max(2.0 * float(np.max(z - start[2])) / gravity, 0.0))
-    return speed * (rise + float(np.nanmax(fall, initial=0.0)) + LIMIT_OVERSHOOT)
+#: :func:`_bounce` compiled for one start (in :func:`_closed_form_kernel`).
+_bounce_one = numba.njit(cache=True, error_model="numpy")(_bounce)
 
 
 def _segment_near(ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray) -> FloatArray:
@@ -378,12 +405,12 @@ def _yaw_covers(config: SpatialLawConfig) -> bool:
     return bool(lower <= config.apex_azimuth - math.pi and upper >= config.apex_azimuth + math.pi)
 
 
-def _result(apex: FloatArray, fall: FloatArray, rise: FloatArray,
+def _result(apex: tuple[FloatArray, ...], fall: FloatArray, rise: FloatArray,
             contact: tuple[FloatArray, ...], out: tuple[FloatArray, ...],
             status: IntArray) -> BatchStep:
     ok = status == STATUS_OK
     nan = np.where(ok, 1.0, np.nan)
-    return BatchStep(apex * nan[:, None], fall * nan, rise * nan,
+    return BatchStep(np.stack(apex, axis=-1) * nan[:, None], fall * nan, rise * nan,
                      np.stack(contact, axis=-1) * nan[:, None],
                      np.stack(out, axis=-1) * nan[:, None], status)
 
@@ -400,13 +427,23 @@ class _Flight(NamedTuple):
     shoulder_terms: tuple[FloatArray, FloatArray]  # original: (l1 at t = 0, l̇1); modified: (h, 0)
     roll_terms: tuple[FloatArray, FloatArray]      # (l2 at t = 0, l̇2) (modified: (ψ, 0))
 
+    def take(self, rows: IntArray) -> _Flight:
+        """The flights ``rows``."""
+        def at(a: FloatArray) -> FloatArray:
+            return a[rows] if np.ndim(a) else a
 
-def _flight(config: SpatialLawConfig, law: str, position: FloatArray, velocity: FloatArray,
-            g: Gains) -> _Flight:
+        return _Flight(tuple(map(at, self.p)), tuple(map(at, self.w)), at(self.k),
+                       tuple(map(at, self.shoulder_terms)), tuple(map(at, self.roll_terms)))
+
+
+def _flight(config: SpatialLawConfig, law: str, position: tuple[FloatArray, ...],
+            velocity: tuple[FloatArray, ...], g: Gains) -> _Flight:
+    """The flights from ``position`` (b (3) [m]) with ``velocity`` (ḃ (3) [m/s]), each
+    component ``(n,)``."""
     c = config
     gravity, height_s = c.gravity, c.arm.shoulder_height
-    p = (position[:, 0], position[:, 1], position[:, 2] - height_s)
-    w = (velocity[:, 0], velocity[:, 1], velocity[:, 2])
+    p = (position[0], position[1], position[2] - height_s)
+    w = (velocity[0], velocity[1], velocity[2])
     # (5): η = ½ ḃ_z² + γ p_z, constant along the flight
     k = g.kappa0 + g.kappa1 * (c.target_energy - 0.5 * w[2] ** 2 - gravity * p[2])
     radial, lateral, radial_rate, lateral_rate = _target_frame(c, p[0], p[1], w[0], w[1])
@@ -428,63 +465,163 @@ def _flight(config: SpatialLawConfig, law: str, position: FloatArray, velocity: 
     return _Flight(p, w, k, shoulder_terms, roll_terms)
 
 
-def _joints_along(law: str, gravity: float, f: _Flight, t: FloatArray, index: tuple = ()
+def _ball_at(gravity: float, f: _Flight, t: FloatArray
+             ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """b - S at times ``t`` [s] after the flights' starts (free flight) [m]."""
+    return (f.p[0] + f.w[0] * t, f.p[1] + f.w[1] * t,
+            f.p[2] + t * (f.w[2] - (0.5 * gravity) * t))
+
+
+def _roll_at(f: _Flight, t: FloatArray | float) -> FloatArray:
+    """The roll ψ = l2(t) [rad] (linear in time; constant for the modified law)."""
+    return f.roll_terms[0] + f.roll_terms[1] * t
+
+
+def _joints_along(law: str, gravity: float, f: _Flight, t: FloatArray
                   ) -> tuple[FloatArray, ...]:
     """(b - S (3), elevation ε_b, shoulder, roll) at times ``t`` of the flights ``f``."""
-    def at(a: FloatArray) -> FloatArray:
-        return a[index] if index else a
-
-    px = at(f.p[0]) + at(f.w[0]) * t
-    py = at(f.p[1]) + at(f.w[1]) * t
-    pz = at(f.p[2]) + at(f.w[2]) * t - 0.5 * gravity * t * t
-    horizontal = np.hypot(px, py)
+    px, py, pz = _ball_at(gravity, f, t)
+    horizontal = np.sqrt(px * px + py * py)
     elevation = np.arctan2(pz, horizontal)
-    k = at(f.k)
-    first, rate = at(f.shoulder_terms[0]), at(f.shoulder_terms[1])
+    first, rate = f.shoulder_terms
     if law == "original":
-        shoulder = -k * elevation + first + rate * t
+        shoulder = -f.k * elevation + first + rate * t
     else:
-        shoulder = -k * elevation + (1.0 + k) * np.arctan2(first, horizontal)
-    roll = at(f.roll_terms[0]) + at(f.roll_terms[1]) * t
-    return px, py, pz, elevation, shoulder, roll
+        shoulder = -f.k * elevation + (1.0 + f.k) * np.arctan2(first, horizontal)
+    return px, py, pz, elevation, shoulder, _roll_at(f, t)
 
 
-def _sampled_crossings(law: str, gravity: float, f: _Flight, times: FloatArray
-                       ) -> NDArray[np.bool_]:
-    """Where ε_b - shoulder changes sign from + to - between samples ``(n, m)``: ``(n, m-1)``.
+def _mirror_angle(f: _Flight) -> tuple[FloatArray, FloatArray]:
+    """The original law's θ(t) = l1(t)/(1 + k) = θ0 + θ̇ t: (θ0 [rad], θ̇ [rad/s])."""
+    one_k = 1.0 + f.k
+    return f.shoulder_terms[0] / one_k, f.shoulder_terms[1] / one_k
+
+
+#: Samples × starts worked out together by :func:`_sampled_crossings` (arrays of at most
+#: 128 kB: the allocator then reuses its memory instead of faulting fresh pages in).
+SAMPLE_BLOCK = 16384
+
+
+def _sampled_crossings(law: str, gravity: float, f: _Flight, floor: FloatArray,
+                       grid: FloatArray
+                       ) -> tuple[NDArray[np.bool_], IntArray, FloatArray, FloatArray]:
+    """The first + → - sign change of ε_b - shoulder between the samples ``grid`` ``(m,)``
+    (from 0 to 1) of each flight's span ``floor`` ``(n,)`` [s]: (found ``(n,)``, the sample
+    before it ``(n,)``, the :func:`_impact_gap` there and at the next sample).
 
     ε_b - shoulder = (1 + k)(ε_b - θ) with θ = l1(t)/(1 + k) (original) or atan2(h, ρ_h)
     (modified), and ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ has its sign (|ε_b - θ| < π):
-    no arc tangent per sample (the modified law's sign is that of p_z - h). Worked out
-    sample-major (``(m, n)``, each sample's row contiguous).
+    no arc tangent per sample (the modified law's sign is that of p_z - h), and no cosine
+    either: e^{iθ_j} on the uniform samples θ_j = θ0 + j δ is e^{iθ0} turned j times by
+    e^{iδ}. Worked out SAMPLE_BLOCK samples × starts at a time, sample-major.
     """
-    t = np.ascontiguousarray(times.T)
-    pz = f.p[2] + f.w[2] * t - 0.5 * gravity * t * t
-    if law == "original":
-        px = f.p[0] + f.w[0] * t
-        py = f.p[1] + f.w[1] * t
-        one_k = 1.0 + f.k
-        # θ_j = θ_0 + j δ on the row's uniform samples: cos θ_j, sin θ_j by rotating by δ
-        first = np.broadcast_to(f.shoulder_terms[0] / one_k, t.shape[1:])
-        step = np.broadcast_to(f.shoulder_terms[1] / one_k, t.shape[1:]) * (t[1] - t[0])
-        cos, sin = np.empty_like(t), np.empty_like(t)
-        cos[0], sin[0] = np.cos(first), np.sin(first)
-        turn_cos, turn_sin = np.cos(step), np.sin(step)
-        for j in range(1, len(t)):
-            cos[j] = cos[j - 1] * turn_cos - sin[j - 1] * turn_sin
-            sin[j] = sin[j - 1] * turn_cos + cos[j - 1] * turn_sin
-        sign = pz * cos - np.sqrt(px * px + py * py) * sin
-    else:
-        sign = pz - f.shoulder_terms[0]
-    return ((sign[:-1] > 0.0) & (sign[1:] <= 0.0)).T
+    n, count = len(floor), len(grid)
+    found = np.zeros(n, dtype=bool)
+    first = np.zeros(n, dtype=np.int64)
+    gap_low, gap_high = np.full(n, np.nan), np.full(n, np.nan)
+    block = max(2, SAMPLE_BLOCK // max(n, 1))
+    original = law == "original"
+    if original:
+        start, rate = _mirror_angle(f)
+        step = rate * (floor * grid[1])
+        turn = np.cos(step) + 1j * np.sin(step)
+        heading = None  # e^{iθ_j} at the last sample worked out
+    previous = None
+    for j0 in range(0, count, block):
+        times = grid[j0:j0 + block, None] * floor
+        px, py, pz = _ball_at(gravity, f, times)
+        if original:
+            rotation = np.empty(times.shape, dtype=complex)
+            for row in rotation:
+                if heading is None:
+                    row.real, row.imag = np.cos(start), np.sin(start)
+                else:
+                    np.multiply(heading, turn, out=row)
+                heading = row
+            sign = _mirror_gap(pz, np.sqrt(px * px + py * py), rotation.real, rotation.imag)
+        else:
+            sign = pz - f.shoulder_terms[0]
+        if previous is not None:
+            sign = np.concatenate([previous[None], sign])
+        crossing = (sign[:-1] > 0.0) & (sign[1:] <= 0.0)
+        new = crossing.any(axis=0) & ~found
+        if new.any():
+            columns = np.flatnonzero(new)
+            at = np.argmax(crossing[:, columns], axis=0)
+            first[columns] = at + (j0 - (previous is not None))
+            gap_low[columns], gap_high[columns] = sign[at, columns], sign[at + 1, columns]
+            found |= new
+        previous = sign[-1]
+    return found, first, gap_low, gap_high
+
+
+def _mirror_gap(pz: FloatArray, horizontal: FloatArray, cos: FloatArray, sin: FloatArray
+                ) -> FloatArray:
+    """ρ sin(ε_b - θ) = p_z cos θ - ρ_h sin θ [m] from the ball's height p_z and distance ρ_h
+    from the base axis [m] and the cosine and sine of the original law's θ (13)."""
+    return pz * cos - horizontal * sin
+
+
+def _impact_gap(law: str, gravity: float, f: _Flight, t: FloatArray
+                ) -> tuple[FloatArray, FloatArray]:
+    """The sign function of :func:`_sampled_crossings` at times ``t`` and its time derivative:
+    p_z cos θ - ρ_h sin θ (original, θ = θ0 + θ̇ t) or p_z - h (modified) [m], and [m/s]."""
+    px, py, pz = _ball_at(gravity, f, t)
+    vz = f.w[2] - gravity * t
+    if law != "original":
+        return pz - f.shoulder_terms[0], vz
+    start, rate = _mirror_angle(f)
+    theta = start + rate * t
+    cos, sin = np.cos(theta), np.sin(theta)
+    horizontal = np.sqrt(px * px + py * py)
+    horizontal_rate = (px * f.w[0] + py * f.w[1]) / horizontal
+    return (_mirror_gap(pz, horizontal, cos, sin),
+            (vz - horizontal * rate) * cos - (pz * rate + horizontal_rate) * sin)
+
+
+#: The impact time is refined until a step is at most this many round-offs of it.
+ROOT_ULPS = 4.0
+#: At most this many refinements (bisection alone narrows 16 ms to round-off in ~50).
+ROOT_ITERATIONS = 100
+
+
+def _impact_times(law: str, gravity: float, f: _Flight, low: FloatArray, high: FloatArray,
+                  gap_low: FloatArray, gap_high: FloatArray) -> FloatArray:
+    """The zero of :func:`_impact_gap` in each bracket [low, high] [s] (gap + at low, - or 0
+    at high; the flights ``f`` those of the brackets, ``(r,)`` each), to round-off: Newton's
+    method on the gap's analytic derivative from the secant point, kept inside the bracket
+    (a step leaving it is a bisection); NaN where it does not settle."""
+    root = np.full(len(low), np.nan)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        t = low + (high - low) * (gap_low / (gap_low - gap_high))
+    active = np.arange(len(low))
+    for _ in range(ROOT_ITERATIONS):
+        if not len(active):
+            break
+        with np.errstate(invalid="ignore", divide="ignore"):
+            gap, rate = _impact_gap(law, gravity, f, t)
+            above = gap > 0.0
+            low, high = np.where(above, t, low), np.where(above, high, t)
+            newton = t - gap / rate
+            tolerance = ROOT_ULPS * np.finfo(float).eps * np.abs(t)
+            settled = (np.abs(newton - t) <= tolerance) | (gap == 0.0)
+            collapsed = ~settled & (high - low <= tolerance)
+            inside = (newton > low) & (newton < high)
+            t = np.where(inside, newton, 0.5 * (low + high))
+        done = settled | collapsed
+        root[active[done]] = np.where(settled[done], newton[done], t[done])
+        if done.any():
+            keep = np.flatnonzero(~done)
+            active, t, low, high = active[keep], t[keep], low[keep], high[keep]
+            f = f.take(keep)
+    return root
 
 
 def _mirror_bound(law: str, f: _Flight, duration: FloatArray) -> FloatArray:
     """max |θ(t)| over the flight [rad] (θ of :func:`_sampled_crossings`), or a bound of it."""
     if law == "original":
-        one_k = 1.0 + f.k
-        start = f.shoulder_terms[0]
-        return np.maximum(np.abs(start), np.abs(start + f.shoulder_terms[1] * duration)) / one_k
+        start, rate = _mirror_angle(f)
+        return np.maximum(np.abs(start), np.abs(start + rate * duration))
     near = _segment_near(f.p[0], f.p[1], f.p[0] + f.w[0] * duration, f.p[1] + f.w[1] * duration)
     return np.abs(f.shoulder_terms[0]) / near
 
@@ -496,26 +633,35 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
 
     The impact is the first descending zero of ε_b(t) - shoulder(t) (where the paddle's plane
     crosses the ball, the yaw being on the ball's azimuth), sampled at most SAMPLE_SPACING
-    apart from the flight's start to the floor and refined by Chandrupatla's method; joint
-    limits are checked on the same samples up to the impact (a sample near a limit, or a limit
-    only just after the impact, is left to the simulation).
+    apart from the flight's start to the floor and refined to round-off (Newton's method kept
+    in the bracket, :func:`_impact_times`); joint limits are checked on the same samples up
+    to the impact (a sample near a limit, or a limit only just after the impact, is left to
+    the simulation).
     """
-    c = config
     b = np.atleast_2d(np.asarray(position, dtype=float))
     w = np.atleast_2d(np.asarray(velocity, dtype=float))
-    n = len(b)
-    g = gains_for(c, n) if gains is None else gains
+    g = gains_for(config, len(b)) if gains is None else gains
+    apex, fall, rise, contact, out, status = _numerical(config, law, tuple(b.T), tuple(w.T), g,
+                                                        limits)
+    return _result(apex, fall, rise, contact, out, status)
+
+
+def _numerical(config: SpatialLawConfig, law: str, position: tuple[FloatArray, ...],
+               velocity: tuple[FloatArray, ...], g: Gains, limits: Limits) -> tuple:
+    """:func:`numerical_step` on the components (each ``(n,)``) of the flight starts: returns
+    (apex (5), τ, t_a, contact (3), velocity out (3), status), components ``(n,)``."""
+    c = config
+    n = len(position[0])
     gravity, arm = c.gravity, c.arm
-    f = _flight(c, law, b, w, g)
+    f = _flight(c, law, position, velocity, g)
     status = np.zeros(n, dtype=np.int64)
-    floor = (w[:, 2] + np.sqrt(np.maximum(w[:, 2] ** 2 + 2.0 * gravity * b[:, 2], 0.0))) / gravity
+    bz, wz = position[2], velocity[2]
+    floor = (wz + np.sqrt(np.maximum(wz * wz + 2.0 * gravity * bz, 0.0))) / gravity
     count = max(2, math.ceil(float(np.max(floor, initial=0.0)) / SAMPLE_SPACING) + 1)
-    times = floor[:, None] * np.linspace(0.0, 1.0, count)[None, :]
+    grid = np.linspace(0.0, 1.0, count)
     k = np.broadcast_to(f.k, (n,))
     with np.errstate(invalid="ignore", divide="ignore"):
-        crossing = _sampled_crossings(law, gravity, f, times)
-        found = crossing.any(axis=1)
-        first = np.argmax(crossing, axis=1)
+        found, first, gap_low, gap_high = _sampled_crossings(law, gravity, f, floor, grid)
         # The shoulder, -k ε_b + (1 + k) θ(t), θ = l1/(1 + k) (original) or atan2(h, ρ_h):
         # |shoulder| ≤ |k| π/2 + (1 + k) max |θ|; rows where that is not clear of the limits
         # are checked on the samples themselves.
@@ -526,49 +672,43 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
     check = np.flatnonzero(found & ~clear)
     if len(check):
         with np.errstate(invalid="ignore", divide="ignore"):
-            *_, shoulder, _ = _joints_along(law, gravity, f, times[check],
-                                            (check[:, None],))
-        samples = np.arange(count)[None, :]
-        upto = samples <= first[check, None]
-        hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=1)
+            *_, shoulder, _ = _joints_along(law, gravity, f.take(check),
+                                            grid[:, None] * floor[check])
+        samples = np.arange(count)[:, None]
+        upto = samples <= first[check]
+        hard = np.any(((shoulder < arm.lower[1]) | (shoulder > arm.upper[1])) & upto, axis=0)
         near = np.any(((shoulder < arm.lower[1] + LIMIT_MARGIN)
                        | (shoulder > arm.upper[1] - LIMIT_MARGIN))
-                      & (samples <= first[check, None] + 1), axis=1)
+                      & (samples <= first[check] + 1), axis=0)
         status[check[hard]] = STATUS_LIMIT
         status[check[near & ~hard]] = STATUS_UNDECIDED
-    yaw_ok = _yaw_ok(c, b[:, 0], b[:, 1], b[:, 0] + w[:, 0] * floor, b[:, 1] + w[:, 1] * floor)
+    yaw_ok = _yaw_ok(c, position[0], position[1], position[0] + velocity[0] * floor,
+                     position[1] + velocity[1] * floor)
     status[(status == STATUS_OK) & ~yaw_ok] = STATUS_UNDECIDED
     rows = np.flatnonzero(found)
     fall = np.full(n, np.nan)
     if len(rows):
-        low = times[rows, first[rows]]
-        high = times[rows, first[rows] + 1]
-
-        def gap(t: FloatArray, index: IntArray) -> FloatArray:
-            *_, e, q1, _ = _joints_along(law, gravity, f, t, (index.astype(np.int64),))
-            return e - q1
-
-        root = elementwise.find_root(gap, (low, high), args=(rows.astype(float),))
-        fall[rows] = np.where(root.success, root.x, np.nan)
-        status[rows[~root.success]] = STATUS_UNDECIDED  # a sign change the sampling misread
+        span = floor[rows]
+        fall[rows] = _impact_times(law, gravity, f.take(rows), span * grid[first[rows]],
+                                   span * grid[first[rows] + 1], gap_low[rows], gap_high[rows])
+    status[found & np.isnan(fall)] = STATUS_UNDECIDED  # a sign change the sampling misread
     with np.errstate(invalid="ignore", divide="ignore"):
-        index = np.arange(n)
         t = np.where(np.isfinite(fall), fall, 0.0)
-        px, py, pz, _, shoulder, roll = _joints_along(law, gravity, f, t, (index,))
+        px, py, pz = _ball_at(gravity, f, t)
         # The roll is linear in time (constant for the modified law): limits at the ends.
-        first_roll = _joints_along(law, gravity, f, np.zeros(n), (index,))[-1]
-        late_roll = _joints_along(law, gravity, f, t + LIMIT_OVERSHOOT, (index,))[-1]
+        roll = _roll_at(f, t)
+        first_roll, late_roll = _roll_at(f, 0.0), _roll_at(f, t + LIMIT_OVERSHOOT)
 
-        def outside(q: FloatArray, margin: float = 0.0) -> NDArray[np.bool_]:
-            return ~((q > arm.lower[2] + margin) & (q < arm.upper[2] - margin))
+        def outside(q: FloatArray) -> NDArray[np.bool_]:
+            return ~((q > arm.lower[2]) & (q < arm.upper[2]))
 
-        hit = (status == STATUS_OK) & (outside(first_roll) | outside(roll))
-        status[hit] = STATUS_LIMIT
-        status[(status == STATUS_OK) & (outside(late_roll) | (np.abs(roll) >= 0.5 * math.pi)
-                                        | ~(np.abs(shoulder) < 0.5 * math.pi))
-               ] = STATUS_UNDECIDED
         horizontal_sq = px * px + py * py
         horizontal = np.sqrt(horizontal_sq)
+        hit = (status == STATUS_OK) & (outside(first_roll) | outside(roll))
+        status[hit] = STATUS_LIMIT
+        # at the impact the shoulder is the ball's elevation, inside ±π/2 off the base axis
+        status[(status == STATUS_OK) & (outside(late_roll) | (np.abs(roll) >= 0.5 * math.pi)
+                                        | ~(horizontal > 0.0))] = STATUS_UNDECIDED
         vx, vy = f.w[0], f.w[1]
         vz = f.w[2] - gravity * t
         azimuth_rate = (px * vy - py * vx) / horizontal_sq
@@ -582,13 +722,16 @@ def numerical_step(config: SpatialLawConfig, law: str, position: ArrayLike, velo
             shoulder_rate = (-f.k * elevation_rate - (1.0 + f.k) * height * horizontal_rate
                              / (horizontal_sq + height * height))
         distance = np.sqrt(distance_sq)
-        frame = (px / horizontal, py / horizontal, np.cos(shoulder), np.sin(shoulder),
-                 np.cos(roll), np.sin(roll))
+        # the paddle's frame: yaw φ_b, shoulder = ε_b (cos ρ_h/ρ, sin p_z/ρ), roll |ψ| < π/2
+        inverse_h, inverse_d = 1.0 / horizontal, 1.0 / distance
+        sin_roll = np.sin(roll)
+        frame = (px * inverse_h, py * inverse_h, horizontal * inverse_d, pz * inverse_d,
+                 np.sqrt(1.0 - sin_roll * sin_roll), sin_roll)
         out, separation = _bounce(c.restitution, (vx, vy, vz), frame, distance, azimuth_rate,
                                   shoulder_rate)
         contact = (px, py, pz + arm.shoulder_height)
         apex, rise = _after_impact(c, limits, status, contact, out, separation, distance)
-    return _result(apex, fall, rise, contact, out, status)
+    return apex, fall, rise, contact, out, status
 
 
 # --- many impacts ---------------------------------------------------------------------------
@@ -602,8 +745,7 @@ def start_status(config: SpatialLawConfig, states: ArrayLike, law: str,
     s = np.atleast_2d(np.asarray(states, dtype=float))
     g = gains_for(c, len(s)) if gains is None else gains
     k = g.kappa0 + g.kappa1 * (c.target_energy - c.gravity * (s[:, 2] - c.arm.shoulder_height))
-    velocity = np.column_stack([s[:, 3], s[:, 4], np.zeros(len(s))])
-    f = _flight(c, law, s[:, :3], velocity, g)
+    f = _flight(c, law, (s[:, 0], s[:, 1], s[:, 2]), (s[:, 3], s[:, 4], np.zeros(len(s))), g)
     with np.errstate(invalid="ignore", divide="ignore"):
         *_, elevation, shoulder, roll = _joints_along(law, c.gravity, f, np.zeros(len(s)))
         gap = np.cos(roll) * np.sin(elevation - shoulder)
@@ -636,7 +778,7 @@ class BatchRun:
 
 
 #: Starts stepped together per sub-batch (their temporaries stay in the processor's cache).
-CHUNK = 4096
+CHUNK = 8192
 
 
 def iterate(config: SpatialLawConfig, law: str, states: ArrayLike, impacts: int,
@@ -690,8 +832,8 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
         error = np.linalg.norm(s[:, :3] - point, axis=1)
     tail = np.full((kept, n, 5), np.nan)
     alive = np.flatnonzero(status == STATUS_OK)
-    state = np.ascontiguousarray(s[alive].T)
-    start = tuple(state[:3])
+    state = tuple(np.ascontiguousarray(s[alive].T))
+    start = state[:3]
     velocity = (state[3], state[4], np.zeros(len(alive)))
     g = every.take(alive)
     done = 0
@@ -701,10 +843,7 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
         if fast:
             apex, _, _, contact, out, code = _closed_form(c, state, g, limits, start)
         else:
-            result = numerical_step(c, law, np.stack(start, axis=-1),
-                                    np.stack(velocity, axis=-1), g, limits)
-            apex, contact = np.ascontiguousarray(result.apex.T), tuple(result.contact.T)
-            out, code = tuple(result.velocity_out.T), result.status
+            apex, _, _, contact, out, code = _numerical(c, law, start, velocity, g, limits)
         stepped = len(alive)
         ok = code == STATUS_OK
         if not ok.all():
@@ -714,13 +853,13 @@ def _iterate_chunk(config: SpatialLawConfig, law: str, s: FloatArray, impacts: i
             status[alive[lost]] = code[lost]
             alive = alive[ok]
             g = g.take(ok)
-            apex = apex[:, ok]
+            apex = tuple(a[ok] for a in apex)
             contact = tuple(a[ok] for a in contact)
             out = tuple(a[ok] for a in out)
         state, start, velocity = apex, contact, out
         done = step + 1
         if point is not None or kept or step == impacts - 1:
-            stacked = state.T
+            stacked = np.stack(state, axis=-1)
             final[alive] = stacked
             if point is not None:
                 distance = np.linalg.norm(stacked[:, :3] - point, axis=1)
