@@ -4,7 +4,9 @@
 - :class:`Processes` starts node processes (logs to files, never to a pipe that could fill)
   and ends every one of them in teardown: SIGINT, wait, SIGKILL;
 - :class:`Probe` is the test's own rclpy node in its own context on that domain, spinning in
-  a thread: it records the topics it is told to, publishes, and calls parameter services.
+  a thread: it records the topics it is told to, publishes, and calls parameter services;
+- :func:`record_spatial_run` records the whole spatial graph once (the session fixture
+  ``recorded_spatial_run`` of conftest.py, which both replay tests read).
 """
 
 from __future__ import annotations
@@ -17,7 +19,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import rclpy
 from rcl_interfaces.msg import Parameter as ParameterMsg
@@ -199,3 +201,44 @@ class Probe:
         self._thread.join(timeout=2.0)
         self.node.destroy_node()
         rclpy.try_shutdown(context=self.context)
+
+
+#: The recorded run's length [s]: ~6 s start-up, release and first fall, then juggling.
+RECORDED_RUN_S = 20.0
+#: The recorded run's domain index (:func:`domain`; the replay tests' area: +50..+59).
+RECORDED_RUN_DOMAIN_INDEX = 13
+#: Small images, so that a replay's vision node keeps up on 2 shared cores.
+SMALL_IMAGES = """\
+camera_node:
+  ros__parameters:
+    image_width: 320
+    image_height: 240
+    focal_length: 300.0
+"""
+
+
+class RecordedRun(NamedTuple):
+    """A recorded run: its bag, the extra params file it ran with, the launcher's outcome and
+    its log."""
+
+    bag: Path
+    params: Path
+    outcome: Any
+    log: str
+
+
+def record_spatial_run(folder: Path) -> RecordedRun:
+    """The whole spatial graph with the recorder for RECORDED_RUN_S, small images (the
+    launcher stops every process)."""
+    from juggler_bringup import launcher
+
+    params = folder / "small_images.yaml"
+    params.write_text(SMALL_IMAGES)
+    bag, log = folder / "run.mcap", folder / "launch.log"
+    plan = launcher.graph_plan("spatial", params=[params], record=bag)
+    with log.open("w") as out:
+        runner = launcher.Launcher(
+            plan.nodes, launcher.environment(domain_id=domain(RECORDED_RUN_DOMAIN_INDEX)),
+            out=out, cwd=REPO_ROOT)
+        outcome = runner.run(duration=RECORDED_RUN_S)
+    return RecordedRun(bag, params, outcome, log.read_text())

@@ -80,31 +80,53 @@ def _stop(process: subprocess.Popen) -> tuple[int, str, str]:
     return process.returncode, out, err
 
 
+class _TriggerCaller:
+    """Calls std_srvs/Trigger services from a node in a context of its own (``with``)."""
+
+    def __init__(self, name: str) -> None:
+        self._name = name
+
+    def __enter__(self) -> _TriggerCaller:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from std_srvs.srv import Trigger
+
+        self._trigger = Trigger
+        self._context = rclpy.Context()
+        rclpy.init(context=self._context)
+        self._node = rclpy.create_node(self._name, context=self._context)
+        self._executor = SingleThreadedExecutor(context=self._context)
+        self._executor.add_node(self._node)
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self._context.try_shutdown()
+
+    def wait(self, service: str, timeout: float = 30.0) -> None:
+        client = self._node.create_client(self._trigger, service)
+        assert client.wait_for_service(timeout_sec=timeout), service
+        self._node.destroy_client(client)
+
+    def call(self, service: str, timeout: float = 10.0) -> object:
+        """The service's response (asserted to have come)."""
+        client = self._node.create_client(self._trigger, service)
+        assert client.wait_for_service(timeout_sec=30), service
+        future = client.call_async(self._trigger.Request())
+        self._executor.spin_until_future_complete(future, timeout_sec=timeout)
+        self._node.destroy_client(client)
+        assert future.result() is not None, service
+        return future.result()
+
+
 def _resume_when_recorded(recorder: subprocess.Popen, topic: str) -> str:
     """Resume a ``--start-paused`` player once ``recorder`` has subscribed to its ``topic``.
 
     Returns the recorder's log line that says so."""
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-
     subscribed = _wait_ready(recorder, text=f"subscribed to {topic}")
     time.sleep(1.0)  # the new subscription is matched by the player's publisher in turn
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node("resume_test_client", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        client = node.create_client(Trigger, "/juggler_player/resume")
-        assert client.wait_for_service(timeout_sec=30)
-        future = client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=10)
-        assert future.result() is not None and future.result().success
-    finally:
-        context.try_shutdown()
+    with _TriggerCaller("resume_test_client") as services:
+        assert services.call("/juggler_player/resume").success
     return subscribed
-
 
 def _decoded(path: Path) -> dict[str, list]:
     by_topic: dict[str, list] = {}
@@ -432,30 +454,16 @@ def test_fuzz_play_of_damaged_bags_warns_or_fails_with_one_line(tmp_path, capsys
 
 @pytest.mark.timeout(120)
 def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, spawn):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-
     bag = tmp_path / "in.mcap"
     _play_bag(bag)
     recorder = spawn([*JUGGLER, "record", "/p/a", "-o", "paused.mcap"], cwd=tmp_path)
     _wait_ready(recorder)
     player = spawn([*JUGGLER, "play", str(bag), "--topics", "/p/a", "--start-paused",
                     "--delay", "2", "--rate", "4"])
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node("pause_test_client", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
+    with _TriggerCaller("pause_test_client") as services:
 
         def call(name: str) -> object:
-            client = node.create_client(Trigger, f"/juggler_player/{name}")
-            assert client.wait_for_service(timeout_sec=30), name
-            future = client.call_async(Trigger.Request())
-            executor.spin_until_future_complete(future, timeout_sec=10)
-            node.destroy_client(client)
-            return future.result()
+            return services.call(f"/juggler_player/{name}")
 
         assert call("is_paused").success
         _wait_ready(recorder, text="subscribed to /p/a")  # the recorder found the player
@@ -472,8 +480,6 @@ def test_player_starts_paused_steps_and_resumes_through_its_services(tmp_path, s
         out, err = player.communicate(timeout=30)
         assert player.returncode == 0, err
         assert "/p/a: 200 messages published" in out
-    finally:
-        context.try_shutdown()
     time.sleep(0.3)
     assert _stop(recorder)[0] == 0
     decoded = _decoded(tmp_path / "paused.mcap")
@@ -528,10 +534,6 @@ def test_qos_profile_overrides_for_record_and_play(tmp_path, spawn, capsys):
 
 @pytest.mark.timeout(120)
 def test_snapshot_mode_writes_the_buffer_only_when_asked(tmp_path, spawn):
-    import rclpy
-    from rclpy.executors import SingleThreadedExecutor
-    from std_srvs.srv import Trigger
-
     recorder = spawn([*JUGGLER, "record", "/s/js", "-o", "snap.mcap", "--snapshot-mode",
                       "--max-cache-size", "20000"], cwd=tmp_path)
     _wait_ready(recorder)
@@ -542,26 +544,16 @@ def test_snapshot_mode_writes_the_buffer_only_when_asked(tmp_path, spawn):
         load.communicate(timeout=40)
         assert load.returncode == 0
 
-    context = rclpy.Context()
-    rclpy.init(context=context)
-    try:
-        node = rclpy.create_node("snapshot_test_client", context=context)
-        executor = SingleThreadedExecutor(context=context)
-        executor.add_node(node)
-        client = node.create_client(Trigger, "/juggler_recorder/snapshot")
-        assert client.wait_for_service(timeout_sec=30)
+    with _TriggerCaller("snapshot_test_client") as services:
+        services.wait("/juggler_recorder/snapshot")
         publish(400)  # ~100 bytes each: the 20 kB cache keeps the newest ~170
         time.sleep(0.5)
         assert _count(tmp_path / "snap.mcap", "/s/js") == 0  # nothing written yet
-        future = client.call_async(Trigger.Request())
-        executor.spin_until_future_complete(future, timeout_sec=15)
-        answer = future.result()
+        answer = services.call("/juggler_recorder/snapshot", timeout=15)
         assert answer.success, answer.message
         written = int(answer.message.split()[0])
         assert 100 < written < 400
         publish(100)  # after the snapshot: buffered, never written
-    finally:
-        context.try_shutdown()
     code, out, err = _stop(recorder)
     assert code == 0, err
     assert "snapshots: 1" in out

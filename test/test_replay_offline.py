@@ -1,6 +1,6 @@
 """Deterministic replay: a recorded run's mirror-law ticks, run again offline, agree to 1e-9.
 
-The spatial graph runs with the recorder (``juggler launch spatial --record``); then
+The spatial graph runs with the recorder (the session's recorded run, conftest.py); then
 ``juggler recheck`` feeds the bag's estimates through the mirror-law node's own tick code
 (juggler_control.tick) at the recorded tick stamps, each tick with the estimate the node said
 it used (``/mirror_law_node/estimate_used``), and compares with the recorded references. Same
@@ -17,27 +17,25 @@ import subprocess
 import sys
 
 import pytest
-from graph_harness import domain, ros_env
+from juggler_bag.reader import BagReader
 
 from juggler_bringup import recheck
 
 pytestmark = pytest.mark.ros
 
-DOMAIN_INDEX = 16
-JUGGLE_S = 30.0  # ~10 s of start-up and release on a loaded core, then ~20 s of juggling
 JUGGLER = [sys.executable, "-m", "juggler_bringup.cli"]
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory) -> str:
-    bag = tmp_path_factory.mktemp("recheck") / "run.mcap"
-    env = ros_env(domain(DOMAIN_INDEX))
-    done = subprocess.run([*JUGGLER, "launch", "spatial", "--duration", str(JUGGLE_S),
-                           "--record", str(bag), "--json"], env=env, capture_output=True,
-                          text=True, timeout=JUGGLE_S + 60)
-    summary = json.loads(done.stdout.strip().splitlines()[-1])
-    assert summary["impacts"] >= 5, done.stdout[-3000:]
-    return str(bag)
+def recorded(recorded_spatial_run) -> str:
+    """The session's recorded spatial run (conftest.py; small images, which the mirror-law
+    node does not read)."""
+    run = recorded_spatial_run
+    assert not run.outcome.failed, f"{run.outcome}\n{run.log[-3000:]}"
+    with BagReader(run.bag) as bag:
+        impacts = bag.topics["/impacts"].message_count if "/impacts" in bag.topics else 0
+    assert impacts >= 5, f"{impacts} impacts\n{run.log[-3000:]}"
+    return str(run.bag)
 
 
 @pytest.mark.timeout(150)

@@ -2,7 +2,9 @@
 mirror-law nodes (no sim), and compare the references they produce with the recorded ones.
 
 1. **Record**: the whole spatial graph (sim, vision, mirror law, recorder) runs through
-   :class:`juggler_bringup.launcher.Launcher` for ``RECORD_S`` seconds and writes a bag.
+   :class:`juggler_bringup.launcher.Launcher` for ``RECORDED_RUN_S`` seconds and writes a bag
+   (the session's one recorded run, ``recorded_spatial_run`` in conftest.py, which
+   test_replay_offline rechecks too).
 2. **Replay**: the bag's ``/joint_states`` and the camera messages of the frames the
    recorded vision node used (the exposure stamps of its /ball/state and /ball/detection) go
    into a replay bag (:func:`replay_input`); new ``vision_node`` and ``mirror_law_node``
@@ -69,7 +71,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from geometry_msgs.msg import PointStamped
-from graph_harness import REPO_ROOT, Processes, domain
+from graph_harness import Processes, domain
 from juggler_bag.reader import BagReader
 from juggler_bag.writer import BagWriter
 from nav_msgs.msg import Odometry
@@ -81,7 +83,6 @@ from juggler_bringup import launcher
 pytestmark = pytest.mark.ros
 
 DOMAIN_INDEX = 13  # graph_harness.domain(13) = session domain + 50 (this area: +50..+59)
-RECORD_S = 20.0  # the graph's run: ~6 s start-up, release and first fall, then juggling
 CAMERA_TOPICS = ("/camera/left/image_raw", "/camera/right/image_raw",
                  "/camera/left/camera_info", "/camera/right/camera_info")
 REPLAYED = (*CAMERA_TOPICS, "/joint_states")
@@ -95,13 +96,6 @@ ESTIMATE_TOLERANCE = 1e-4  # m, median over the matched estimates
 ESTIMATE_AGREEMENT = 1e-4  # m and m/s: an estimate "agrees" when every component is this close
 MEDIAN_TOLERANCE = 1e-3  # rad
 P95_TOLERANCE = 15e-3  # rad
-SMALL_IMAGES = """\
-camera_node:
-  ros__parameters:
-    image_width: 320
-    image_height: 240
-    focal_length: 300.0
-"""
 
 
 def _stamp(header) -> int:
@@ -190,15 +184,6 @@ def _wait_for_log(processes: Processes, name: str, needles: tuple[str, ...], tim
     return False
 
 
-def record_run(bag: Path, params: Path, domain_id: int, log: Path) -> launcher.RunOutcome:
-    """The whole graph with the recorder for RECORD_S (the launcher stops every process)."""
-    plan = launcher.graph_plan("spatial", params=[params], record=bag)
-    with log.open("w") as out:
-        runner = launcher.Launcher(plan.nodes, launcher.environment(domain_id=domain_id),
-                                   out=out, cwd=REPO_ROOT)
-        return runner.run(duration=RECORD_S)
-
-
 def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
     """Vision + mirror law on sim time, fed by the player; their output recorded to ``out``.
     Returns the player's log."""
@@ -258,15 +243,11 @@ def _estimates(path: Path) -> dict[int, np.ndarray]:
 
 
 @pytest.mark.timeout(150)
-def test_replayed_cameras_reproduce_the_recorded_references(tmp_path):
+def test_replayed_cameras_reproduce_the_recorded_references(tmp_path, recorded_spatial_run):
     domain_id = domain(DOMAIN_INDEX)
-    params = tmp_path / "small_images.yaml"
-    params.write_text(SMALL_IMAGES)
-    run_bag, replay_bag = tmp_path / "run.mcap", tmp_path / "replay.mcap"
-    input_bag = tmp_path / "replay_input.mcap"
-
-    outcome = record_run(run_bag, params, domain_id, tmp_path / "launch.log")
-    launch_log = (tmp_path / "launch.log").read_text()
+    run_bag, params = recorded_spatial_run.bag, recorded_spatial_run.params
+    replay_bag, input_bag = tmp_path / "replay.mcap", tmp_path / "replay_input.mcap"
+    outcome, launch_log = recorded_spatial_run.outcome, recorded_spatial_run.log
     assert not outcome.failed, f"{outcome}\n{launch_log[-3000:]}"
     impacts = read_stamps(run_bag, "/impacts", Odometry)
     assert len(impacts) >= MIN_IMPACTS, f"{len(impacts)} impacts\n{launch_log[-3000:]}"
