@@ -156,6 +156,16 @@ class Probe:
         with self.lock:
             return [m for t, m in self.received[topic] if t >= since]
 
+    def status(self, name: str, since: float = 0.0) -> dict[str, str]:
+        """The key/values of the newest diagnostic status ``name`` received after ``since``
+        (with its text as ``message``; {} when none; /diagnostics must be recorded)."""
+        for array in reversed(self.messages("/diagnostics", since=since)):
+            for item in array.status:
+                if item.name == name:
+                    return {**{kv.key: kv.value for kv in item.values},
+                            "message": item.message}
+        return {}
+
     def wait_for(self, condition: Callable[[], bool], timeout: float, period: float = 0.05
                  ) -> bool:
         deadline = time.monotonic() + timeout

@@ -31,14 +31,6 @@ CASES = {
 }
 
 
-def _status(probe: Probe, name: str) -> dict[str, str]:
-    for array in reversed(probe.messages("/diagnostics")):
-        for item in array.status:
-            if item.name == name:
-                return {kv.key: kv.value for kv in item.values}
-    return {}
-
-
 @pytest.mark.timeout(120)
 @pytest.mark.parametrize("system", sorted(CASES))
 def test_graph_juggles_for_30_s_then_goes_safe_without_vision(tmp_path, system):
@@ -58,10 +50,10 @@ def test_graph_juggles_for_30_s_then_goes_safe_without_vision(tmp_path, system):
             return "\n".join(f"--- {n}\n{processes.log(n)[-2500:]}" for n in processes.children)
 
         assert probe.wait_for(
-            lambda: _status(probe, "sim_node: world").get("ball") == "flying", 40.0), logs()
+            lambda: probe.status("sim_node: world").get("ball") == "flying", 40.0), logs()
         released = time.monotonic()
         time.sleep(JUGGLE_S)
-        world = _status(probe, "sim_node: world")
+        world = probe.status("sim_node: world")
         assert world.get("balls_lost") == "0", f"ball lost: {world}\n{logs()}"
         assert world.get("ball") == "flying", world
         apexes = np.array(probe.messages("ball/apex", since=released))
@@ -70,12 +62,12 @@ def test_graph_juggles_for_30_s_then_goes_safe_without_vision(tmp_path, system):
         error = abs(settled.mean() - target) / target
         assert error < 0.05, (f"mean apex {settled.mean():.4f} m vs {target} m: {100 * error:.1f} %"
                               f"\n{np.round(apexes, 3)}")
-        assert _status(probe, "mirror_law_node: watchdog").get("state") == "tracking"
+        assert probe.status("mirror_law_node: watchdog").get("state") == "tracking"
 
         killed = time.monotonic()
         processes.stop("vision_node", signal.SIGKILL)
         assert probe.wait_for(
-            lambda: _status(probe, "mirror_law_node: watchdog").get("state") == "safe", 10.0)
+            lambda: probe.status("mirror_law_node: watchdog").get("state") == "safe", 10.0)
 
         def at_safe_pose() -> bool:
             states = probe.messages("joint_states", since=killed)

@@ -53,14 +53,6 @@ def _odometry(msg: Odometry) -> np.ndarray:
     return np.array((_stamp(msg), p.x, p.y, p.z, v.x, v.y, v.z))
 
 
-def _status(probe: Probe, name: str) -> dict[str, str]:
-    for array in reversed(probe.messages("/diagnostics")):
-        for item in array.status:
-            if item.name == name:
-                return {kv.key: kv.value for kv in item.values}
-    return {}
-
-
 def _reported(probe: Probe, name: str) -> bool:
     return any(item.name == name for array in probe.messages("/diagnostics")
                for item in array.status)
@@ -129,13 +121,13 @@ def test_planar_graph_juggles_for_30_s(tmp_path, law):
         processes.start("camera_node", nodes["camera_node"].command())
         processes.start("sim_node", nodes["sim_node"].command())
         assert probe.wait_for(
-            lambda: _status(probe, "sim_node: world").get("ball") == "flying", 40.0), logs()
+            lambda: probe.status("sim_node: world").get("ball") == "flying", 40.0), logs()
         assert probe.get_parameters("vision_node", ["gravity", "incline"]) == pytest.approx(
             [values["gravity"], values["incline"]])
         assert probe.get_parameters("mirror_law_node", ["law"])[0] == law
         released = time.monotonic()
         time.sleep(JUGGLE_S)
-        world = _status(probe, "sim_node: world")
+        world = probe.status("sim_node: world")
         assert world.get("balls_lost") == "0", f"ball lost: {world}\n{logs()}"
         assert world.get("ball") == "flying", world
         apexes = np.array(probe.messages("ball/apex", since=released))
@@ -146,7 +138,7 @@ def test_planar_graph_juggles_for_30_s(tmp_path, law):
                               f"{100 * error:.1f} %\n{np.round(apexes, 3)}")
         assert np.all(apexes[:, 1] == 0.0)  # the incline's plane is the world's x-z plane
         assert abs(settled[:, 0].mean() - target_x) < 0.03, np.round(apexes, 3)
-        assert _status(probe, "mirror_law_node: watchdog").get("state") == "tracking"
+        assert probe.status("mirror_law_node: watchdog").get("state") == "tracking"
 
         # The estimates agree with the ground truth propagated to their stamps with γ (frames
         # and gravity consistent between sim, cameras and vision), away from impacts.

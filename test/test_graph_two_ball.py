@@ -60,14 +60,6 @@ class _Hit:
         self.time, self.ball_index = time_s, ball
 
 
-def _status(probe: Probe, name: str) -> dict[str, str]:
-    for array in reversed(probe.messages("/diagnostics")):
-        for item in array.status:
-            if item.name == name:
-                return {kv.key: kv.value for kv in item.values}
-    return {}
-
-
 def _stamp_and_height(message: PointStamped) -> tuple[int, float]:
     return (message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec,
             float(message.point.z))
@@ -115,15 +107,15 @@ def two_ball_run(request, tmp_path_factory) -> TwoBallRun:
         # loaded machine (both balls are then held and released again) gets one more window.
         for attempt in range(ATTEMPTS):
             assert probe.wait_for(
-                lambda: _status(probe, "sim_node: world").get("ball") == "flying", 60.0), logs()
-            lost_before = _status(probe, "sim_node: world").get("balls_lost")
+                lambda: probe.status("sim_node: world").get("ball") == "flying", 60.0), logs()
+            lost_before = probe.status("sim_node: world").get("balls_lost")
             released = time.monotonic()
             time.sleep(JUGGLE_S)
-            world = _status(probe, "sim_node: world")
+            world = probe.status("sim_node: world")
             if world.get("balls_lost") == lost_before:
                 break
             assert attempt + 1 < ATTEMPTS, f"ball lost in every window: {world}\n{logs()}"
-        watchdog = _status(probe, "mirror_law_node: watchdog")
+        watchdog = probe.status("mirror_law_node: watchdog")
         apexes = {ball: probe.messages(f"ball_{ball}/apex", since=released) for ball in (0, 1)}
         alive = {name: process.poll() is None for name, process in processes.children.items()}
         # the mirror-law node first (its last ticks tracking), the recorder last (it has

@@ -140,16 +140,8 @@ def _normal_scheduling(folder: Path) -> Path:
     return path
 
 
-def _status(probe: Probe, name: str) -> dict[str, str]:
-    for array in reversed(probe.messages("/diagnostics")):
-        for item in array.status:
-            if item.name == name:
-                return {kv.key: kv.value for kv in item.values}
-    return {}
-
-
 def _counter(probe: Probe, name: str, *keys: str) -> int:
-    values = _status(probe, name)
+    values = probe.status(name)
     return sum(int(float(values.get(key, 0))) for key in keys)
 
 
@@ -167,7 +159,7 @@ def test_garbage_on_every_input_spreads_nowhere_and_the_juggle_resumes(tmp_path)
             processes.start(spec.name, spec.command())
 
         def logs() -> str:
-            statuses = "\n".join(f"{keys[0]}: {_status(probe, keys[0])}"
+            statuses = "\n".join(f"{keys[0]}: {probe.status(keys[0])}"
                                  for keys in COUNTERS.values())
             return statuses + "\n" + "\n".join(f"--- {n}\n{processes.log(n)[-2000:]}"
                                                for n in processes.children)
@@ -199,7 +191,7 @@ def test_garbage_on_every_input_spreads_nowhere_and_the_juggle_resumes(tmp_path)
             return len(heights) >= 4 and abs(heights[-1] - TARGET_APEX) < 0.1
 
         assert probe.wait_for(juggling, 45.0), f"{np.round(apexes(ended), 3)}\n{logs()}"
-        assert probe.wait_for(lambda: _status(probe, "mirror_law_node: watchdog").get(
+        assert probe.wait_for(lambda: probe.status("mirror_law_node: watchdog").get(
             "state") == "tracking", 10.0)
 
         # the refusals were counted (every node saw some of the garbage)

@@ -29,14 +29,6 @@ LEAD_NS = 20_000_000  # triggers are sent this long before their exposure instan
 BALL = np.array([0.45, 0.05, 0.75])
 
 
-def _status(probe: Probe, name: str) -> dict[str, str]:
-    for array in reversed(probe.messages("/diagnostics")):
-        for item in array.status:
-            if item.name == name:
-                return {kv.key: kv.value for kv in item.values}
-    return {}
-
-
 @pytest.mark.timeout(120)
 def test_the_vision_node_follows_a_new_image_size_and_the_rig_pose_is_fixed(tmp_path):
     domain_id = domain(63)
@@ -56,7 +48,7 @@ def test_the_vision_node_follows_a_new_image_size_and_the_rig_pose_is_fixed(tmp_
             return "\n".join(f"--- {n}\n{processes.log(n)[-2500:]}" for n in processes.children)
 
         def vision(key: str) -> int:
-            return int(float(_status(probe, "vision_node: tracker").get(key, -1)))
+            return int(float(probe.status("vision_node: tracker").get(key, -1)))
 
         def trigger(seconds: float) -> None:
             end = time.monotonic() + seconds

@@ -68,17 +68,6 @@ def _stamp(header) -> int:
     return header.stamp.sec * 1_000_000_000 + header.stamp.nanosec
 
 
-def _status(probe: Probe, name: str, since: float = 0.0) -> dict[str, str]:
-    """The newest key/values of diagnostic status ``name`` received after ``since``."""
-    for array in reversed(probe.messages("/diagnostics", since=since)):
-        for item in array.status:
-            if item.name == name:
-                values = {kv.key: kv.value for kv in item.values}
-                values["message"] = item.message
-                return values
-    return {}
-
-
 def apex_heights(impacts: list[int], truth: list[tuple[int, float]]) -> np.ndarray:
     """Highest ground-truth z between each pair of consecutive impact stamps [m]."""
     stamps = np.array([t for t, _ in truth], dtype=np.int64)
@@ -130,7 +119,7 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
 
         # 1. juggling against the "hardware"
         assert probe.wait_for(
-            lambda: _status(probe, "sim_node: world").get("ball") == "flying", 45.0), logs()
+            lambda: probe.status("sim_node: world").get("ball") == "flying", 45.0), logs()
         released = time.monotonic()
         time.sleep(JUGGLE_S)
         impacts = probe.messages("impacts", since=released)
@@ -138,15 +127,15 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
         assert len(impacts) >= MIN_IMPACTS, f"{len(impacts)} impacts\n{logs()}"
         settled = apexes[2:]
         assert abs(settled.mean() - TARGET_APEX) < 0.1 * TARGET_APEX, np.round(apexes, 3)
-        assert _status(probe, "mirror_law_node: watchdog").get("state") == "tracking"
+        assert probe.status("mirror_law_node: watchdog").get("state") == "tracking"
         print(f"before the kill: {len(impacts)} impacts, apex {np.round(apexes, 3)} m")
 
         # 2. the hardware dies: the controller notices and goes to its safe pose
         processes.stop("hardware", signal.SIGKILL)
         killed = time.monotonic()
-        assert probe.wait_for(lambda: _status(probe, "mirror_law_node: watchdog", killed)
+        assert probe.wait_for(lambda: probe.status("mirror_law_node: watchdog", killed)
                               .get("state") == "safe", 5.0), logs()
-        watchdog = _status(probe, "mirror_law_node: watchdog", killed)
+        watchdog = probe.status("mirror_law_node: watchdog", killed)
         assert watchdog["message"].startswith("safe pose: no "), watchdog
         assert int(watchdog["safe_entries"]) >= 1, watchdog
 
@@ -165,14 +154,14 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
         # 3. the hardware is back: a new ball, tracking again, juggling again
         processes.start("hardware_restarted", hardware.command())
         restarted = time.monotonic()
-        assert probe.wait_for(lambda: _status(probe, "sim_node: world", restarted)
+        assert probe.wait_for(lambda: probe.status("sim_node: world", restarted)
                               .get("ball") == "flying", 30.0), logs()
         assert probe.wait_for(
             lambda: len(probe.messages("impacts", since=restarted)) >= RESUMED_IMPACTS, 20.0), (
             f"{len(probe.messages('impacts', since=restarted))} impacts after the restart"
             f"\n{logs()}")
-        assert _status(probe, "mirror_law_node: watchdog", restarted).get("state") == "tracking"
-        world = _status(probe, "sim_node: world", restarted)
+        assert probe.status("mirror_law_node: watchdog", restarted).get("state") == "tracking"
+        world = probe.status("sim_node: world", restarted)
         assert world.get("balls_lost") == "0", world
         resumed = probe.messages("impacts", since=restarted)
         print(f"after the restart: {len(resumed)} impacts, world {world}")

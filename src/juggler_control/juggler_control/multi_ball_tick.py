@@ -32,7 +32,6 @@ from juggler_control.tick import (
     TickPlan,
     TickSettings,
     TickState,
-    _TrackedStates,
     valid_ball,
 )
 from juggler_core import ballistics
@@ -145,17 +144,11 @@ class MultiBallTick(ControllerTick):
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
         flown_p, flown_v = ballistics.flight(positions, velocities, ages * 1e-9, self.gravity)
         count = len(now_ns)
-        reference = self.controller.reference(flown_p.reshape(count, -1),
-                                              flown_v.reshape(count, -1))
-        target = np.asarray(reference.position, dtype=float)
-        rate = np.asarray(reference.velocity, dtype=float)
-        if not (np.all(np.isfinite(target)) and np.all(np.isfinite(rate))):
+        planned = self._tracked_plan(self.controller.reference(flown_p.reshape(count, -1),
+                                                              flown_v.reshape(count, -1)))
+        if planned is None:  # some reference not finite: tick by tick
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
-        clipped = np.clip(target, self.lower, self.upper)
-        outside = clipped != target
-        rate = np.where(outside, 0.0, rate)
-        clipped_count = self.state.clipped_ticks + np.cumsum(np.any(outside, axis=-1))
-        return TickPlan(clipped, rate, _TrackedStates(self.state, clipped, rate, clipped_count))
+        return planned
 
     def _saved(self) -> tuple[Any, ...]:
         return (self.state, list(self.estimate_stamps_ns), list(self.estimate_received_ns),

@@ -261,17 +261,20 @@ class ControllerTick:
                        velocity=step / self.settings.period_s, tracking=False, reason=reason,
                        safe_entries=state.safe_entries + int(state.tracking))
 
-    def _tracked(self, state: TickState, target: FloatArray, rate: FloatArray) -> TickState:
-        """The law's reference clipped into the limits; the safe ramp when it is not finite."""
+    def _tracked_plan(self, reference: Any) -> TickPlan | None:
+        """The law's references for a batch of tracking ticks (arrays ``(m, n)``), clipped into
+        the limits with a clipped joint's velocity 0, and the states after each; None when
+        some are not finite (the caller plans tick by tick then)."""
+        target = np.asarray(reference.position, dtype=float)
+        rate = np.asarray(reference.velocity, dtype=float)
         if not (np.isfinite(target).all() and np.isfinite(rate).all()):
-            ramp = self._safe_step(state, NOT_FINITE)
-            return replace(ramp, non_finite_ticks=state.non_finite_ticks + 1)
-        clipped = np.clip(target, self.lower, self.upper)
+            return None
+        # np.clip's own overhead is most of its cost on a batch this size
+        clipped = np.minimum(np.maximum(target, self.lower), self.upper)
         outside = clipped != target
-        if np.any(outside):
-            rate = np.where(outside, 0.0, rate)
-        return replace(state, position=clipped, velocity=rate, tracking=True, reason="",
-                       clipped_ticks=state.clipped_ticks + int(np.any(outside)))
+        rate = np.where(outside, 0.0, rate)
+        clipped_count = self.state.clipped_ticks + outside.any(axis=-1).cumsum()
+        return TickPlan(clipped, rate, _TrackedStates(self.state, clipped, rate, clipped_count))
 
     # -- a batch of ticks ----------------------------------------------------------------
     def plan(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
@@ -295,17 +298,10 @@ class ControllerTick:
                 and ages.max() <= s.estimate_timeout_ns):
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
         position, velocity = ballistics.flight(positions, velocities, ages * 1e-9, self.gravity)
-        reference = self.controller.reference(position, velocity)
-        target = np.asarray(reference.position, dtype=float)
-        rate = np.asarray(reference.velocity, dtype=float)
-        if not (np.isfinite(target).all() and np.isfinite(rate).all()):
+        planned = self._tracked_plan(self.controller.reference(position, velocity))
+        if planned is None:  # some reference not finite: tick by tick
             return self._plan_each(now_ns, stamps_ns, positions, velocities)
-        # np.clip's own overhead is most of its cost on a batch this size
-        clipped = np.minimum(np.maximum(target, self.lower), self.upper)
-        outside = clipped != target
-        rate = np.where(outside, 0.0, rate)
-        clipped_count = self.state.clipped_ticks + outside.any(axis=-1).cumsum()
-        return TickPlan(clipped, rate, _TrackedStates(self.state, clipped, rate, clipped_count))
+        return planned
 
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
                    velocities: FloatArray) -> TickPlan:
