@@ -150,12 +150,13 @@ class SimNode(Node):
         self._hold_states: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._last_tick_ns = -1
         self._decimation: dict[str, int] = {}
-        # joint_states at joint_state_rate (first at the first tick): only the references
-        # must go at the servo rate (the mirror-law node's watchdog needs to know that states
-        # arrive; plots and bags are the other readers)
-        self._counters = {"ground_truth": 0, "markers": 0, "joint_states": -1}
+        # joint_states at joint_state_rate: only the references must go at the servo rate
+        # (the mirror-law node's watchdog needs to know that states arrive; plots and bags
+        # are the other readers)
+        self._counters = {"ground_truth": 0, "markers": 0, "joint_states": 0}
         self._joint_states_published = 0
         self._set_decimation(values)
+        self._counters["joint_states"] = self._decimation["joint_states"] - 1  # due at once
         # references are taken as CDR bytes and read in place (juggler_core.ros.cdr)
         self._references = PolledSubscription(self, JointState, "joint_references",
                                               qos.SERVO_LATEST, raw=True)
@@ -213,12 +214,10 @@ class SimNode(Node):
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
         state = self._world.joint_state
-        counters = self._counters
-        counters["joint_states"] += 1
-        send_states = counters["joint_states"] % self._decimation["joint_states"] == 0
         # the state at now, sent after the trigger below (hand-built CDR: the servo path)
         joint_states = (self._joint_cdr.encode(now, state.position, state.velocity,
-                                               state.effort) if send_states else None)
+                                               state.effort) if self._due("joint_states")
+                        else None)
         self._take_references(now)
         reference = self._reference.at(now, state.position)
         for period in range(periods):
@@ -240,6 +239,14 @@ class SimNode(Node):
             self._joint_pub.publish(joint_states)
             self._joint_states_published += 1
         self._after_step(world_ns, ball_position, ball_velocity)
+
+    def _due(self, topic: str) -> bool:
+        """Whether the decimated ``topic`` goes out at this tick (every
+        ``_decimation[topic]``-th tick)."""
+        count = self._counters[topic] + 1
+        due = count >= self._decimation[topic]
+        self._counters[topic] = 0 if due else count
+        return due
 
     def _ball_state(self) -> tuple[Any, Any]:
         """The ball's position and velocity in world xyz (tuples of 3); with several balls,
@@ -344,18 +351,13 @@ class SimNode(Node):
         balls' lists of them) is for ``world_ns`` [ns], the end of the period just integrated
         (the next tick's deadline)."""
         world = self._world
-        counters = self._counters
-        counters["ground_truth"] += 1
-        if counters["ground_truth"] >= self._decimation["ground_truth"]:
-            counters["ground_truth"] = 0
+        if self._due("ground_truth"):
             states = (((ball_position, ball_velocity),) if self._balls == 1
                       else zip(ball_position, ball_velocity, strict=True))
             for publisher, cdr, (position, velocity) in zip(self._truth_pubs, self._truth_cdrs,
                                                             states, strict=True):
                 publisher.publish(cdr.encode(world_ns, position, velocity))
-        counters["markers"] += 1
-        if counters["markers"] >= self._decimation["markers"]:
-            counters["markers"] = 0
+        if self._due("markers"):
             paddle, arm = world.outline()
             self._marker_pub.publish(self._markers.encode(world_ns, ball_position, paddle, arm))
         if not self._held and world.dropped:
