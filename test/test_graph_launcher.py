@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from graph_harness import REPO_ROOT, domain, pid_alive, ros_env
 
-from juggler_bringup import launcher
+from juggler_bringup import graph_params, launcher
 
 pytestmark = pytest.mark.ros
 
@@ -177,6 +177,24 @@ def test_launch_file_starts_the_launchers_nodes_with_the_same_params(monkeypatch
     assert built["recorder"]["arguments"] == list(plan.nodes[0].arguments)
     without_sim = namespace["nodes"]({**context, "use_sim": "false", "record": ""})
     assert {a.kwargs["name"] for a in without_sim} == {"vision_node", "mirror_law_node"}
+
+
+@pytest.mark.parametrize("cores", [1, 2])
+def test_on_one_core_the_image_threads_run_below_the_servo_loops(tmp_path, cores):
+    mine = tmp_path / "mine.yaml"
+    mine.write_text("camera_node:\n  ros__parameters:\n    render_priority: 22\n")
+    plan = launcher.graph_plan("spatial", params=[mine], cores=cores)
+    names = [p.name for p in plan.params_files]
+    expected = ["graph.yaml", "spatial.yaml", "cameras.yaml", "vision.yaml"]
+    assert names == expected + ["one_core.yaml"] * (cores == 1) + ["mine.yaml"]
+    tables = graph_params.node_tables("spatial")
+    files = plan.params_files[:-1]  # the user's file still wins over the profile
+    servo = graph_params.node_values(tables["sim_node"], files, {})["servo_priority"]
+    render = graph_params.node_values(tables["camera_node"], files, {})["render_priority"]
+    detect = graph_params.node_values(tables["vision_node"], files, {})["processing_priority"]
+    assert (render < servo and detect < servo) if cores == 1 else (render > servo < detect)
+    assert graph_params.node_values(tables["camera_node"], plan.params_files,
+                                    {})["render_priority"] == 22
 
 
 def test_plan_without_the_sim_and_with_overrides_on_every_node():

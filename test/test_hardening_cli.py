@@ -110,7 +110,7 @@ def test_unknown_names_in_a_config_file_are_refused_with_their_names(capsys, tmp
 
 
 @pytest.mark.parametrize("config", ["graph.yaml", "spatial.yaml", "cameras.yaml",
-                                    "vision.yaml"])
+                                    "vision.yaml", "one_core.yaml"])
 def test_the_projects_params_files_with_other_nodes_sections_are_accepted(capsys, config):
     assert cli.main(["sim", "spatial", "--impacts", "2", "--config",
                      str(REPO_ROOT / "config" / config)]) == 0, capsys.readouterr().err

@@ -164,10 +164,13 @@ def run_node(
             return error.exit_code
         if stale:
             node.get_logger().info(f"removed {stale} stale Fast DDS shared-memory files")
+        # The full collection before the priority: under SCHED_FIFO its ~0.1 s of CPU, in five
+        # nodes starting together, spends the kernel's real-time budget (sched_rt_runtime_us)
+        # and the servo loops already running are throttled with everything else.
+        tune_gc()
         _raise_priority(node)
         executor = SingleThreadedExecutor(context=node.context)
         executor.add_node(node)
-        tune_gc()
         start = getattr(node, "start", None)
         if callable(start):
             start()
