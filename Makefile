@@ -37,9 +37,14 @@ venv: $(STAMP) $(CLIENT_STAMP)
 demo: $(STAMP)
 	$(BIN)/juggler demo --out demo_output
 
+# One pytest worker per core this make may use (nproc follows taskset): the tests that start
+# nodes (marked `ros`) all run in one worker, one after another; the in-process tests run
+# beside them (test/conftest.py).
+JOBS ?= $(shell nproc)
+
 test: $(STAMP) $(CLIENT_STAMP)
 	$(BIN)/ruff check src test bench
-	$(BIN)/python -m pytest -q --durations=15 test
+	$(BIN)/python -m pytest -q --durations=15 -n $(JOBS) --dist loadgroup test
 
 bench: $(STAMP)
 	$(BIN)/python bench/run.py --out bench/results

@@ -20,6 +20,17 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 REPO_ROOT = Path(__file__).resolve().parent.parent
 
 
+def pytest_collection_modifyitems(config, items):
+    """Tests marked ``ros`` start nodes (real-time loops over DDS), those marked ``timing``
+    measure timing in-process: under pytest-xdist (``make test``: ``-n CORES --dist
+    loadgroup``) they all go to one worker and run one at a time, as without xdist, while the
+    other workers run the in-process tests beside them."""
+    one_worker = pytest.mark.xdist_group("ros")
+    for item in items:
+        if item.get_closest_marker("ros") or item.get_closest_marker("timing"):
+            item.add_marker(one_worker)
+
+
 @pytest.fixture(scope="session")
 def recorded_spatial_run(tmp_path_factory):
     """One recorded run of the whole spatial graph (small images), shared by the two replay

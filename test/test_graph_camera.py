@@ -23,6 +23,7 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from juggler_sim import exposure
 
+pytestmark = pytest.mark.ros
 DOMAIN_INDEX = 40
 LEAD_NS = 30_000_000  # triggers are sent this long before their exposure instant
 BALL = np.array([0.45, 0.05, 0.75])

@@ -18,6 +18,7 @@ from juggler_control import control_node, ros2_control_bridge
 from juggler_sim import camera_node, sim_node
 
 
+@pytest.mark.timing
 @pytest.mark.timeout(30)
 def test_paced_loop_ticks_on_the_deadline_grid_and_counts_skipped_periods():
     deadlines: list[int] = []
@@ -44,6 +45,7 @@ def test_paced_loop_ticks_on_the_deadline_grid_and_counts_skipped_periods():
     assert not loop.running
 
 
+@pytest.mark.timing
 @pytest.mark.timeout(30)
 def test_paced_loop_runs_the_coming_tick_early_when_its_waiter_reports_an_event():
     """An event in mid-period runs the coming deadline's tick at once (one tick per period,
