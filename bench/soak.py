@@ -19,10 +19,12 @@ its summary node, the sim, camera, vision, mirror-law and recorder nodes) and re
   the machine is shared, say what load a figure was measured under.
 
 Scheduling: by default every node runs on **normal scheduling** (a params file sets the
-config's SCHED_FIFO priorities to 0). On one core the servo loops cannot hold 1 kHz, so with
-their real-time priorities they are always runnable and starve every thread below them: in a
-60 s trial with the config's priorities the recorder (priority 17) wrote none of the
-/joint_references and 3 % of the /joint_states. ``--realtime`` keeps the config's priorities.
+config's SCHED_FIFO priorities to 0). With the code of 2026-12-17 the graph needed more than the
+core, so with their real-time priorities the servo loops were always runnable and starved every
+thread below them: in a 60 s trial the recorder (priority 17) wrote none of the
+/joint_references and 3 % of the /joint_states. The graph now takes ~0.85 of the core and keeps
+its real-time priorities there (``bench_cpu``'s one-core runs: 99.2-100 % of the periods, 0
+messages lost); ``--realtime`` keeps the config's priorities (and ``config/one_core.yaml``).
 
 ``bench/bench_soak.py`` (``make bench``) runs the same for 5 minutes. Not part of ``make test``.
 Every process runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, on the session's
