@@ -27,9 +27,11 @@ FILES = sorted(CONFIG.glob("*.yaml"))  # config/fastdds and config/foxglove are 
 
 
 def systems_loading(path: Path) -> list[str]:
-    """The systems whose graph ``juggler launch`` gives ``path`` to."""
+    """The systems whose graph ``juggler launch`` gives ``path`` to, on one core or on two
+    (config/one_core.yaml is given only on one)."""
     return [name for name in registry.names()
-            if path.resolve() in {p.resolve() for p in launcher.params_files(name)}]
+            if path.resolve() in {p.resolve() for cores in (1, 2)
+                                  for p in launcher.params_files(name, cores=cores)}]
 
 
 def _same(spec: ParamSpec, value: Any) -> bool:
