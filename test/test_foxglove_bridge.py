@@ -107,7 +107,14 @@ def test_npm_client_receives_the_graph_decodes_it_and_the_bridge_follows(tmp_pat
         for topic in WATCHED:
             assert len(messages[topic]) == PER_TOPIC, (topic, len(messages[topic]))
 
-        # The decoded values are the ones the graph published (matched by stamp).
+        # The decoded values are the ones the graph published (matched by stamp). The probe
+        # runs at normal priority: on one core it takes its messages seconds late, so first
+        # wait until it has taken the newest stamp the client saw (the reliable history keeps
+        # 4 s of joint states).
+        for topic in ("joint_states", "ball/state"):
+            newest = max(_client_stamp(e["value"]) for e in messages[f"/{topic}"])
+            probe.wait_for(lambda topic=topic, newest=newest: any(
+                stamp >= newest for stamp, *_ in probe.messages(topic)), 30.0)
         states = {stamp: rest for stamp, *rest in probe.messages("joint_states")}
         matched = 0
         for event in messages["/joint_states"]:
