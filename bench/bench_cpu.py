@@ -2,7 +2,8 @@
 
 Each run is ``juggler launch SYSTEM --duration D --record FILE --json`` as a user types it (a
 subprocess; with ``one_core`` pinned to core 0 before it starts, which every node inherits, as
-``taskset -c 0 juggler launch ...``). Measured:
+``taskset -c 0 juggler launch ... --params config/one_core.yaml``; the baseline's one-core runs
+without it, as its code had none). Measured:
 
 - per node: CPU seconds per wall second (utime + stime of the process and all its threads,
   from /proc/PID/stat, over the run after a warm-up), and their sum (target: the whole graph
@@ -87,6 +88,8 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
                    "--duration", str(duration), "--json"]
         if record:
             command += ["--record", str(Path(folder) / "graph.mcap")]
+        if one_core and tree is None:  # the image threads below the servo loops (opt-in)
+            command += ["--params", str(REPO / "config" / "one_core.yaml")]
         preexec = (lambda: os.sched_setaffinity(0, {0})) if one_core else None
         process = subprocess.Popen(command, env=env, cwd=cwd, stdout=subprocess.PIPE,
                                    stderr=subprocess.STDOUT, text=True, preexec_fn=preexec)

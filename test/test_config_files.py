@@ -26,12 +26,16 @@ CONFIG = REPO_ROOT / "config"
 FILES = sorted(CONFIG.glob("*.yaml"))  # config/fastdds and config/foxglove are not params files
 
 
+#: Profiles a user adds with ``--params`` (juggler launch gives them to no graph by itself).
+OPT_IN = {"one_core.yaml"}
+
+
 def systems_loading(path: Path) -> list[str]:
-    """The systems whose graph ``juggler launch`` gives ``path`` to, on one core or on two
-    (config/one_core.yaml is given only on one)."""
+    """The systems whose graph ``juggler launch`` gives ``path`` to (an :data:`OPT_IN`
+    profile: when the user passes it with ``--params``)."""
+    extra = [path] if path.name in OPT_IN else []
     return [name for name in registry.names()
-            if path.resolve() in {p.resolve() for cores in (1, 2)
-                                  for p in launcher.params_files(name, cores=cores)}]
+            if path.resolve() in {p.resolve() for p in launcher.params_files(name, extra)}]
 
 
 def _same(spec: ParamSpec, value: Any) -> bool:

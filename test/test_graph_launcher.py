@@ -179,22 +179,23 @@ def test_launch_file_starts_the_launchers_nodes_with_the_same_params(monkeypatch
     assert {a.kwargs["name"] for a in without_sim} == {"vision_node", "mirror_law_node"}
 
 
-@pytest.mark.parametrize("cores", [1, 2])
-def test_on_one_core_the_image_threads_run_below_the_servo_loops(tmp_path, cores):
+def test_the_one_core_profile_puts_the_image_threads_below_the_servo_loops(tmp_path):
     mine = tmp_path / "mine.yaml"
     mine.write_text("camera_node:\n  ros__parameters:\n    render_priority: 22\n")
-    plan = launcher.graph_plan("spatial", params=[mine], cores=cores)
-    names = [p.name for p in plan.params_files]
-    expected = ["graph.yaml", "spatial.yaml", "cameras.yaml", "vision.yaml"]
-    assert names == expected + ["one_core.yaml"] * (cores == 1) + ["mine.yaml"]
+    one_core = REPO_ROOT / "config" / "one_core.yaml"
     tables = graph_params.node_tables("spatial")
-    files = plan.params_files[:-1]  # the user's file still wins over the profile
-    servo = graph_params.node_values(tables["sim_node"], files, {})["servo_priority"]
-    render = graph_params.node_values(tables["camera_node"], files, {})["render_priority"]
-    detect = graph_params.node_values(tables["vision_node"], files, {})["processing_priority"]
-    assert (render < servo and detect < servo) if cores == 1 else (render > servo < detect)
-    assert graph_params.node_values(tables["camera_node"], plan.params_files,
-                                    {})["render_priority"] == 22
+
+    def priorities(params):
+        files = launcher.graph_plan("spatial", params=params).params_files
+        return (graph_params.node_values(tables["sim_node"], files, {})["servo_priority"],
+                graph_params.node_values(tables["camera_node"], files, {})["render_priority"],
+                graph_params.node_values(tables["vision_node"], files, {})["processing_priority"])
+
+    servo, render, detect = priorities([])
+    assert render > servo < detect  # the default, for two cores and more
+    servo, render, detect = priorities([one_core])
+    assert render < servo and detect < servo
+    assert priorities([one_core, mine])[1] == 22  # a later file still wins
 
 
 def test_plan_without_the_sim_and_with_overrides_on_every_node():

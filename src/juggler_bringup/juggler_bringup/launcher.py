@@ -48,7 +48,6 @@ from juggler_core import registry
 SYSTEMS = registry.names()
 LAWS = tuple(dict.fromkeys(law for name in SYSTEMS for law in registry.get(name).laws))
 REPO_CONFIG = Path(__file__).resolve().parents[3] / "config"
-ONE_CORE_FILE = "one_core.yaml"  # the image threads below the servo loops (the file says why)
 
 
 @dataclass(frozen=True)
@@ -90,20 +89,11 @@ def config_dir() -> Path:
         return REPO_CONFIG
 
 
-def available_cores() -> int:
-    """How many cores this process may run on (its CPU affinity: 1 under ``taskset -c 0``)."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1
-
-
-def params_files(system: str, extra: Sequence[str | Path] = (), cores: int | None = None
-                 ) -> tuple[Path, ...]:
-    """graph.yaml, <system>.yaml, cameras.yaml, vision.yaml, on one core one_core.yaml (those
-    present), then ``extra``: later files override earlier ones. ``cores``: default
-    :func:`available_cores` (the nodes inherit the launcher's affinity)."""
+def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, ...]:
+    """graph.yaml, <system>.yaml, cameras.yaml, vision.yaml (those present), then ``extra``:
+    later files override earlier ones."""
     folder = config_dir()
     names = ["graph.yaml", f"{system}.yaml", "cameras.yaml", "vision.yaml"]
-    if (available_cores() if cores is None else cores) == 1:
-        names.append(ONE_CORE_FILE)
     files = [folder / name for name in names if (folder / name).is_file()]
     for path in map(Path, extra):
         if path.is_dir():
@@ -137,8 +127,7 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
                record: str | Path | None = None, sim: bool = True,
                overrides: Mapping[str, str] | None = None,
                foxglove: str | None = None,
-               record_exclude: str | None = None, balls: int = 1,
-               cores: int | None = None) -> GraphPlan:
+               record_exclude: str | None = None, balls: int = 1) -> GraphPlan:
     """The nodes of one run of the graph, its whole configuration checked first.
 
     ``balls`` > 1 (the two-juggle): ``balls`` goes to every node that declares it (sim,
@@ -149,8 +138,6 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
     ``foxglove``: also the bridge, on that address; ``record``: also the recorder, writing
     every topic (but those matching ``record_exclude``) there. ``overrides`` (``--set``)
     go to every node of the plan that declares the name, as the type it declares.
-    ``cores``: the cores the nodes will run on (default: this process's affinity, which they
-    inherit); on one, config/one_core.yaml comes after the system's files (:func:`params_files`).
 
     Raises:
         ParameterError: a name no node of the plan declares, a value that the node it goes
@@ -162,7 +149,7 @@ def graph_plan(system: str, law: str = "original", params: Sequence[str | Path] 
     if isinstance(balls, bool) or not isinstance(balls, int):
         raise ParameterError("balls", f"'{balls}' is not a whole number")
     registry.get(system, balls).check_law(law)
-    files = params_files(system, params, cores)
+    files = params_files(system, params)
     tables = graph_params.node_tables(system, balls)
     in_process = graph_params.in_process_names(system)  # config/<system>.yaml serves both
     if balls > 1:  # ... and the one-ball graph's (apex_azimuth, apex_x)

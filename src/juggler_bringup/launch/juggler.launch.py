@@ -7,8 +7,7 @@ where launch/launch_ros are not installed.
     ros2 launch juggler_bringup juggler.launch.py record:=/tmp/run.mcap params_file:=my.yaml
 
 Params files, in this order (later wins): share/juggler_bringup/config/graph.yaml,
-<system>.yaml, cameras.yaml, vision.yaml, one_core.yaml when ros2 launch runs on one core
-(its CPU affinity), then ``params_file``; then system and law.
+<system>.yaml, cameras.yaml, vision.yaml, then ``params_file``; then system and law.
 """
 
 from __future__ import annotations
@@ -29,9 +28,7 @@ LAWS = tuple(dict.fromkeys(law for name in SYSTEMS for law in registry.get(name)
 
 def params_files(system: str, extra: str) -> list[str]:
     config = os.path.join(get_package_share_directory("juggler_bringup"), "config")
-    names = ["graph.yaml", f"{system}.yaml", "cameras.yaml", "vision.yaml"]
-    if len(os.sched_getaffinity(0)) == 1:  # the image threads below the servo loops
-        names.append("one_core.yaml")
+    names = ("graph.yaml", f"{system}.yaml", "cameras.yaml", "vision.yaml")
     files = [os.path.join(config, name) for name in names
              if os.path.isfile(os.path.join(config, name))]
     if extra:
