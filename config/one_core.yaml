@@ -5,8 +5,8 @@
 # (1-2 ms at SCHED_FIFO 21) preempt both 1 kHz loops: 94-97 % of their periods delivered, p99
 # jitter 0.85 ms. With this file the image threads run below the loops: 96.4-100 % of the
 # periods in nine runs, p99 jitter 0.09-0.6 ms, but the exposure -> reference latency rises (p99
-# 8-133 ms) and the two-ball graph then loses its balls at the first impacts (one run of the
-# suite on one core), so it is not the default: docs/interfaces.md, "Timing".
+# 8-133 ms). It is not the default: it is not measured with two balls (the two-ball graph lost
+# balls on one core in suite runs with it and without it): docs/interfaces.md, "Timing".
 camera_node:
   ros__parameters:
     render_priority: 19                # the render thread: below the servo loops' 20
