@@ -93,8 +93,8 @@ def params_files(system: str, extra: Sequence[str | Path] = ()) -> tuple[Path, .
     """graph.yaml, <system>.yaml, cameras.yaml, vision.yaml (those present), then ``extra``:
     later files override earlier ones."""
     folder = config_dir()
-    names = ["graph.yaml", f"{system}.yaml", "cameras.yaml", "vision.yaml"]
-    files = [folder / name for name in names if (folder / name).is_file()]
+    files = [folder / name for name in ("graph.yaml", f"{system}.yaml", "cameras.yaml",
+                                        "vision.yaml") if (folder / name).is_file()]
     for path in map(Path, extra):
         if path.is_dir():
             raise ConfigFileError(f"{path}: is a folder, not a params file")
