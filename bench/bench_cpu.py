@@ -72,7 +72,7 @@ def baseline_tree(folder: Path) -> Path | None:
 
 
 def measure(system: str = "spatial", duration: float = DURATION_S, one_core: bool = False,
-            record: bool = True, tree: Path | None = None) -> dict:
+            record: bool = True, tree: Path | None = None, balls: int = 1) -> dict:
     """One run; flat figures with units in the keys (``tree``: run that code instead)."""
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
@@ -86,6 +86,8 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
     with tempfile.TemporaryDirectory(prefix="bench_cpu_") as folder:
         command = [sys.executable, "-m", "juggler_bringup.cli", "launch", system,
                    "--duration", str(duration), "--json"]
+        if balls != 1:
+            command += ["--balls", str(balls)]
         if record:
             command += ["--record", str(Path(folder) / "graph.mcap")]
         if one_core and tree is None:  # the image threads below the servo loops (opt-in)
@@ -110,7 +112,7 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
             process.wait()
         reader.join(timeout=5)
     text = "".join(lines)
-    figures: dict = {"system": system, "cores": 1 if one_core else len(os.sched_getaffinity(0)),
+    figures: dict = {"system": system, "balls": balls, "cores": 1 if one_core else len(os.sched_getaffinity(0)),
                      "recorder": record, "duration_s": duration,
                      "load_average_1min": round(os.getloadavg()[0], 2)}
     total = 0.0
@@ -164,10 +166,11 @@ if __name__ == "__main__":
     parser.add_argument("--duration", type=float, default=DURATION_S)
     parser.add_argument("--one-core", action="store_true")
     parser.add_argument("--no-record", action="store_true")
+    parser.add_argument("--balls", type=int, default=1)
     parser.add_argument("--before", action="store_true", help=f"run {BASELINE}'s code")
     options = parser.parse_args()
     with tempfile.TemporaryDirectory() as scratch:
         old = baseline_tree(Path(scratch)) if options.before else None
         json.dump(measure(options.system, options.duration, options.one_core,
-                          not options.no_record, old), sys.stdout, indent=2)
+                          not options.no_record, old, options.balls), sys.stdout, indent=2)
     sys.stdout.write("\n")
