@@ -18,6 +18,7 @@ import sys
 
 import pytest
 from juggler_bag.reader import BagReader
+from juggler_bag.writer import BagWriter
 
 from juggler_bringup import recheck
 
@@ -70,3 +71,40 @@ def test_a_missing_or_damaged_bag_is_one_line_and_exit_2(tmp_path, content):
                           timeout=50)
     assert done.returncode == 2 and done.stdout == ""
     assert len(done.stderr.strip().splitlines()) == 1 and "recheck" in done.stderr, done.stderr
+
+
+def _copy_with_a_hole(source: str, target, start_s: float, length_s: float) -> int:
+    """``source`` copied to ``target`` without the mirror-law node's references and events of
+    ``length_s`` from ``start_s`` after its first reference (a recorder starved that long);
+    returns how many messages were left out."""
+    node_topics = (recheck.REFERENCES, recheck.ESTIMATE_USED)
+    left_out = 0
+    with BagReader(source) as bag, BagWriter(target) as copy:
+        for name, topic in bag.topics.items():
+            copy.add_topic(name, topic.type, topic.offered_qos)
+        first = None
+        for message in bag.messages():
+            if message.topic == recheck.REFERENCES and first is None:
+                first = message.log_time
+            if (first is not None and message.topic in node_topics
+                    and 0 <= message.log_time - first - start_s * 1e9 < length_s * 1e9):
+                left_out += 1
+                continue
+            copy.write(message.topic, message.data, message.log_time, message.publish_time)
+    return left_out
+
+
+@pytest.mark.timeout(120)
+def test_a_hole_in_the_bag_is_skipped_not_taken_for_a_changed_law(recorded, tmp_path):
+    """A stretch of references and events missing (what a recorder starved of CPU loses) is
+    found from the node's tick counts on /diagnostics and skipped until the estimates in
+    effect are known again; the ticks around it still agree bit for bit."""
+    holed = tmp_path / "holed.mcap"
+    assert _copy_with_a_hole(recorded, holed, 6.0, 0.3) > 250
+    values = recheck.mirror_law_values("spatial", "original")
+    whole = recheck.recheck(recorded, values)
+    result = recheck.recheck(holed, values)
+    assert whole.holes == 0 and whole.ticks_skipped == 0, whole
+    assert result.holes >= 1 and result.ticks_skipped >= 1, result
+    assert result.max_position_difference == result.max_velocity_difference == 0, result
+    assert result.ticks + result.ticks_skipped > whole.ticks - 400, (result, whole)

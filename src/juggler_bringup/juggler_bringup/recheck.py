@@ -17,10 +17,27 @@ What the recheck assumes (docs/hardware.md, "Replaying a run"): the node's param
 ones given (by default those the launcher passes for the system: ``config/*.yaml``); joint
 states arrived throughout (the joint-state watchdog never fired); parameters were not changed
 during the run.
+
+**Holes in the bag.** A recorder starved of CPU can lose a stretch of the node's messages
+(references and events alike; a reliable writer keeps only its history's depth for a reader
+that does not take). Ticks the node did not run (missed periods) leave the same gap in the
+references, but no event is lost in it. The node's ``servo loop`` status on /diagnostics
+(about once a second) counts its ticks: where the bag holds as many references between two of
+them as the node ran ticks (less :data:`COUNT_SLACK`, the ticks in flight at a count), its gaps
+are missed periods. In any other stretch (the bag without /diagnostics: everywhere), after a
+gap in the references ball i's estimate in effect is uncertain when the bag holds an estimate
+of ball i newer than the one in effect and published (its source time) before the tick's period
+ended, so that the node may have announced it in the gap, and no event of ball i is stamped at
+that tick. The ticks from there are run but not compared (``ticks_skipped``) until
+every uncertain ball has an event after the gap and the tick tracks (a tracking tick has no
+memory; a safe-pose ramp continues from the previous reference): a hole is skipped, never
+counted as a difference (``holes``).
 """
 
 from __future__ import annotations
 
+import bisect
+import itertools
 import re
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -41,6 +58,10 @@ from juggler_core import registry
 ESTIMATES = "/ball/state"
 REFERENCES = "/joint_references"
 ESTIMATE_USED = f"/{control_node.NODE_NAME}/estimate_used"
+DIAGNOSTICS = "/diagnostics"
+LOOP_STATUS = f"{control_node.NODE_NAME}: servo loop"
+#: Ticks a count on /diagnostics may be ahead of the references published by then.
+COUNT_SLACK = 2
 #: A per-ball estimate topic of a several-ball run (docs/interfaces.md, "Two balls").
 BALL_ESTIMATES = re.compile(r"/ball_(\d+)/state")
 
@@ -54,7 +75,8 @@ def ball_estimates_topic(ball: int) -> str:
 class Recheck:
     """The outcome: ticks compared, the largest differences of position [rad or m] and
     velocity [rad/s or m/s] between recorded and rechecked references, and the tick [ns] of the
-    largest position difference (-1 when none was compared)."""
+    largest position difference (-1 when none was compared); the holes found in the bag and
+    the ticks after them that were not compared (see the module docstring)."""
 
     ticks: int
     estimates_used: int
@@ -62,6 +84,8 @@ class Recheck:
     max_velocity_difference: float
     worst_tick_ns: int
     balls: int = 1
+    holes: int = 0
+    ticks_skipped: int = 0
 
 
 def balls_of_topics(topics: Mapping[str, Any] | list[str]) -> int:
@@ -124,12 +148,15 @@ def _open(path: Path) -> BagReader:
 @dataclass
 class _Recorded:
     """What the recheck reads from a bag: per ball, estimates by stamp [ns] → (position (3,),
-    velocity (3,)) in the world frame; the events (tick [ns], ball, estimate stamp [ns]) and
-    the references (stamp [ns], joint names, positions, velocities), both sorted."""
+    velocity (3,)) in the world frame, and their publish (source) times [ns] by stamp; the
+    events (tick [ns], ball, estimate stamp [ns]) and the references (stamp [ns], joint names,
+    positions, velocities), both sorted."""
 
     estimates: list[dict[int, tuple[np.ndarray, np.ndarray]]]
     used: list[tuple[int, int, int]]
     references: list[tuple[int, tuple[str, ...], tuple, tuple]]
+    published: list[dict[int, int]]
+    tick_counts: list[tuple[int, int]]  # (stamp [ns], ticks run) of the node's loop status
 
 
 def _read(path: Path, balls: int) -> _Recorded:
@@ -138,18 +165,23 @@ def _read(path: Path, balls: int) -> _Recorded:
     # the events' source names the topic (without the leading slash); a one-ball node's is
     # always ball/state, so a one-ball bag's events are taken as ball 0's whatever they say
     ball_of_source = {topic[1:]: index for topic, index in ball_of_topic.items()}
-    recorded = _Recorded([{} for _ in range(balls)], [], [])
+    recorded = _Recorded([{} for _ in range(balls)], [], [], [{} for _ in range(balls)], [])
     with _open(path) as bag:
         if balls > 1 and not set(topics) <= set(bag.topics):
             found = balls_of_topics(list(bag.topics))
             raise BagError(f"{path}: holds no {', '.join(sorted(set(topics) - set(bag.topics)))}"
                            f" (a run of {found} ball{'s' if found > 1 else ''}, not {balls})")
         try:
-            for message in bag.messages([*topics, REFERENCES, ESTIMATE_USED]):
-                if message.topic in ball_of_topic:
+            for message in bag.messages([*topics, REFERENCES, ESTIMATE_USED, DIAGNOSTICS]):
+                if message.topic == DIAGNOSTICS:
+                    count = _tick_count(message.data)
+                    if count is not None:
+                        recorded.tick_counts.append(count)
+                elif message.topic in ball_of_topic:
                     stamp, position, velocity = odometry_state(message.data)
-                    recorded.estimates[ball_of_topic[message.topic]].setdefault(
-                        stamp, (position, velocity))
+                    ball = ball_of_topic[message.topic]
+                    recorded.estimates[ball].setdefault(stamp, (position, velocity))
+                    recorded.published[ball].setdefault(stamp, message.publish_time)
                 elif message.topic == REFERENCES:
                     stamp, names, position, velocity, _ = read_joint_state(message.data)
                     recorded.references.append((stamp, names, position, velocity))
@@ -165,7 +197,45 @@ def _read(path: Path, balls: int) -> _Recorded:
             raise BagError(f"{path}: cannot be rechecked ({error})") from None
     recorded.used.sort()
     recorded.references.sort()
+    recorded.tick_counts.sort()
     return recorded
+
+
+def _tick_count(data: bytes) -> tuple[int, int] | None:
+    """(stamp [ns], ticks) of the node's loop status in a DiagnosticArray's CDR, if any."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.serialization import deserialize_message
+
+    try:
+        array = deserialize_message(data, DiagnosticArray)
+    except (RuntimeError, ValueError):  # a damaged diagnostics message only costs the count
+        return None
+    for status in array.status:
+        if status.name == LOOP_STATUS:
+            ticks = {value.key: value.value for value in status.values}.get("ticks", "")
+            if ticks.isdigit():
+                stamp = array.header.stamp
+                return stamp.sec * 1_000_000_000 + stamp.nanosec, int(ticks)
+    return None
+
+
+def _complete_stretches(tick_counts: list[tuple[int, int]], stamps: list[int]
+                        ) -> list[tuple[int, int]]:
+    """The stretches ``(start, end]`` [ns] between two loop counts in which ``stamps`` (the
+    recorded references, sorted) hold every tick the node ran, less COUNT_SLACK."""
+    complete = []
+    for (start, ticks_start), (end, ticks_end) in itertools.pairwise(tick_counts):
+        recorded = bisect.bisect_right(stamps, end) - bisect.bisect_right(stamps, start)
+        if recorded >= ticks_end - ticks_start - COUNT_SLACK:
+            complete.append((start, end))
+    return complete
+
+
+def _within(stretches: list[tuple[int, int]], start: int, end: int) -> bool:
+    """Whether ``(start, end]`` lies inside one of ``stretches`` (sorted, disjoint)."""
+    index = bisect.bisect_left(stretches, (start, end)) - 1
+    return any(0 <= i < len(stretches) and stretches[i][0] <= start and end <= stretches[i][1]
+               for i in (index, index + 1))
 
 
 def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
@@ -193,17 +263,39 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
     else:
         tick = MultiBallTick(controller, settings)
     axes = np.asarray(system.axes)
+    period_ns = round(period * 1e9)
+    recorded_stamps = [sorted(by_stamp) for by_stamp in estimates]
+    publish_times = [[times[stamp] for stamp in stamps_of_ball]
+                     for times, stamps_of_ball in zip(recorded.published, recorded_stamps,
+                                                      strict=True)]
+    complete = _complete_stretches(recorded.tick_counts, [row[0] for row in references])
     order: dict[tuple[str, ...], list[int]] = {}
     event, in_effect = 0, [-1] * balls
     ticked = [-1] * balls  # the estimate each ball's last tick.estimate gave
+    announced = [-1] * balls  # the tick of each ball's newest event
+    waiting: dict[int, int] = {}  # uncertain ball -> the tick after the hole
+    in_sync = True
+    holes = skipped = 0
+    previous = None
     stamps: list[int] = []
     rechecked: list[tuple[np.ndarray, np.ndarray]] = []
     recorded_rows: list[tuple[list[float], list[float]]] = []
     for stamp, names, position, velocity in references:
         while event < len(used) and used[event][0] <= stamp:
-            _tick, ball, estimate = used[event]
+            event_tick, ball, estimate = used[event]
             in_effect[ball] = estimate
+            announced[ball] = event_tick
             event += 1
+        if (previous is not None and stamp - previous > period_ns
+                and not _within(complete, previous, stamp)):
+            hole = [ball for ball in range(balls) if announced[ball] != stamp
+                    and _newer_published(recorded_stamps[ball], publish_times[ball],
+                                         in_effect[ball], stamp + period_ns)]
+            if hole:
+                holes += in_sync
+                in_sync = False
+                waiting.update({ball: stamp for ball in hole if ball not in waiting})
+        previous = stamp
         if any(stamp_in < 0 or stamp_in not in estimates[ball]
                for ball, stamp_in in enumerate(in_effect)):
             continue  # before every ball's first estimate used (nothing is published), or lost
@@ -215,14 +307,21 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
                 else:
                     tick.estimate(ball, stamp_in, p[axes], v[axes], stamp_in)
                 ticked[ball] = stamp_in
-        rechecked.append(tick.tick(stamp))
+        reference = tick.tick(stamp)
+        if not in_sync:  # after a hole: every uncertain ball announced again, a tracking tick
+            waiting = {ball: since for ball, since in waiting.items() if announced[ball] < since}
+            in_sync = not waiting and bool(tick.state.tracking)
+            if not in_sync:
+                skipped += 1
+                continue
+        rechecked.append(reference)
         if names not in order:
             order[names] = [names.index(name) for name in system.joint_names]
         index = order[names]
         recorded_rows.append(([position[i] for i in index], [velocity[i] for i in index]))
         stamps.append(stamp)
     if not stamps:
-        return Recheck(0, len(used), 0.0, 0.0, -1, balls)
+        return Recheck(0, len(used), 0.0, 0.0, -1, balls, holes, skipped)
     # (m, n) differences, compared once at the end (the ticks in order, as the node ran them)
     position_differences = np.max(np.abs(np.array([p for p, _ in rechecked])
                                           - np.array([p for p, _ in recorded_rows])), axis=1)
@@ -231,4 +330,13 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
     worst = int(np.argmax(position_differences))
     largest = float(position_differences[worst])
     return Recheck(len(stamps), len(used), largest, float(np.max(velocity_differences)),
-                   stamps[worst] if largest > 0 else -1, balls)
+                   stamps[worst] if largest > 0 else -1, balls, holes, skipped)
+
+
+def _newer_published(stamps: list[int], published: list[int], in_effect: int,
+                     by_ns: int) -> bool:
+    """Whether the estimates of ``stamps`` (sorted [ns]; ``published`` their source times
+    [ns]) hold one newer than ``in_effect`` published before ``by_ns``: one the node may have
+    taken by then."""
+    index = bisect.bisect_right(stamps, in_effect)
+    return index < len(stamps) and published[index] < by_ns

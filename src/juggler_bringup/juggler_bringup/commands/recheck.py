@@ -51,7 +51,8 @@ def run(args: argparse.Namespace) -> int:
                "estimates_used": result.estimates_used,
                "max_position_difference": result.max_position_difference,
                "max_velocity_difference": result.max_velocity_difference,
-               "worst_tick_ns": result.worst_tick_ns, "agree": agree, "tolerance": TOLERANCE}
+               "worst_tick_ns": result.worst_tick_ns, "agree": agree, "tolerance": TOLERANCE,
+               "holes": result.holes, "ticks_skipped": result.ticks_skipped}
     if args.json:
         options.write_json(figures)
     else:
