@@ -53,10 +53,12 @@ def process_cpu_s(pid: int) -> float:
 
 
 def recorder_lost(log: str) -> int:
-    """Messages the recorder said it lost (its queue-full warnings and closing summary)."""
+    """Messages the recorder said it lost (its queue-full warnings and closing summary) and
+    missed (never taken from DDS: its closing summary)."""
     counts = [int(n) for n in re.findall(r"\[recorder\].*?(\d+) messages lost", log)]
     counts += [int(n) for n in re.findall(r"\[recorder\].*?lost: (\d+) messages", log)]
-    return max(counts, default=0)
+    missed = [int(n) for n in re.findall(r"\[recorder\].*?missed: (\d+) messages", log)]
+    return max(counts, default=0) + max(missed, default=0)
 
 
 def baseline_tree(folder: Path) -> Path | None:

@@ -605,3 +605,47 @@ def test_player_node_console_script_plays_and_refuses_bad_values(tmp_path):
                           timeout=40)
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert done.stderr.startswith("player_node: error: --delay must be a finite number")
+
+
+@pytest.mark.timeout(60)
+def test_messages_dds_dropped_while_the_recorder_was_starved_are_counted(tmp_path):
+    """A taking thread that does not take for longer than its history lasts: DDS keeps only
+    the newest ``depth`` messages and drops the others silently; the recorder counts them from
+    the gaps in the publisher's sequence numbers (``missed``), not as its queue's losses."""
+    import rclpy
+    from juggler_bag.recorder import Recorder
+    from juggler_bag.select import TopicSelection
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import String
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("starved_recorder_test", context=context)
+        publisher = node.create_publisher(
+            String, "starved", QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE))
+        writer = BagWriter(tmp_path / "starved.mcap")
+        recorder = Recorder(node, writer, TopicSelection(topics=("/starved",)), depth=50,
+                            poll_period=0.0)
+        deadline = time.monotonic() + 20
+        while "/starved" not in recorder.topics and time.monotonic() < deadline:
+            recorder.spin_once(0.05)
+        assert recorder.topics == ["/starved"]
+        time.sleep(0.5)  # the subscription is matched
+
+        def publish_and_take(count: int, take: bool) -> None:
+            for index in range(count):
+                publisher.publish(String(data=str(index)))
+                if take:
+                    recorder.spin_once(0.01)
+            time.sleep(0.3)
+            while recorder.spin_once(0.05) > 0:
+                pass
+
+        publish_and_take(20, take=True)
+        publish_and_take(300, take=False)  # DDS keeps the newest 50 of these
+        recorder.stop()
+    finally:
+        context.try_shutdown()
+    assert recorder.counts["/starved"] == 70, recorder.counts
+    assert recorder.missed == {"/starved": 250} and recorder.lost == {}, recorder.missed

@@ -16,7 +16,11 @@ appends ``(topic, bytes, message info)`` to a bounded in-memory queue (``queue_b
 **writer** thread pops the queue and does the MCAP work (records, chunks, compression, CRCs,
 the periodic chunk flush, file splits), so a slow write or a big image never delays taking.
 When the queue is full a message is dropped and counted per topic in :attr:`Recorder.lost`
-(logged, and reported at the end): a loss is never silent.
+(logged, and reported at the end): a loss is never silent. A taking thread starved for longer
+than a subscription's history lasts loses messages inside DDS instead (keep last: the oldest are
+replaced, silently); the writer thread finds them as gaps in the publisher's sequence numbers
+(rmw message info ``publication_sequence_number``) on every topic that had one publisher when
+it was subscribed, and counts them in :attr:`Recorder.missed` (reported at the end).
 
 No executor: the EventsExecutor of rclpy 7.1.6 cannot deliver message info (its two-argument
 callbacks fail) and can hang at shutdown, and the SingleThreadedExecutor manages ~3.6k msg/s.
@@ -213,6 +217,11 @@ class Recorder:
         self.peak_queue_bytes = 0
         self._lost: dict[str, int] = {}  # taking thread
         self._lost_reported = 0
+        # Sequence gaps: topics with one publisher when subscribed (taking thread adds, the
+        # writer thread drops a topic whose numbers step back: a second publisher, a restart)
+        self._sequenced: set[str] = set()
+        self._last_sequence: dict[str, int] = {}  # writer thread
+        self._sequence_gaps: dict[str, int] = {}  # writer thread
         self._next_loss_report = 0.0
         self.unwritten = 0  # messages still queued when a write error stopped the writer
         self._next_discovery = time.monotonic()
@@ -230,6 +239,15 @@ class Recorder:
     def lost(self) -> dict[str, int]:
         """Messages dropped per topic because the queue to the writer was full (a copy)."""
         return dict(self._lost)
+
+    @property
+    def missed(self) -> dict[str, int]:
+        """Messages per topic that the publisher sent and DDS never handed to the recorder (gaps
+        in its sequence numbers, topics with one publisher; the queue's drops not counted
+        again). Final after :meth:`stop`."""
+        gaps = dict(self._sequence_gaps)
+        missed = {topic: count - self._lost.get(topic, 0) for topic, count in gaps.items()}
+        return {topic: count for topic, count in missed.items() if count > 0}
 
     @property
     def queued_bytes(self) -> int:
@@ -287,6 +305,8 @@ class Recorder:
             self._subscriptions[name] = node.create_subscription(
                 msg_class, name, lambda _msg: None, qos, raw=True,
                 callback_group=NeverExecutedGroup())
+            if len(publishers) == 1:
+                self._sequenced.add(name)
             self._wait_set = None
             node.get_logger().info(f"subscribed to {name} ({type_name}, keep last {qos.depth})")
 
@@ -418,6 +438,8 @@ class Recorder:
                     data(*info)
                     continue
                 self._bytes_out += len(data)
+                if topic in self._sequenced:
+                    self._count_gap(topic, info.get("publication_sequence_number"))
                 if snapshot:
                     self._keep(topic, data, info)
                     continue
@@ -432,6 +454,19 @@ class Recorder:
             self._fail(f"bag writer thread failed: {error!r}")
         self.unwritten = sum(1 for item in self._queue if item[0] is not None)
         self._queue.clear()
+
+    def _count_gap(self, topic: str, sequence: int | None) -> None:
+        """Writer thread: count the publisher's messages missing before ``sequence``."""
+        if not sequence:
+            return  # an rmw that does not number its messages
+        last = self._last_sequence.get(topic)
+        self._last_sequence[topic] = sequence
+        if last is None:
+            return
+        if sequence <= last:
+            self._sequenced.discard(topic)  # numbers of a second publisher: not countable
+        elif sequence > last + 1:
+            self._sequence_gaps[topic] = self._sequence_gaps.get(topic, 0) + sequence - last - 1
 
     # -- snapshot mode -----------------------------------------------------------------------
     def _keep(self, topic: str, data: bytes, info: dict) -> None:
@@ -646,13 +681,18 @@ def record(options: RecordOptions, ros_args: list[str] | None = None,
             serving[0].clear()
             serving[1].join(timeout=2.0)
         recorder.stop()
-        lost = recorder.lost
+        lost, missed = recorder.lost, recorder.missed
         lines = [f"{topic}: {count} messages"
                  + (f" ({lost[topic]} lost: recorder queue full)" if lost.get(topic) else "")
+                 + (f" ({missed[topic]} missed: never taken from DDS)" if missed.get(topic)
+                    else "")
                  for topic, count in sorted(recorder.counts.items())]
         if lost:
             lines.append(f"lost: {sum(lost.values())} messages (recorder queue full, "
                          f"{options.queue_bytes} bytes)")
+        if missed:
+            lines.append(f"missed: {sum(missed.values())} messages (gaps in the publishers' "
+                         "sequence numbers: the recorder was starved past its history)")
         lines += [f"{topic}: skipped ({why})" for topic, why in sorted(recorder.skipped.items())]
         if options.snapshot_bytes > 0:
             held = recorder.snapshot_buffered[0]
