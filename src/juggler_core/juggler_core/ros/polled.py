@@ -9,6 +9,8 @@ That costs one ``rcl_take`` (a few µs plus deserialisation) and no thread hand-
 
 from __future__ import annotations
 
+import itertools
+from collections import deque
 from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
@@ -101,3 +103,48 @@ class SubscriptionWaiter:
             wait_set.wait(timeout_ns)
         ready = set(wait_set.get_ready_entities("subscription"))
         return [handle.pointer in ready for handle in self._handles]
+
+
+class ArrivalWindow:
+    """When a servo loop should wait for the next message of a stream that comes once a frame.
+
+    A loop that ticks at once when a ball estimate arrives (the paced loop's early ticks)
+    waits on an rcl wait set every period, and that wait costs far more CPU than sleeping to
+    the deadline (``bench/bench_tick_parts.py``: ``waiter_*``; the wait set, then a second
+    wake-up for the deadline itself). Estimates come once per camera frame: the next one is
+    stamped a frame period after the last, and arrives no sooner than the shortest recent
+    delay (receive time - stamp) after its stamp. The window opens ``lead_ns`` before that
+    earliest arrival and stays open until a message arrives; outside it the loop sleeps, and a
+    message that comes anyway is taken at the next tick (at most one period later).
+
+    Times are integer nanoseconds on one clock (the stamps' and the receive times': the
+    system clock). The frame period is the smallest positive difference between the last
+    ``history`` stamps (lost frames make multiples of it); messages with the same stamp (two
+    balls seen in one frame) are one frame. Until two frames have been seen the window is
+    always open.
+    """
+
+    def __init__(self, lead_ns: int = 2_000_000, history: int = 8) -> None:
+        self.lead_ns = int(lead_ns)
+        self._stamps: deque[int] = deque(maxlen=history)
+        self._delays: deque[int] = deque(maxlen=history)
+        self.opens_ns: int | None = None  # None: always open
+
+    def arrived(self, stamp_ns: int, received_ns: int) -> None:
+        """A message stamped ``stamp_ns`` was received at ``received_ns``."""
+        self._delays.append(received_ns - stamp_ns)
+        if self._stamps and stamp_ns <= self._stamps[-1]:
+            if stamp_ns < self._stamps[-1]:
+                self.opens_ns = None  # the stream went back in time: learn it again
+                self._stamps.clear()
+                self._stamps.append(stamp_ns)
+            return
+        self._stamps.append(stamp_ns)
+        stamps = self._stamps
+        frame_ns = min((b - a for a, b in itertools.pairwise(stamps)), default=0)
+        if frame_ns > 0:
+            self.opens_ns = stamp_ns + frame_ns + min(self._delays) - self.lead_ns
+
+    def is_open(self, now_ns: int) -> bool:
+        """Whether the next message may arrive from ``now_ns`` on."""
+        return self.opens_ns is None or now_ns >= self.opens_ns
