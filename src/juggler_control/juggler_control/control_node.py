@@ -51,7 +51,7 @@ from juggler_core.ros.cdr import (
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
 from juggler_core.ros.parameters import NodeParameters
-from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
+from juggler_core.ros.polled import ArrivalWindow, PolledSubscription, SubscriptionWaiter
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
 from sensor_msgs.msg import JointState, TimeReference
@@ -178,7 +178,9 @@ class MirrorLawNode(Node):
         self._encoder = JointStateCdr(self._system.joint_names, with_effort=False)
         self._estimate_waiter = SubscriptionWaiter(
             self, [s.subscription for s in self._estimate_subscriptions])
-        # wake on a new estimate (docs/interfaces.md, "Timing")
+        # wake on a new estimate (docs/interfaces.md, "Timing"), waiting for it only when the
+        # next frame's may have come: a wait costs more CPU than a sleep
+        self._arrivals = ArrivalWindow()
         waiter = self._estimate_arrived if values["early_update"] else None
         tick = self._tick if balls == 1 else self._tick_balls
         self._loop = PacedLoop(rate, tick, name="reference-loop",
@@ -224,6 +226,7 @@ class MirrorLawNode(Node):
             else:
                 core.estimate(stamp, position[self._axes], velocity[self._axes], received,
                               now_ns=now)
+                self._arrivals.arrived(stamp, received)
         self._look_at_joint_states(now)
         if not core.engaged:
             # Not engaged before the first estimate: the arm holds where it is (a driver holds
@@ -261,6 +264,7 @@ class MirrorLawNode(Node):
             if core.estimate(index, stamp, position[self._axes], velocity[self._axes],
                              received, now_ns=now):
                 self._fresh[index] = (stamp, received)
+            self._arrivals.arrived(stamp, received)
         self._look_at_joint_states(now)
         if not core.engaged:  # every ball seen once before anything is given out
             return
@@ -291,7 +295,10 @@ class MirrorLawNode(Node):
                 self._core.joint_states(now)
 
     def _estimate_arrived(self, timeout_ns: int) -> bool:
-        """The paced loop's waiter: block at most ``timeout_ns`` for a new ball estimate."""
+        """The paced loop's waiter: block at most ``timeout_ns`` for a new ball estimate, if
+        one may come now (else False at once: the loop sleeps to its deadline)."""
+        if not self._arrivals.is_open(time.time_ns()):  # the receive times' clock
+            return False
         return any(self._estimate_waiter.wait(timeout_ns))
 
     def _loop_failed(self, error: BaseException) -> None:
