@@ -127,6 +127,7 @@ def _rclpy_parts(figures: dict, data: bytes) -> None:
         empty = PolledSubscription(node, Odometry, "tick_parts_empty", qos.BALL_STATE, raw=True)
         _both(figures, "rclpy_publish_no_subscriber", lambda i: publisher.publish(data))
         _both(figures, "rclpy_take_empty", lambda i: empty.take_latest())
+        _waiting(figures, node, empty)
         subscriber = subprocess.Popen([sys.executable, "-c", _SUBSCRIBER, "60"])
         try:
             deadline = time.monotonic() + 30
@@ -144,6 +145,33 @@ def _rclpy_parts(figures: dict, data: bytes) -> None:
         node.destroy_node()
     finally:
         rclpy.try_shutdown()
+
+
+def _waiting(figures: dict, node: object, subscription: object) -> None:
+    """CPU of a servo thread's wait for its next 1 kHz deadline [µs per period], wake-up
+    included: sleeping to it, and waiting on an estimate's wait set until the paced loop's
+    guard before it, then sleeping (what the mirror-law node's early ticks cost per period
+    when no estimate comes: polled.ArrivalWindow keeps it to the frames' arrival windows)."""
+    from juggler_core.ros.paced_loop import AbsoluteSleeper
+    from juggler_core.ros.polled import SubscriptionWaiter
+
+    sleeper = AbsoluteSleeper()
+    sleeper.reduce_timer_slack()
+    waiter = SubscriptionWaiter(node, [subscription.subscription])
+    guard_ns = 100_000
+
+    def periods(wait: bool) -> float:
+        deadline = time.monotonic_ns() + 1_000_000
+        started = time.thread_time_ns()
+        for _ in range(TICKS):
+            if wait:
+                waiter.wait(max(0, deadline - guard_ns - time.monotonic_ns()))
+            sleeper.sleep_until(deadline)
+            deadline += 1_000_000
+        return (time.thread_time_ns() - started) / TICKS / 1e3
+
+    figures["loop_sleep_per_period_us"] = periods(wait=False)
+    figures["loop_wait_set_then_sleep_per_period_us"] = periods(wait=True)
 
 
 def run() -> dict:
