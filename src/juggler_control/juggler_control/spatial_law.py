@@ -35,12 +35,12 @@ Pure numpy, no rclpy; every function takes batches ``(..., 3)``.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from juggler_core.elementwise import ARRAY, Maths, joined, split
+from juggler_core.elementwise import ARRAY, SCALAR, Maths, joined, split
 from juggler_core.errors import ParameterError
 from juggler_core.joints import JointReference
 from juggler_core.params import ParamSpec
@@ -179,10 +179,11 @@ class SpatialMirrorLaw:
 
     ``joint_names`` = ("yaw", "shoulder", "roll"); ``reference(ball_position, ball_velocity)``
     returns the law and its first two time derivatives along the ballistic flow (the servo's
-    feed-forward), for one state in plain floats (the servo tick) or a batch in numpy, by the
-    same code (:mod:`juggler_core.elementwise`); ``safe_pose()`` is the paddle level under the
-    target; ``joint_limits`` = (lower, upper) [rad]. Use :func:`make_controller` to get the one
-    a config names.
+    feed-forward), for one state or a batch in numpy, and ``reference_floats`` the law and
+    its rate for one state in plain floats (the servo tick), by the same code
+    (:mod:`juggler_core.elementwise`); ``safe_pose()`` is the paddle level under the target;
+    ``joint_limits`` = (lower, upper) [rad]. Use :func:`make_controller` to get the one a
+    config names.
     """
 
     name = ""
@@ -191,6 +192,7 @@ class SpatialMirrorLaw:
     def __init__(self, config: SpatialLawConfig) -> None:
         self.config = config
         self._shoulder = config.arm.shoulder_height
+        self._target_energy = config.target_energy
         self._target = tuple(config.target_apex.tolist())
         self._radial = tuple(config.radial_direction[:2].tolist())
         self._lateral = tuple(config.lateral_direction[:2].tolist())
@@ -215,7 +217,7 @@ class SpatialMirrorLaw:
         c = self.config
         energy = 0.5 * vertical_velocity * vertical_velocity + c.gravity * (
             height - self._shoulder)
-        return c.kappa0 + c.kappa1 * (c.target_energy - energy)
+        return c.kappa0 + c.kappa1 * (self._target_energy - energy)
 
     def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
         """(5) for ball states ``(..., 3)`` [-], shape ``(...)``."""
@@ -231,6 +233,15 @@ class SpatialMirrorLaw:
         terms = self._reference_terms(maths, bx, by, bz, vx, vy, vz)
         return JointReference(joined(maths, terms[0:3]), joined(maths, terms[3:6]),
                               joined(maths, terms[6:9]))
+
+    def reference_floats(self, ball_position: Sequence[float], ball_velocity: Sequence[float]
+                         ) -> tuple[list[float], list[float]]:
+        """:meth:`reference`'s position and velocity for one ball state ``(3,)`` in plain
+        floats [m, m/s]: new lists ``(3,)`` [rad, rad/s] (the servo tick's path)."""
+        bx, by, bz = ball_position
+        vx, vy, vz = ball_velocity
+        terms = self._reference_terms(SCALAR, bx, by, bz, vx, vy, vz)
+        return list(terms[0:3]), list(terms[3:6])
 
     def _reference_terms(self, maths: Maths, bx: Any, by: Any, bz: Any, vx: Any, vy: Any,
                          vz: Any) -> tuple[Any, ...]:

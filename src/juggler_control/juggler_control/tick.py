@@ -27,8 +27,8 @@ after the first ``count`` of them.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -107,10 +107,10 @@ class TickSettings:
                    max_ball_speed=float(values["max_ball_speed"]))
 
 
-@dataclass(frozen=True)
-class TickState:
+class TickState(NamedTuple):
     """What a tick leaves for the next: the reference given out (position, velocity, shapes
-    ``(n,)``), whether it tracks the ball and why not, and counters."""
+    ``(n,)``), whether it tracks the ball and why not, and counters (a value: every tick
+    makes a new one)."""
 
     position: FloatArray
     velocity: FloatArray
@@ -158,6 +158,7 @@ class ControllerTick:
         self.joint_state_received_ns = -1
         self.ball_position = np.zeros(0)
         self.ball_velocity = np.zeros(0)
+        self._flight: tuple[list[float], list[float], float, float] = ([], [], 0.0, 0.0)
         self.estimates_refused = 0
         self.estimate_used = True  # the newest estimate has already produced a reference
 
@@ -166,9 +167,12 @@ class ControllerTick:
         self.controller = controller
         self.settings = settings
         self.gravity = float(controller.gravity)
+        self._half_gravity = 0.5 * self.gravity
+        # the law on one state in plain floats (a law without the float path: its arrays)
+        self._reference_floats = getattr(controller, "reference_floats", self._array_reference)
         self.lower, self.upper = (np.asarray(limit, dtype=float)
                                   for limit in controller.joint_limits)
-        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
+        self._limits = tuple(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
         self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
                             self.lower, self.upper)
 
@@ -186,9 +190,10 @@ class ControllerTick:
         self.estimate_received_ns = int(received_ns)
         self.ball_position = np.asarray(position, dtype=float)
         self.ball_velocity = np.asarray(velocity, dtype=float)
-        # the same, in plain floats for the tick
-        self._ball_position = self.ball_position.tolist()
-        self._ball_velocity = self.ball_velocity.tolist()
+        # the same, in plain floats for the tick: horizontal (constant velocity), vertical
+        *horizontal, height = self.ball_position.tolist()
+        *horizontal_velocity, vertical_velocity = self.ball_velocity.tolist()
+        self._flight = (horizontal, horizontal_velocity, height, vertical_velocity)
         self.estimate_used = False
         return True
 
@@ -225,21 +230,21 @@ class ControllerTick:
             self.state = self._safe_step(self.state, reason)
             return self.state.position, self.state.velocity
         t = (now_ns - self.estimate_stamp_ns) * 1e-9
-        # (3), component by component as juggler_core.ballistics.flight: b + ḃ t + ½ a t²
-        accelerations = [0.0] * (len(self._ball_position) - 1) + [-self.gravity]
-        position = [b + v * t + 0.5 * a * t * t for b, v, a in
-                    zip(self._ball_position, self._ball_velocity, accelerations, strict=True)]
-        velocity = [v + a * t for v, a in zip(self._ball_velocity, accelerations, strict=True)]
-        return self._track(position, velocity)
+        horizontal, horizontal_velocity, height, vertical_velocity = self._flight
+        # (3), component by component as juggler_core.ballistics.flight (the same operations,
+        # its zero terms left out): b + ḃ t - ½ γ t² e_z, ḃ - γ t e_z, the vertical last
+        position = [b + v * t for b, v in zip(horizontal, horizontal_velocity, strict=True)]
+        position.append(height + vertical_velocity * t - self._half_gravity * t * t)
+        return self._track(position, [*horizontal_velocity, vertical_velocity - self.gravity * t])
 
     def _track(self, position: list[float], velocity: list[float]) -> tuple[FloatArray, FloatArray]:
         """The law at the ball's state now (plain floats), clipped to the joint limits with a
         clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step)."""
-        reference = self.controller.reference(position, velocity)
-        target, rate = reference.position.tolist(), reference.velocity.tolist()
-        if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
-            ramp = self._safe_step(self.state, NOT_FINITE)
-            self.state = replace(ramp, non_finite_ticks=self.state.non_finite_ticks + 1)
+        target, rate = self._reference_floats(position, velocity)
+        state = self.state
+        if not all(map(math.isfinite, target + rate)):
+            ramp = self._safe_step(state, NOT_FINITE)
+            self.state = ramp._replace(non_finite_ticks=state.non_finite_ticks + 1)
             return self.state.position, self.state.velocity
         clipped = False
         for index, (low, high) in enumerate(self._limits):
@@ -248,18 +253,25 @@ class ControllerTick:
                 target[index] = low if value < low else high
                 rate[index] = 0.0
                 clipped = True
-        state = self.state
-        self.state = TickState(np.array(target), np.array(rate), True, "", state.safe_entries,
-                               state.clipped_ticks + clipped, state.non_finite_ticks)
-        return self.state.position, self.state.velocity
+        self.state = state = TickState(np.array(target), np.array(rate), True, "",
+                                       state.safe_entries, state.clipped_ticks + clipped,
+                                       state.non_finite_ticks)
+        return state.position, state.velocity
+
+    def _array_reference(self, position: Sequence[float], velocity: Sequence[float]
+                         ) -> tuple[list[float], list[float]]:
+        """(position, velocity) as new lists [m or rad, m/s or rad/s] from the controller's
+        ``reference`` arrays (a law without ``reference_floats``)."""
+        reference = self.controller.reference(position, velocity)
+        return reference.position.tolist(), reference.velocity.tolist()
 
     def _safe_step(self, state: TickState, reason: str) -> TickState:
         """One tick of the ramp towards the safe pose."""
         step = np.clip(self.safe - state.position, -self.settings.safe_step,
                        self.settings.safe_step)
-        return replace(state, position=state.position + step,
-                       velocity=step / self.settings.period_s, tracking=False, reason=reason,
-                       safe_entries=state.safe_entries + int(state.tracking))
+        return state._replace(position=state.position + step,
+                              velocity=step / self.settings.period_s, tracking=False,
+                              reason=reason, safe_entries=state.safe_entries + int(state.tracking))
 
     def _tracked_plan(self, reference: Any) -> TickPlan | None:
         """The law's references for a batch of tracking ticks (arrays ``(m, n)``), clipped into
@@ -306,7 +318,7 @@ class ControllerTick:
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
                    velocities: FloatArray) -> TickPlan:
         saved = (self.state, self.estimate_stamp_ns, self.estimate_received_ns,
-                 self.ball_position, self.ball_velocity, self.estimates_refused,
+                 self.ball_position, self.ball_velocity, self._flight, self.estimates_refused,
                  self.estimate_used)
         rows_p, rows_v, states = [], [], []
         for now, stamp, p, v in zip(now_ns.tolist(), stamps_ns.tolist(), positions, velocities,
@@ -318,7 +330,7 @@ class ControllerTick:
             rows_v.append(velocity)
             states.append(self.state)
         (self.state, self.estimate_stamp_ns, self.estimate_received_ns, self.ball_position,
-         self.ball_velocity, self.estimates_refused, self.estimate_used) = saved
+         self.ball_velocity, self._flight, self.estimates_refused, self.estimate_used) = saved
         return TickPlan(np.array(rows_p), np.array(rows_v), states)
 
     def commit(self, plan: TickPlan, count: int, stamps_ns: IntArray, positions: FloatArray,
@@ -343,9 +355,9 @@ class _TrackedStates:
         self._clipped = clipped
 
     def __getitem__(self, index: int) -> TickState:
-        return replace(self._before, position=self._position[index],
-                       velocity=self._velocity[index], tracking=True, reason="",
-                       clipped_ticks=int(self._clipped[index]))
+        return self._before._replace(position=self._position[index],
+                                     velocity=self._velocity[index], tracking=True, reason="",
+                                     clipped_ticks=int(self._clipped[index]))
 
     def __len__(self) -> int:
         return len(self._position)
