@@ -18,7 +18,7 @@ Pure numpy, no rclpy: the ROS control node and the in-process runner both use it
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, NamedTuple, Protocol
 
@@ -162,15 +162,25 @@ class LineMirrorLaw:
         ``(..., 1)`` [m, m/s, m/s²] (one state in plain floats, juggler_core.elementwise)."""
         maths, (height,) = split(ball_position, 1)
         _, (velocity,) = split(ball_velocity, 1)
+        position, rate, acceleration = self._terms(height, velocity)
+        return JointReference(joined(maths, (position,)), joined(maths, (rate,)),
+                              joined(maths, (acceleration,)))
+
+    def reference_floats(self, ball_position: Sequence[float], ball_velocity: Sequence[float]
+                         ) -> tuple[list[float], list[float]]:
+        """:meth:`reference`'s position and velocity for one ball state ``(1,)`` in plain
+        floats [m, m/s]: new lists ``(1,)`` [m, m/s] (the servo tick's path)."""
+        (height,), (velocity,) = ball_position, ball_velocity
+        position, rate, _ = self._terms(height, velocity)
+        return [position], [rate]
+
+    def _terms(self, height: Any, velocity: Any) -> tuple[Any, Any, Any]:
+        """(r, ṙ, r̈) of the ball's height and its rate, floats or arrays."""
         config = self.config
         # (5), in the project's sign: r = -k(w) b
         gain = config.gain(height, velocity)
-        return JointReference(
-            position=joined(maths, (-gain * height,)),
-            # (6): ṙ = -k ḃ, k being constant in flight
-            velocity=joined(maths, (-gain * velocity,)),
-            acceleration=joined(maths, (gain * config.gravity,)),
-        )
+        # (6): ṙ = -k ḃ, k being constant in flight
+        return -gain * height, -gain * velocity, gain * config.gravity
 
     def safe_pose(self) -> JointReference:
         """Hold still at the mirror plane (clipped into the limits): where to wait for a ball."""

@@ -24,7 +24,7 @@ angles), κ11 [rad·s/m] or [s/m]; positions m, velocities m/s, angles rad.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -188,7 +188,22 @@ class PlanarMirrorLaw:
         ball states ``(..., 2)``, arrays ``(..., 1)`` [rad, rad/s, rad/s²]."""
         maths, (bx, bz) = split(ball_position, 2)
         _, (vx, vz) = split(ball_velocity, 2)
-        angle, rate, acceleration = self._reference(maths, bx, bz, vx, vz)
+        angle, rate, acceleration = self._clipped(maths, *self._reference(maths, bx, bz, vx, vz))
+        return JointReference(joined(maths, (angle,)), joined(maths, (rate,)),
+                              joined(maths, (acceleration,)))
+
+    def reference_floats(self, ball_position: Sequence[float], ball_velocity: Sequence[float]
+                         ) -> tuple[list[float], list[float]]:
+        """:meth:`reference`'s angle and rate for one ball state ``(2,)`` in plain floats
+        [m, m/s]: new lists ``(1,)`` [rad, rad/s] (the servo tick's path)."""
+        bx, bz = ball_position
+        vx, vz = ball_velocity
+        angle, rate, _ = self._clipped(SCALAR, *self._reference(SCALAR, bx, bz, vx, vz))
+        return [angle], [rate]
+
+    def _clipped(self, maths: Maths, angle: Any, rate: Any, acceleration: Any
+                 ) -> tuple[Any, Any, Any]:
+        """(θ_r, its rate, its acceleration) clipped to the joint limit (zero rates there)."""
         limit = self.config.joint_limit
         if maths is SCALAR:
             if abs(angle) > limit:
@@ -198,8 +213,7 @@ class PlanarMirrorLaw:
             angle = np.where(beyond, np.copysign(limit, angle), angle)
             rate = np.where(beyond, 0.0, rate)
             acceleration = np.where(beyond, 0.0, acceleration)
-        return JointReference(joined(maths, (angle,)), joined(maths, (rate,)),
-                              joined(maths, (acceleration,)))
+        return angle, rate, acceleration
 
     def _reference(self, maths: Maths, bx: Any, bz: Any, vx: Any, vz: Any
                    ) -> tuple[Any, Any, Any]:
