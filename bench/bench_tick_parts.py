@@ -11,7 +11,8 @@ part by the calling thread's CPU (``time.thread_time_ns``), in two ways:
   cost the servo thread really pays.
 
 Parts: the mirror-law tick (:class:`~juggler_control.tick.ControllerTick`, propagate, law, clip,
-for the spatial arm) with the reference's hand-built CDR; the sim's world step (the spatial arm's
+for the spatial arm) as the node runs it, with the reference's hand-built CDR and alone, and
+alone as arrays (``tick``, the in-process callers' form); the sim's world step (the spatial arm's
 servo and ball over one period) with its reference input and the joint state's CDR; an rclpy
 publish of those bytes with no subscriber and with one subscriber in another process (shared
 memory, as on the graph); an rclpy take on an empty subscription. ``ROS_DOMAIN_ID`` is the
@@ -63,7 +64,11 @@ def _both(figures: dict, name: str, part: Callable[[int], object]) -> None:
     figures[f"{name}_cold_us"] = _cpu_us(part, cold=True)
 
 
-def _controller_parts() -> tuple[Callable[[int], object], Callable[[int], object]]:
+def _controller_parts() -> tuple[Callable[[int], object], Callable[[int], object],
+                                 Callable[[int], object]]:
+    """The node's tick with the reference's CDR, the node's tick alone
+    (:meth:`~juggler_control.tick.ControllerTick.step`, plain floats), and the same tick as
+    arrays (:meth:`~juggler_control.tick.ControllerTick.tick`, what in-process callers get)."""
     from juggler_control.tick import TICK_PARAMS, ControllerTick, TickSettings
     from juggler_core.ros.cdr import JointStateCdr
 
@@ -81,9 +86,11 @@ def _controller_parts() -> tuple[Callable[[int], object], Callable[[int], object
 
     def tick(i: int) -> object:
         now = start + (i % 100) * 1_000_000  # within the estimate's timeout
-        return encoder.encode(now, *core.tick(now))
+        state = core.step(now)  # as control_node's _tick
+        return encoder.encode(now, state.position, state.velocity)
 
-    return tick, lambda i: core.tick(start + (i % 100) * 1_000_000)
+    return (tick, lambda i: core.step(start + (i % 100) * 1_000_000),
+            lambda i: core.tick(start + (i % 100) * 1_000_000))
 
 
 def _sim_part() -> Callable[[int], object]:
@@ -150,9 +157,10 @@ def run() -> dict:
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str((int(os.environ.get("ROS_DOMAIN_ID", "0")) + 60) % 230)
     figures: dict = {"ticks": TICKS, "machine_load_1min": os.getloadavg()[0]}
-    control_tick, law_tick = _controller_parts()
+    control_tick, law_tick, array_tick = _controller_parts()
     _both(figures, "mirror_law_tick_and_cdr", control_tick)
     _both(figures, "mirror_law_tick_alone", law_tick)
+    _both(figures, "mirror_law_tick_arrays", array_tick)
     sim_tick = _sim_part()
     _both(figures, "sim_world_step_input_and_cdr", sim_tick)
     _rclpy_parts(figures, control_tick(0))

@@ -231,9 +231,9 @@ class MirrorLawNode(Node):
             # references flow, so a ball is never dropped on an arm that cannot see it.
             return
         with self._lock:
-            position, velocity = core.tick(now)
-        self._publisher.publish(self._encoder.encode(now, position, velocity))
-        if core.state.tracking and not core.estimate_used:
+            state = core.step(now)  # the reference in plain floats: no numpy on this path
+        self._publisher.publish(self._encoder.encode(now, state.position, state.velocity))
+        if state.tracking and not core.estimate_used:
             core.estimate_used = True
             # which estimate the references from this tick on use (docs/interfaces.md): what
             # an offline recheck of a bag needs to run these ticks again (juggler recheck)
@@ -265,9 +265,9 @@ class MirrorLawNode(Node):
         if not core.engaged:  # every ball seen once before anything is given out
             return
         with self._lock:
-            position, velocity = core.tick(now)
-        self._publisher.publish(self._encoder.encode(now, position, velocity))
-        if core.state.tracking and self._fresh:
+            state = core.step(now)
+        self._publisher.publish(self._encoder.encode(now, state.position, state.velocity))
+        if state.tracking and self._fresh:
             # kept through a safe-pose stretch: the estimates tracking resumes with are
             # announced too, so that juggler recheck can run those ticks again
             published = time.time_ns()

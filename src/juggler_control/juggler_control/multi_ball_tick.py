@@ -32,6 +32,7 @@ from juggler_control.tick import (
     TickPlan,
     TickSettings,
     TickState,
+    initial_state,
     valid_ball,
 )
 from juggler_core import ballistics
@@ -55,8 +56,7 @@ class MultiBallTick(ControllerTick):
         self.configure(controller, settings)
         self.balls = int(controller.balls)
         self.dimension = int(controller.dimension)
-        start = self.safe if position is None else np.asarray(position, dtype=float)
-        self.state = TickState(start.copy(), np.zeros_like(start))
+        self.state = initial_state(self.safe if position is None else position)
         self.estimate_stamps_ns = [-1] * self.balls
         self.estimate_received_ns = [-1] * self.balls
         self.joint_state_received_ns = -1
@@ -103,13 +103,13 @@ class MultiBallTick(ControllerTick):
         return self.estimate_stamp_ns >= 0
 
     # -- one tick ------------------------------------------------------------------------
-    def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
-        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``
-        (plain floats on the tracking path, the operations of :meth:`plan`)."""
+    def step(self, now_ns: int) -> TickState:
+        """The tick at the deadline ``now_ns``: the state after it (plain floats on the
+        tracking path, the operations of :meth:`plan`)."""
         reason = self.watchdog(now_ns, self.estimate_stamp_ns)
         if reason:
-            self.state = self._safe_step(self.state, reason)
-            return self.state.position, self.state.velocity
+            self.state = state = self._safe_step(self.state, reason)
+            return state
         position: list[float] = []
         velocity: list[float] = []
         accelerations = self._accelerations

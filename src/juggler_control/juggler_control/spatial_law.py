@@ -240,8 +240,9 @@ class SpatialMirrorLaw:
         floats [m, m/s]: new lists ``(3,)`` [rad, rad/s] (the servo tick's path)."""
         bx, by, bz = ball_position
         vx, vy, vz = ball_velocity
-        terms = self._reference_terms(SCALAR, bx, by, bz, vx, vy, vz)
-        return list(terms[0:3]), list(terms[3:6])
+        yaw, shoulder, roll, yaw_rate, shoulder_rate, roll_rate, *_ = self._reference_terms(
+            SCALAR, bx, by, bz, vx, vy, vz)
+        return [yaw, shoulder, roll], [yaw_rate, shoulder_rate, roll_rate]
 
     def _reference_terms(self, maths: Maths, bx: Any, by: Any, bz: Any, vx: Any, vy: Any,
                          vz: Any) -> tuple[Any, ...]:

@@ -18,10 +18,11 @@ and counted, and is no estimate for the watchdog (safe pose, then resume when va
 return): an estimate for a far future would stay "fresh" for the watchdog until then.
 
 Times are integer nanoseconds on one clock; vectors are in the system's coordinates (the
-vertical last). :meth:`ControllerTick.tick` is one tick; :meth:`ControllerTick.plan` is the
-same ticks for a batch of deadlines (what the in-process runners step many periods with),
-equal to successive :meth:`tick` calls, and :meth:`ControllerTick.commit` keeps the state
-after the first ``count`` of them.
+vertical last). :meth:`ControllerTick.tick` is one tick (arrays; :meth:`ControllerTick.step`
+the same tick in plain floats, what the node runs); :meth:`ControllerTick.plan` is the same
+ticks for a batch of deadlines (what the in-process runners step many periods with), equal
+to successive :meth:`tick` calls, and :meth:`ControllerTick.commit` keeps the state after
+the first ``count`` of them.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from juggler_control.controller import Controller
 from juggler_core import ballistics
@@ -108,12 +109,12 @@ class TickSettings:
 
 
 class TickState(NamedTuple):
-    """What a tick leaves for the next: the reference given out (position, velocity, shapes
-    ``(n,)``), whether it tracks the ball and why not, and counters (a value: every tick
-    makes a new one)."""
+    """What a tick leaves for the next: the reference given out (position, velocity, ``n``
+    plain floats each [m or rad, m/s or rad/s]), whether it tracks the ball and why not, and
+    counters (a value: every tick makes a new one)."""
 
-    position: FloatArray
-    velocity: FloatArray
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
     tracking: bool = False
     reason: str = NO_ESTIMATE_YET
     safe_entries: int = 0
@@ -128,6 +129,12 @@ class TickPlan(NamedTuple):
     position: FloatArray
     velocity: FloatArray
     states: Any
+
+
+def initial_state(position: ArrayLike) -> TickState:
+    """The state before the first tick: at ``position`` ``(n,)`` [m or rad], at rest."""
+    start = np.asarray(position, dtype=float).tolist()
+    return TickState(tuple(start), (0.0,) * len(start))
 
 
 def valid_ball(position: FloatArray, velocity: FloatArray, max_distance: float,
@@ -151,8 +158,7 @@ class ControllerTick:
     def __init__(self, controller: Controller, settings: TickSettings,
                  position: FloatArray | None = None) -> None:
         self.configure(controller, settings)
-        start = self.safe if position is None else np.asarray(position, dtype=float)
-        self.state = TickState(start.copy(), np.zeros_like(start))
+        self.state = initial_state(self.safe if position is None else position)
         self.estimate_stamp_ns = -1
         self.estimate_received_ns = -1
         self.joint_state_received_ns = -1
@@ -221,31 +227,41 @@ class ControllerTick:
         return ""
 
     def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
-        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``.
+        """The reference (position, velocity), new arrays ``(n,)``, for the deadline
+        ``now_ns`` (:meth:`step`)."""
+        state = self.step(now_ns)
+        return np.array(state.position), np.array(state.velocity)
+
+    def step(self, now_ns: int) -> TickState:
+        """The tick at the deadline ``now_ns``: the state after it (:attr:`state`), its
+        reference in plain floats.
 
         The tracking path runs in plain floats (the law too: juggler_core.elementwise), in
         the same operations as :meth:`plan`'s numpy, so the two agree to round-off."""
         reason = self.watchdog(now_ns, self.estimate_stamp_ns)
         if reason:
-            self.state = self._safe_step(self.state, reason)
-            return self.state.position, self.state.velocity
+            self.state = state = self._safe_step(self.state, reason)
+            return state
         t = (now_ns - self.estimate_stamp_ns) * 1e-9
         horizontal, horizontal_velocity, height, vertical_velocity = self._flight
         # (3), component by component as juggler_core.ballistics.flight (the same operations,
         # its zero terms left out): b + ḃ t - ½ γ t² e_z, ḃ - γ t e_z, the vertical last
-        position = [b + v * t for b, v in zip(horizontal, horizontal_velocity, strict=True)]
+        position = []
+        for b, v in zip(horizontal, horizontal_velocity, strict=True):  # no comprehension's call
+            position.append(b + v * t)
         position.append(height + vertical_velocity * t - self._half_gravity * t * t)
         return self._track(position, [*horizontal_velocity, vertical_velocity - self.gravity * t])
 
-    def _track(self, position: list[float], velocity: list[float]) -> tuple[FloatArray, FloatArray]:
+    def _track(self, position: list[float], velocity: list[float]) -> TickState:
         """The law at the ball's state now (plain floats), clipped to the joint limits with a
-        clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step)."""
+        clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step).
+        The new state."""
         target, rate = self._reference_floats(position, velocity)
         state = self.state
         if not all(map(math.isfinite, target + rate)):
             ramp = self._safe_step(state, NOT_FINITE)
-            self.state = ramp._replace(non_finite_ticks=state.non_finite_ticks + 1)
-            return self.state.position, self.state.velocity
+            self.state = state = ramp._replace(non_finite_ticks=state.non_finite_ticks + 1)
+            return state
         clipped = False
         for index, (low, high) in enumerate(self._limits):
             value = target[index]
@@ -253,10 +269,10 @@ class ControllerTick:
                 target[index] = low if value < low else high
                 rate[index] = 0.0
                 clipped = True
-        self.state = state = TickState(np.array(target), np.array(rate), True, "",
+        self.state = state = TickState(tuple(target), tuple(rate), True, "",
                                        state.safe_entries, state.clipped_ticks + clipped,
                                        state.non_finite_ticks)
-        return state.position, state.velocity
+        return state
 
     def _array_reference(self, position: Sequence[float], velocity: Sequence[float]
                          ) -> tuple[list[float], list[float]]:
@@ -267,11 +283,12 @@ class ControllerTick:
 
     def _safe_step(self, state: TickState, reason: str) -> TickState:
         """One tick of the ramp towards the safe pose."""
-        step = np.clip(self.safe - state.position, -self.settings.safe_step,
-                       self.settings.safe_step)
-        return state._replace(position=state.position + step,
-                              velocity=step / self.settings.period_s, tracking=False,
-                              reason=reason, safe_entries=state.safe_entries + int(state.tracking))
+        position = np.array(state.position)
+        step = np.clip(self.safe - position, -self.settings.safe_step, self.settings.safe_step)
+        return state._replace(position=tuple((position + step).tolist()),
+                              velocity=tuple((step / self.settings.period_s).tolist()),
+                              tracking=False, reason=reason,
+                              safe_entries=state.safe_entries + int(state.tracking))
 
     def _tracked_plan(self, reference: Any) -> TickPlan | None:
         """The law's references for a batch of tracking ticks (arrays ``(m, n)``), clipped into
@@ -355,8 +372,9 @@ class _TrackedStates:
         self._clipped = clipped
 
     def __getitem__(self, index: int) -> TickState:
-        return self._before._replace(position=self._position[index],
-                                     velocity=self._velocity[index], tracking=True, reason="",
+        return self._before._replace(position=tuple(self._position[index].tolist()),
+                                     velocity=tuple(self._velocity[index].tolist()),
+                                     tracking=True, reason="",
                                      clipped_ticks=int(self._clipped[index]))
 
     def __len__(self) -> int:
