@@ -53,13 +53,13 @@ class MultiBallTick(ControllerTick):
 
     def __init__(self, controller: Any, settings: TickSettings,
                  position: FloatArray | None = None) -> None:
-        self.configure(controller, settings)
         self.balls = int(controller.balls)
         self.dimension = int(controller.dimension)
-        self.state = initial_state(self.safe if position is None else position)
         self.estimate_stamps_ns = [-1] * self.balls
         self.estimate_received_ns = [-1] * self.balls
         self.joint_state_received_ns = -1
+        self.configure(controller, settings)
+        self.state = initial_state(self.safe if position is None else position)
         self._positions = [[0.0] * self.dimension for _ in range(self.balls)]
         self._velocities = [[0.0] * self.dimension for _ in range(self.balls)]
         self.estimates_refused = 0
@@ -80,6 +80,7 @@ class MultiBallTick(ControllerTick):
         # kept in plain floats for the tick
         self._positions[ball_index] = np.asarray(position, dtype=float).tolist()
         self._velocities[ball_index] = np.asarray(velocity, dtype=float).tolist()
+        self._refresh()
         return True
 
     @property
@@ -106,10 +107,11 @@ class MultiBallTick(ControllerTick):
     def step(self, now_ns: int) -> TickState:
         """The tick at the deadline ``now_ns``: the state after it (plain floats on the
         tracking path, the operations of :meth:`plan`)."""
-        reason = self.watchdog(now_ns, self.estimate_stamp_ns)
-        if reason:
-            self.state = state = self._safe_step(self.state, reason)
-            return state
+        if now_ns > self._fresh_until_ns:  # the watchdog's reason (no tick tracks past it)
+            reason = self.watchdog(now_ns, self.estimate_stamp_ns)
+            if reason:
+                self.state = state = self._safe_step(self.state, reason)
+                return state
         position: list[float] = []
         velocity: list[float] = []
         accelerations = self._accelerations
@@ -158,6 +160,7 @@ class MultiBallTick(ControllerTick):
     def _restore(self, saved: tuple[Any, ...]) -> None:
         (self.state, self.estimate_stamps_ns, self.estimate_received_ns, self._positions,
          self._velocities, self.estimates_refused) = saved
+        self._refresh()
 
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
                    velocities: FloatArray) -> TickPlan:

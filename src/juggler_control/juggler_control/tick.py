@@ -69,6 +69,9 @@ NO_ESTIMATE = "no ball estimate"
 NO_JOINT_STATES = "no joint states"
 NOT_FINITE = "law not finite"
 
+#: Earlier than any deadline [ns]: the watchdog's bound when it lets no tick track.
+_NEVER_NS = -(1 << 63)
+
 
 @dataclass(frozen=True)
 class TickSettings:
@@ -157,11 +160,11 @@ class ControllerTick:
 
     def __init__(self, controller: Controller, settings: TickSettings,
                  position: FloatArray | None = None) -> None:
-        self.configure(controller, settings)
-        self.state = initial_state(self.safe if position is None else position)
         self.estimate_stamp_ns = -1
         self.estimate_received_ns = -1
         self.joint_state_received_ns = -1
+        self.configure(controller, settings)
+        self.state = initial_state(self.safe if position is None else position)
         self.ball_position = np.zeros(0)
         self.ball_velocity = np.zeros(0)
         self._flight: tuple[list[float], list[float], float, float] = ([], [], 0.0, 0.0)
@@ -181,6 +184,19 @@ class ControllerTick:
         self._limits = tuple(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
         self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
                             self.lower, self.upper)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """The watchdog's bound for the newest estimate, joint states and settings: the last
+        deadline :meth:`watchdog` lets track at (a tick compares one number with it)."""
+        s = self.settings
+        stamp = self.estimate_stamp_ns
+        until = stamp + s.estimate_timeout_ns if stamp >= 0 else _NEVER_NS
+        if s.joint_state_timeout_ns > 0:
+            received = self.joint_state_received_ns
+            until = min(until, received + s.joint_state_timeout_ns if received >= 0
+                        else _NEVER_NS)
+        self._fresh_until_ns = until
 
     # -- inputs --------------------------------------------------------------------------
     def estimate(self, stamp_ns: int, position: FloatArray, velocity: FloatArray,
@@ -201,11 +217,13 @@ class ControllerTick:
         *horizontal_velocity, vertical_velocity = self.ball_velocity.tolist()
         self._flight = (horizontal, horizontal_velocity, height, vertical_velocity)
         self.estimate_used = False
+        self._refresh()
         return True
 
     def joint_states(self, received_ns: int) -> None:
         """Joint states arrived at ``received_ns`` (the arm is there)."""
         self.joint_state_received_ns = int(received_ns)
+        self._refresh()
 
     @property
     def engaged(self) -> bool:
@@ -238,10 +256,11 @@ class ControllerTick:
 
         The tracking path runs in plain floats (the law too: juggler_core.elementwise), in
         the same operations as :meth:`plan`'s numpy, so the two agree to round-off."""
-        reason = self.watchdog(now_ns, self.estimate_stamp_ns)
-        if reason:
-            self.state = state = self._safe_step(self.state, reason)
-            return state
+        if now_ns > self._fresh_until_ns:  # the watchdog's reason (no tick tracks past it)
+            reason = self.watchdog(now_ns, self.estimate_stamp_ns)
+            if reason:
+                self.state = state = self._safe_step(self.state, reason)
+                return state
         t = (now_ns - self.estimate_stamp_ns) * 1e-9
         horizontal, horizontal_velocity, height, vertical_velocity = self._flight
         # (3), component by component as juggler_core.ballistics.flight (the same operations,
@@ -348,6 +367,7 @@ class ControllerTick:
             states.append(self.state)
         (self.state, self.estimate_stamp_ns, self.estimate_received_ns, self.ball_position,
          self.ball_velocity, self._flight, self.estimates_refused, self.estimate_used) = saved
+        self._refresh()
         return TickPlan(np.array(rows_p), np.array(rows_v), states)
 
     def commit(self, plan: TickPlan, count: int, stamps_ns: IntArray, positions: FloatArray,
