@@ -39,7 +39,11 @@ class Controller(Protocol):
 
     def reference(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> JointReference:
         """The law and its first two time derivatives along the ballistic flow through the
-        ball state(s) ``(..., d)`` [m, m/s]: arrays ``(..., n_joints)``."""
+        ball state(s) ``(..., d)`` [m, m/s]: arrays ``(..., n_joints)``.
+
+        The laws of juggler_control also have ``reference_floats(ball_position,
+        ball_velocity)``: the same position and velocity for one state in plain floats, as new
+        lists (the servo tick's path, no numpy); the controller tick uses it when present."""
         ...
 
     def gain(self, ball_position: ArrayLike, ball_velocity: ArrayLike) -> FloatArray:
