@@ -18,23 +18,24 @@ and counted, and is no estimate for the watchdog (safe pose, then resume when va
 return): an estimate for a far future would stay "fresh" for the watchdog until then.
 
 Times are integer nanoseconds on one clock; vectors are in the system's coordinates (the
-vertical last). :meth:`ControllerTick.tick` is one tick; :meth:`ControllerTick.plan` is the
-same ticks for a batch of deadlines (what the in-process runners step many periods with),
-equal to successive :meth:`tick` calls, and :meth:`ControllerTick.commit` keeps the state
-after the first ``count`` of them.
+vertical last). :meth:`ControllerTick.tick` is one tick (arrays; :meth:`ControllerTick.step`
+the same tick in plain floats, what the node runs); :meth:`ControllerTick.plan` is the same
+ticks for a batch of deadlines (what the in-process runners step many periods with), equal
+to successive :meth:`tick` calls, and :meth:`ControllerTick.commit` keeps the state after
+the first ``count`` of them.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from juggler_control.controller import Controller
 from juggler_core import ballistics
@@ -67,6 +68,9 @@ NO_ESTIMATE_YET = "no ball estimate yet"
 NO_ESTIMATE = "no ball estimate"
 NO_JOINT_STATES = "no joint states"
 NOT_FINITE = "law not finite"
+
+#: Earlier than any deadline [ns]: the watchdog's bound when it lets no tick track.
+_NEVER_NS = -(1 << 63)
 
 
 @dataclass(frozen=True)
@@ -107,13 +111,13 @@ class TickSettings:
                    max_ball_speed=float(values["max_ball_speed"]))
 
 
-@dataclass(frozen=True)
-class TickState:
-    """What a tick leaves for the next: the reference given out (position, velocity, shapes
-    ``(n,)``), whether it tracks the ball and why not, and counters."""
+class TickState(NamedTuple):
+    """What a tick leaves for the next: the reference given out (position, velocity, ``n``
+    plain floats each [m or rad, m/s or rad/s]), whether it tracks the ball and why not, and
+    counters (a value: every tick makes a new one)."""
 
-    position: FloatArray
-    velocity: FloatArray
+    position: tuple[float, ...]
+    velocity: tuple[float, ...]
     tracking: bool = False
     reason: str = NO_ESTIMATE_YET
     safe_entries: int = 0
@@ -128,6 +132,12 @@ class TickPlan(NamedTuple):
     position: FloatArray
     velocity: FloatArray
     states: Any
+
+
+def initial_state(position: ArrayLike) -> TickState:
+    """The state before the first tick: at ``position`` ``(n,)`` [m or rad], at rest."""
+    start = np.asarray(position, dtype=float).tolist()
+    return TickState(tuple(start), (0.0,) * len(start))
 
 
 def valid_ball(position: FloatArray, velocity: FloatArray, max_distance: float,
@@ -150,14 +160,14 @@ class ControllerTick:
 
     def __init__(self, controller: Controller, settings: TickSettings,
                  position: FloatArray | None = None) -> None:
-        self.configure(controller, settings)
-        start = self.safe if position is None else np.asarray(position, dtype=float)
-        self.state = TickState(start.copy(), np.zeros_like(start))
         self.estimate_stamp_ns = -1
         self.estimate_received_ns = -1
         self.joint_state_received_ns = -1
+        self.configure(controller, settings)
+        self.state = initial_state(self.safe if position is None else position)
         self.ball_position = np.zeros(0)
         self.ball_velocity = np.zeros(0)
+        self._flight: tuple[list[float], list[float], float, float] = ([], [], 0.0, 0.0)
         self.estimates_refused = 0
         self.estimate_used = True  # the newest estimate has already produced a reference
 
@@ -166,11 +176,27 @@ class ControllerTick:
         self.controller = controller
         self.settings = settings
         self.gravity = float(controller.gravity)
+        self._half_gravity = 0.5 * self.gravity
+        # the law on one state in plain floats (a law without the float path: its arrays)
+        self._reference_floats = getattr(controller, "reference_floats", self._array_reference)
         self.lower, self.upper = (np.asarray(limit, dtype=float)
                                   for limit in controller.joint_limits)
-        self._limits = list(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
+        self._limits = tuple(zip(self.lower.tolist(), self.upper.tolist(), strict=True))
         self.safe = np.clip(np.asarray(controller.safe_pose().position, dtype=float),
                             self.lower, self.upper)
+        self._refresh()
+
+    def _refresh(self) -> None:
+        """The watchdog's bound for the newest estimate, joint states and settings: the last
+        deadline :meth:`watchdog` lets track at (a tick compares one number with it)."""
+        s = self.settings
+        stamp = self.estimate_stamp_ns
+        until = stamp + s.estimate_timeout_ns if stamp >= 0 else _NEVER_NS
+        if s.joint_state_timeout_ns > 0:
+            received = self.joint_state_received_ns
+            until = min(until, received + s.joint_state_timeout_ns if received >= 0
+                        else _NEVER_NS)
+        self._fresh_until_ns = until
 
     # -- inputs --------------------------------------------------------------------------
     def estimate(self, stamp_ns: int, position: FloatArray, velocity: FloatArray,
@@ -186,15 +212,18 @@ class ControllerTick:
         self.estimate_received_ns = int(received_ns)
         self.ball_position = np.asarray(position, dtype=float)
         self.ball_velocity = np.asarray(velocity, dtype=float)
-        # the same, in plain floats for the tick
-        self._ball_position = self.ball_position.tolist()
-        self._ball_velocity = self.ball_velocity.tolist()
+        # the same, in plain floats for the tick: horizontal (constant velocity), vertical
+        *horizontal, height = self.ball_position.tolist()
+        *horizontal_velocity, vertical_velocity = self.ball_velocity.tolist()
+        self._flight = (horizontal, horizontal_velocity, height, vertical_velocity)
         self.estimate_used = False
+        self._refresh()
         return True
 
     def joint_states(self, received_ns: int) -> None:
         """Joint states arrived at ``received_ns`` (the arm is there)."""
         self.joint_state_received_ns = int(received_ns)
+        self._refresh()
 
     @property
     def engaged(self) -> bool:
@@ -216,31 +245,42 @@ class ControllerTick:
         return ""
 
     def tick(self, now_ns: int) -> tuple[FloatArray, FloatArray]:
-        """The reference (position, velocity), shapes ``(n,)``, for the deadline ``now_ns``.
+        """The reference (position, velocity), new arrays ``(n,)``, for the deadline
+        ``now_ns`` (:meth:`step`)."""
+        state = self.step(now_ns)
+        return np.array(state.position), np.array(state.velocity)
+
+    def step(self, now_ns: int) -> TickState:
+        """The tick at the deadline ``now_ns``: the state after it (:attr:`state`), its
+        reference in plain floats.
 
         The tracking path runs in plain floats (the law too: juggler_core.elementwise), in
         the same operations as :meth:`plan`'s numpy, so the two agree to round-off."""
-        reason = self.watchdog(now_ns, self.estimate_stamp_ns)
-        if reason:
-            self.state = self._safe_step(self.state, reason)
-            return self.state.position, self.state.velocity
+        if now_ns > self._fresh_until_ns:  # the watchdog's reason (no tick tracks past it)
+            reason = self.watchdog(now_ns, self.estimate_stamp_ns)
+            if reason:
+                self.state = state = self._safe_step(self.state, reason)
+                return state
         t = (now_ns - self.estimate_stamp_ns) * 1e-9
-        # (3), component by component as juggler_core.ballistics.flight: b + ḃ t + ½ a t²
-        accelerations = [0.0] * (len(self._ball_position) - 1) + [-self.gravity]
-        position = [b + v * t + 0.5 * a * t * t for b, v, a in
-                    zip(self._ball_position, self._ball_velocity, accelerations, strict=True)]
-        velocity = [v + a * t for v, a in zip(self._ball_velocity, accelerations, strict=True)]
-        return self._track(position, velocity)
+        horizontal, horizontal_velocity, height, vertical_velocity = self._flight
+        # (3), component by component as juggler_core.ballistics.flight (the same operations,
+        # its zero terms left out): b + ḃ t - ½ γ t² e_z, ḃ - γ t e_z, the vertical last
+        position = []
+        for b, v in zip(horizontal, horizontal_velocity, strict=True):  # no comprehension's call
+            position.append(b + v * t)
+        position.append(height + vertical_velocity * t - self._half_gravity * t * t)
+        return self._track(position, [*horizontal_velocity, vertical_velocity - self.gravity * t])
 
-    def _track(self, position: list[float], velocity: list[float]) -> tuple[FloatArray, FloatArray]:
+    def _track(self, position: list[float], velocity: list[float]) -> TickState:
         """The law at the ball's state now (plain floats), clipped to the joint limits with a
-        clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step)."""
-        reference = self.controller.reference(position, velocity)
-        target, rate = reference.position.tolist(), reference.velocity.tolist()
-        if not all(map(math.isfinite, target)) or not all(map(math.isfinite, rate)):
-            ramp = self._safe_step(self.state, NOT_FINITE)
-            self.state = replace(ramp, non_finite_ticks=self.state.non_finite_ticks + 1)
-            return self.state.position, self.state.velocity
+        clipped joint's velocity 0; a non-finite reference is never sent (a safe-pose step).
+        The new state."""
+        target, rate = self._reference_floats(position, velocity)
+        state = self.state
+        if not all(map(math.isfinite, target + rate)):
+            ramp = self._safe_step(state, NOT_FINITE)
+            self.state = state = ramp._replace(non_finite_ticks=state.non_finite_ticks + 1)
+            return state
         clipped = False
         for index, (low, high) in enumerate(self._limits):
             value = target[index]
@@ -248,18 +288,26 @@ class ControllerTick:
                 target[index] = low if value < low else high
                 rate[index] = 0.0
                 clipped = True
-        state = self.state
-        self.state = TickState(np.array(target), np.array(rate), True, "", state.safe_entries,
-                               state.clipped_ticks + clipped, state.non_finite_ticks)
-        return self.state.position, self.state.velocity
+        self.state = state = TickState(tuple(target), tuple(rate), True, "",
+                                       state.safe_entries, state.clipped_ticks + clipped,
+                                       state.non_finite_ticks)
+        return state
+
+    def _array_reference(self, position: Sequence[float], velocity: Sequence[float]
+                         ) -> tuple[list[float], list[float]]:
+        """(position, velocity) as new lists [m or rad, m/s or rad/s] from the controller's
+        ``reference`` arrays (a law without ``reference_floats``)."""
+        reference = self.controller.reference(position, velocity)
+        return reference.position.tolist(), reference.velocity.tolist()
 
     def _safe_step(self, state: TickState, reason: str) -> TickState:
         """One tick of the ramp towards the safe pose."""
-        step = np.clip(self.safe - state.position, -self.settings.safe_step,
-                       self.settings.safe_step)
-        return replace(state, position=state.position + step,
-                       velocity=step / self.settings.period_s, tracking=False, reason=reason,
-                       safe_entries=state.safe_entries + int(state.tracking))
+        position = np.array(state.position)
+        step = np.clip(self.safe - position, -self.settings.safe_step, self.settings.safe_step)
+        return state._replace(position=tuple((position + step).tolist()),
+                              velocity=tuple((step / self.settings.period_s).tolist()),
+                              tracking=False, reason=reason,
+                              safe_entries=state.safe_entries + int(state.tracking))
 
     def _tracked_plan(self, reference: Any) -> TickPlan | None:
         """The law's references for a batch of tracking ticks (arrays ``(m, n)``), clipped into
@@ -306,7 +354,7 @@ class ControllerTick:
     def _plan_each(self, now_ns: IntArray, stamps_ns: IntArray, positions: FloatArray,
                    velocities: FloatArray) -> TickPlan:
         saved = (self.state, self.estimate_stamp_ns, self.estimate_received_ns,
-                 self.ball_position, self.ball_velocity, self.estimates_refused,
+                 self.ball_position, self.ball_velocity, self._flight, self.estimates_refused,
                  self.estimate_used)
         rows_p, rows_v, states = [], [], []
         for now, stamp, p, v in zip(now_ns.tolist(), stamps_ns.tolist(), positions, velocities,
@@ -318,7 +366,8 @@ class ControllerTick:
             rows_v.append(velocity)
             states.append(self.state)
         (self.state, self.estimate_stamp_ns, self.estimate_received_ns, self.ball_position,
-         self.ball_velocity, self.estimates_refused, self.estimate_used) = saved
+         self.ball_velocity, self._flight, self.estimates_refused, self.estimate_used) = saved
+        self._refresh()
         return TickPlan(np.array(rows_p), np.array(rows_v), states)
 
     def commit(self, plan: TickPlan, count: int, stamps_ns: IntArray, positions: FloatArray,
@@ -343,9 +392,10 @@ class _TrackedStates:
         self._clipped = clipped
 
     def __getitem__(self, index: int) -> TickState:
-        return replace(self._before, position=self._position[index],
-                       velocity=self._velocity[index], tracking=True, reason="",
-                       clipped_ticks=int(self._clipped[index]))
+        return self._before._replace(position=tuple(self._position[index].tolist()),
+                                     velocity=tuple(self._velocity[index].tolist()),
+                                     tracking=True, reason="",
+                                     clipped_ticks=int(self._clipped[index]))
 
     def __len__(self) -> int:
         return len(self._position)
