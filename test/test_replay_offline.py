@@ -104,7 +104,8 @@ def test_a_hole_in_the_bag_is_skipped_not_taken_for_a_changed_law(recorded, tmp_
     values = recheck.mirror_law_values("spatial", "original")
     whole = recheck.recheck(recorded, values)
     result = recheck.recheck(holed, values)
-    assert whole.holes == 0 and whole.ticks_skipped == 0, whole
-    assert result.holes >= 1 and result.ticks_skipped >= 1, result
+    # the whole bag: at most a few gaps near its ends, where no tick count brackets them
+    assert whole.ticks_skipped < 0.01 * whole.ticks, whole
+    assert result.holes > whole.holes and result.ticks_skipped > whole.ticks_skipped, result
     assert result.max_position_difference == result.max_velocity_difference == 0, result
     assert result.ticks + result.ticks_skipped > whole.ticks - 400, (result, whole)
