@@ -117,8 +117,9 @@ class JointStateCdr:
         float64[] velocity, effort  likewise
 
     The layout depends only on the frame id and the names, so it is built once; each message
-    writes the stamp and the doubles into a copy of it (:meth:`encode`). An empty ``effort``
-    (``with_effort=False``) is the mirror-law node's reference (position and velocity only).
+    is one pack of the stamp and the doubles with the layout's constant bytes (:meth:`encode`).
+    An empty ``effort`` (``with_effort=False``) is the mirror-law node's reference (position
+    and velocity only).
     """
 
     def __init__(self, names: tuple[str, ...] | list[str], frame_id: str = "",
@@ -129,26 +130,39 @@ class JointStateCdr:
         payload += _pad(len(payload), 4) + struct.pack("<I", count)
         for name in self.names:
             payload += _pad(len(payload), 4) + _string(name)
-        self._arrays: list[int] = []  # payload offsets of each array's first double
+        # the message is the stamp and the arrays' doubles between constant bytes: one Struct
+        # packs it all, the constant runs passed as they are ("Ns")
+        constants: list[bytes] = []
+        layout = "<4siI"
+        start = 8  # payload offset after the stamp
         for size in (count, count, count if with_effort else 0):
             payload += _pad(len(payload), 4) + struct.pack("<I", size)
             if size:
                 payload += _pad(len(payload), 8)
-                self._arrays.append(len(payload))
+                constants.append(bytes(payload[start:]))
+                layout += f"{len(payload) - start}s{size}d"
                 payload += bytes(8 * size)
-        self._template = bytes(ENCAPSULATION + payload)
-        self._doubles = struct.Struct(f"<{count}d")
+                start = len(payload)
+        constants.append(bytes(payload[start:]))
+        layout += f"{len(payload) - start}s"
+        self._with_effort = with_effort and count > 0
+        self._constants = tuple(constants)
+        self._message = struct.Struct(layout)
 
     def encode(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike,
                effort: ArrayLike | None = None) -> bytes:
-        """The CDR bytes of one message (``position``, ``velocity``, ``effort`` of len(names))."""
-        data = bytearray(self._template)
+        """The CDR bytes of one message (``position``, ``velocity``, ``effort`` of len(names);
+        ``effort`` is not read without ``with_effort``)."""
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
-        struct.pack_into("<iI", data, 4, sec, nanosec)
-        arrays = (position, velocity, effort)
-        for offset, values in zip(self._arrays, arrays, strict=False):
-            self._doubles.pack_into(data, 4 + offset, *values)
-        return bytes(data)
+        if self._with_effort:
+            names, between, before_effort, tail = self._constants
+            return self._message.pack(ENCAPSULATION, sec, nanosec, names, *position, between,
+                                      *velocity, before_effort, *effort, tail)
+        if len(self._constants) == 3:
+            names, between, tail = self._constants
+            return self._message.pack(ENCAPSULATION, sec, nanosec, names, *position, between,
+                                      *velocity, tail)
+        return self._message.pack(ENCAPSULATION, sec, nanosec, *self._constants)
 
 
 def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
