@@ -112,7 +112,8 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
             process.wait()
         reader.join(timeout=5)
     text = "".join(lines)
-    figures: dict = {"system": system, "balls": balls, "cores": 1 if one_core else len(os.sched_getaffinity(0)),
+    figures: dict = {"system": system, "balls": balls,
+                     "cores": 1 if one_core else len(os.sched_getaffinity(0)),
                      "recorder": record, "duration_s": duration,
                      "load_average_1min": round(os.getloadavg()[0], 2)}
     total = 0.0
