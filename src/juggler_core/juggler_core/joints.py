@@ -9,7 +9,8 @@ from numpy.typing import NDArray
 
 
 class JointReference(NamedTuple):
-    """A reference for ``n`` joints at one instant, each array of shape ``(n,)``.
+    """A reference for ``n`` joints at one instant, each array of shape ``(n,)`` (or a tuple of
+    ``n`` plain floats: :meth:`juggler_sim.reference_input.ReferenceInput.at`'s, the servo path).
 
     ``position`` in m or rad, ``velocity`` in m/s or rad/s, ``acceleration`` in m/s² or
     rad/s² (the feed-forward a servo needs). Velocity and acceleration are the time

@@ -49,14 +49,13 @@ MAX_DIFFERENCE_GAP_NS = 50_000_000
 LIMIT_TOLERANCE = 1e-9
 
 
-def median(values: list[float]) -> float:
-    """The median of one to three numbers, as ``numpy.median`` gives it."""
-    if len(values) == 3:
-        a, b, c = values
-        return max(min(a, b), min(max(a, b), c))
-    if len(values) == 2:
-        return (values[0] + values[1]) / 2.0
-    return values[0]
+def medians(rows: list[list[float]]) -> list[float]:
+    """The median of each column of one to three rows, as ``numpy.median`` gives it."""
+    if len(rows) == 3:
+        return [max(min(a, b), min(max(a, b), c)) for a, b, c in zip(*rows, strict=True)]
+    if len(rows) == 2:
+        return [(a + b) / 2.0 for a, b in zip(*rows, strict=True)]
+    return list(rows[0])
 
 
 @dataclass
@@ -122,17 +121,19 @@ class ReferenceInput:
 
     def valid(self, position: list[float], velocity: list[float]) -> bool:
         """Finite, and the position inside the joint limits (plain floats)."""
-        return (all(low <= q <= high for q, (low, high) in zip(position, self._bounds,
-                                                                 strict=True))
-                and all(map(math.isfinite, velocity)))
+        for q, (low, high) in zip(position, self._bounds, strict=True):
+            if not low <= q <= high:
+                return False
+        return all(map(math.isfinite, velocity))
 
     def update(self, stamp_ns: int, position: ArrayLike, velocity: ArrayLike,
                now_ns: int | None = None) -> bool:
         """A received reference for the deadline ``stamp_ns``, taken at the tick ``now_ns``
         (None: not checked); False when refused."""
-        position = [float(q) for q in position]
-        velocity = [float(v) for v in velocity]
-        if len(position) != len(self._bounds) or len(velocity) != len(self._bounds) or \
+        position = [*map(float, position)]
+        velocity = [*map(float, velocity)]
+        count = len(self._bounds)
+        if len(position) != count or len(velocity) != count or \
                 not self.valid(position, velocity) or (
                     now_ns is not None and stamp_ns - now_ns > MAX_DIFFERENCE_GAP_NS):
             self.refused += 1
@@ -145,8 +146,7 @@ class ReferenceInput:
             state.differences.append([(v - w) / seconds
                                       for v, w in zip(velocity, state.velocity, strict=True)])
             del state.differences[:-3]
-            state.acceleration = [median(list(column))
-                                  for column in zip(*state.differences, strict=True)]
+            state.acceleration = medians(state.differences)
         elif stamp_ns != state.stamp_ns:
             state.differences = []
             state.acceleration = [0.0] * len(velocity)
@@ -155,24 +155,25 @@ class ReferenceInput:
 
     def at(self, now_ns: int, measured_position: ArrayLike) -> JointReference:
         """The reference for the period starting at ``now_ns``, or a hold at the position
-        ``measured_position`` [m or rad] the arm had when references stopped."""
+        ``measured_position`` [m or rad] the arm had when references stopped. Its fields are
+        tuples of plain floats, shape ``(n,)`` (the servo path takes them as they are)."""
         state = self.state
         age = now_ns - state.stamp_ns
         if state.stamp_ns < 0 or age > self.timeout_ns:
             if not state.holding or state.hold_position is None:
-                state.hold_position = [float(q) for q in measured_position]
+                state.hold_position = [*map(float, measured_position)]
             state.holding = True
-            zero = np.zeros(len(state.hold_position))
-            return JointReference(np.array(state.hold_position), zero, zero)
+            zero = (0.0,) * len(state.hold_position)
+            return JointReference(tuple(state.hold_position), zero, zero)
         state.holding, state.hold_position = False, None
         # an early reference (docs/interfaces.md, "Timing") is for a deadline still ahead:
         # the same polynomial, evaluated back to now
         t = age * 1e-9
         acceleration = state.acceleration
-        position = [q + v * t + 0.5 * a * t * t
-                    for q, v, a in zip(state.position, state.velocity, acceleration, strict=True)]
-        velocity = [v + a * t for v, a in zip(state.velocity, acceleration, strict=True)]
-        return JointReference(np.array(position), np.array(velocity), np.array(acceleration))
+        position = tuple([q + v * t + 0.5 * a * t * t for q, v, a in
+                          zip(state.position, state.velocity, acceleration, strict=True)])
+        velocity = tuple([v + a * t for v, a in zip(state.velocity, acceleration, strict=True)])
+        return JointReference(position, velocity, tuple(acceleration))
 
     # -- a batch of ticks ----------------------------------------------------------------
     def plan(self, now_ns: IntArray, positions: FloatArray, velocities: FloatArray,

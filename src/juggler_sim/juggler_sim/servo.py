@@ -60,25 +60,63 @@ class ServoConfig:
 
 
 class JointServo:
-    """The joints and their servo. State: ``position``, ``velocity`` (shape ``(n,)``)."""
+    """The joints and their servo.
+
+    State, plain floats per joint (the servo path reads them as they are; assign, do not
+    mutate): ``q`` [m or rad], ``qd`` [m/s or rad/s], ``qdd`` (the held acceleration) and
+    ``tau`` (the held effort [N or N·m]), lists of ``n``; ``saturated``. The properties
+    ``position``, ``velocity``, ``acceleration`` and ``effort`` are the same as arrays
+    ``(n,)`` (copies; assigning one sets the state).
+    """
 
     def __init__(self, config: ServoConfig, position: ArrayLike, velocity: ArrayLike) -> None:
         self.config = config
-        self._inertia = np.asarray(config.inertia, dtype=float)
-        self._stiffness = self._inertia * config.bandwidth**2
-        self._damping = 2.0 * config.damping * self._inertia * config.bandwidth
-        self._effort_limit = np.asarray(config.effort_limit, dtype=float)
-        self._velocity_limit = np.asarray(config.velocity_limit, dtype=float)
-        self._inertia_list = self._inertia.tolist()
-        self._stiffness_list = self._stiffness.tolist()
-        self._damping_list = self._damping.tolist()
-        self._effort_limit_list = self._effort_limit.tolist()
-        self._velocity_limit_list = self._velocity_limit.tolist()
-        self.position = np.array(position, dtype=float)
-        self.velocity = np.array(velocity, dtype=float)
-        self.acceleration = np.zeros_like(self.position)
-        self.effort = np.zeros_like(self.position)
+        self.period = config.period
+        inertia = [float(x) for x in config.inertia]
+        # K_p = I ω², K_d = 2 ζ I ω
+        stiffness = [i * config.bandwidth**2 for i in inertia]
+        damping = [2.0 * config.damping * i * config.bandwidth for i in inertia]
+        # per joint: inertia, K_p, K_d, effort limit, velocity limit (held_effort's constants)
+        self._joints = tuple(zip(inertia, stiffness, damping,
+                                 [float(x) for x in config.effort_limit],
+                                 [float(x) for x in config.velocity_limit], strict=True))
+        self.q = plain_floats(position)
+        self.qd = plain_floats(velocity)
+        self.qdd = [0.0] * len(self.q)
+        self.tau = [0.0] * len(self.q)
         self.saturated = False
+
+    @property
+    def position(self) -> FloatArray:
+        return np.array(self.q)
+
+    @position.setter
+    def position(self, value: ArrayLike) -> None:
+        self.q = plain_floats(value)
+
+    @property
+    def velocity(self) -> FloatArray:
+        return np.array(self.qd)
+
+    @velocity.setter
+    def velocity(self, value: ArrayLike) -> None:
+        self.qd = plain_floats(value)
+
+    @property
+    def acceleration(self) -> FloatArray:
+        return np.array(self.qdd)
+
+    @acceleration.setter
+    def acceleration(self, value: ArrayLike) -> None:
+        self.qdd = plain_floats(value)
+
+    @property
+    def effort(self) -> FloatArray:
+        return np.array(self.tau)
+
+    @effort.setter
+    def effort(self, value: ArrayLike) -> None:
+        self.tau = plain_floats(value)
 
     def command(
         self,
@@ -86,37 +124,39 @@ class JointServo:
         reference_velocity: ArrayLike,
         reference_acceleration: ArrayLike,
         load: ArrayLike | float = 0.0,
-    ) -> FloatArray:
-        """Sample the reference at the start of a period; returns the held acceleration.
+    ) -> list[float]:
+        """Sample the reference at the start of a period; returns the held acceleration
+        (``qdd``, plain floats).
 
         ``load`` is the environment's effort on each joint (added to the dynamics and
         compensated by the servo). Afterwards :meth:`advance` moves the joints. Plain floats
         per joint (:func:`held_effort`): a servo period's budget is microseconds.
         """
-        count = len(self._inertia_list)
-        loads = ([float(load)] * count if isinstance(load, (int, float)) or np.ndim(load) == 0
-                 else _floats(load))
-        positions, velocities = self.position.tolist(), self.velocity.tolist()
-        targets = _floats(reference_position)
-        rates = _floats(reference_velocity)
-        accels = _floats(reference_acceleration)
+        if isinstance(load, (tuple, list)) or (isinstance(load, np.ndarray) and load.ndim):
+            loads = plain_floats(load)
+        else:
+            loads = [float(load)] * len(self._joints)
+        period = self.period
         acceleration, effort, saturated = [], [], False
-        for j in range(count):
-            a, e, limited = held_effort(
-                self._inertia_list[j], self._stiffness_list[j], self._damping_list[j],
-                self._effort_limit_list[j], self._velocity_limit_list[j], self.config.period,
-                positions[j], velocities[j], targets[j], rates[j], accels[j], loads[j])
+        for (inertia, stiffness, damping, effort_limit, velocity_limit), position, velocity, \
+                target, rate, accel, joint_load in zip(
+                    self._joints, self.q, self.qd, plain_floats(reference_position),
+                    plain_floats(reference_velocity), plain_floats(reference_acceleration), loads,
+                    strict=True):
+            a, e, limited = held_effort(inertia, stiffness, damping, effort_limit,
+                                        velocity_limit, period, position, velocity, target,
+                                        rate, accel, joint_load)
             acceleration.append(a)
             effort.append(e)
             saturated = saturated or limited
         self.saturated = saturated
-        self.effort = np.array(effort)
-        self.acceleration = np.array(acceleration)
-        return self.acceleration
+        self.tau = effort
+        self.qdd = acceleration
+        return acceleration
 
     def joint_state(self) -> JointState:
         """A copy of the joint positions, velocities and efforts (the last held effort)."""
-        return JointState(self.position.copy(), self.velocity.copy(), self.effort.copy())
+        return JointState(np.array(self.q), np.array(self.qd), np.array(self.tau))
 
     def state_after(self, elapsed: float | FloatArray) -> tuple[FloatArray, FloatArray]:
         """Joint position and velocity ``elapsed`` seconds into the current period."""
@@ -128,17 +168,18 @@ class JointServo:
     def advance(self, elapsed: float) -> None:
         """Move the joints ``elapsed`` seconds (at most one period) with the held effort."""
         t = float(elapsed)
-        positions, velocities = self.position.tolist(), self.velocity.tolist()
-        accelerations = self.acceleration.tolist()
         # the same operations as state_after's, per joint in plain floats
-        self.position = np.array([q + w * t + 0.5 * a * t**2 for q, w, a in
-                                  zip(positions, velocities, accelerations, strict=True)])
-        self.velocity = np.array([w + a * t for w, a in
-                                  zip(velocities, accelerations, strict=True)])
+        self.q = [q + w * t + 0.5 * a * t**2 for q, w, a in
+                  zip(self.q, self.qd, self.qdd, strict=True)]
+        self.qd = [w + a * t for w, a in zip(self.qd, self.qdd, strict=True)]
 
 
-def _floats(values: ArrayLike) -> list[float]:
-    """A joint vector as plain floats (an array's ``tolist``, without a conversion first)."""
+def plain_floats(values: ArrayLike) -> list[float]:
+    """A joint vector as plain floats (a list or tuple converted per element, an array by
+    ``tolist``, without a conversion first)."""
+    kind = type(values)
+    if kind is tuple or kind is list:
+        return [*map(float, values)]
     if isinstance(values, np.ndarray) and values.dtype == np.float64:
         return values.tolist()
     return np.asarray(values, dtype=float).tolist()

@@ -59,7 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from juggler_core import ballistics
-from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig
+from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig, plain_floats
 from juggler_sim.spatial_servo import servo_periods
 
 if TYPE_CHECKING:
@@ -172,7 +172,9 @@ class SpatialWorld:
 
     Attributes (read them, do not assign):
         time: simulated time [s] since the start.
-        ball_position, ball_velocity: shape ``(3,)`` [m, m/s], world frame.
+        period: servo period 1/servo_rate [s].
+        ball_position, ball_velocity: shape ``(3,)`` [m, m/s], world frame (array copies of
+            the state ``b``, ``bd``: lists of 3 plain floats, which the servo path reads).
         impacts: the impacts of the last :meth:`step` (or :meth:`advance_exact`).
         impact_count: all impacts so far.
         dropped, reason: whether the juggle is lost and the first reason why.
@@ -184,6 +186,7 @@ class SpatialWorld:
                  ball_velocity: ArrayLike, joint_position: ArrayLike | None = None,
                  joint_velocity: ArrayLike | None = None) -> None:
         self.config = config
+        self.period = config.servo.period
         self.servo = JointServo(config.servo, np.zeros(3), np.zeros(3))
         self._inertia = np.asarray(config.servo.inertia, dtype=float)
         self._shoulder_torque = config.arm_mass * config.gravity * config.arm_center_of_mass
@@ -201,8 +204,8 @@ class SpatialWorld:
         Raises:
             ParameterError: the ball starts on or below the paddle's plane.
         """
-        self.ball_position = np.array(ball_position, dtype=float).reshape(3)
-        self.ball_velocity = np.array(ball_velocity, dtype=float).reshape(3)
+        self.b = np.array(ball_position, dtype=float).reshape(3).tolist()
+        self.bd = np.array(ball_velocity, dtype=float).reshape(3).tolist()
         if joint_position is not None:
             self.servo.position = np.array(joint_position, dtype=float).reshape(3)
             self.servo.velocity = (np.zeros(3) if joint_velocity is None
@@ -210,15 +213,26 @@ class SpatialWorld:
         self.servo.acceleration = np.zeros(3)
         self.impacts: list[Impact] = []
         self.dropped, self.reason = False, ""
-        self._hold: FloatArray | None = None
+        self._hold: tuple[float, ...] | None = None
         self._gap = self._gap_now()
         if self._gap <= 0.0:
             raise ParameterError("initial_position", "the ball starts on or below the paddle")
 
     @property
-    def period(self) -> float:
-        """Servo period 1/servo_rate [s]."""
-        return self.config.servo.period
+    def ball_position(self) -> FloatArray:
+        return np.array(self.b)
+
+    @ball_position.setter
+    def ball_position(self, value: ArrayLike) -> None:
+        self.b = plain_floats(value)
+
+    @property
+    def ball_velocity(self) -> FloatArray:
+        return np.array(self.bd)
+
+    @ball_velocity.setter
+    def ball_velocity(self, value: ArrayLike) -> None:
+        self.bd = plain_floats(value)
 
     @property
     def joint_state(self) -> JointState:
@@ -244,7 +258,7 @@ class SpatialWorld:
         """
         position, velocity, acceleration = self._resolve(reference)
         if self.config.tracking == "servo":
-            load = (0.0, self.shoulder_load(float(self.servo.position[1])), 0.0)
+            load = (0.0, self.shoulder_load(self.servo.q[1]), 0.0)
             self.servo.command(position, velocity, acceleration, load)
         else:
             self._set_ideal(position, velocity, acceleration)
@@ -357,9 +371,8 @@ class SpatialWorld:
         from its return there; at least MIN_PLANNED_PERIODS). Any horizon is exact: the
         world stops at the first impact and the rest of the plan is discarded."""
         c = self.config
-        descent = ballistics.descent_time(
-            float(self.ball_position[2]) - c.arm.shoulder_height - 0.05,
-            float(self.ball_velocity[2]), c.gravity)
+        descent = ballistics.descent_time(self.b[2] - c.arm.shoulder_height - 0.05,
+                                          self.bd[2], c.gravity)
         return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / self.period))))
 
     @property
@@ -448,15 +461,16 @@ class SpatialWorld:
     # --- internals --------------------------------------------------------------------------
 
     def _resolve(self, reference: JointReference | None
-                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
+                 ) -> tuple[ArrayLike, ArrayLike, ArrayLike]:
+        """The reference's (position, velocity, acceleration), as given (arrays or plain
+        floats, ``(3,)``); for ``None`` the hold: the position the joints had when
+        references stopped, at rest."""
         if reference is None:
             if self._hold is None:
-                self._hold = self.servo.position.copy()
-            return self._hold, np.zeros(3), np.zeros(3)
+                self._hold = tuple(self.servo.q)
+            return self._hold, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
         self._hold = None
-        return (np.asarray(reference.position, dtype=float),
-                np.asarray(reference.velocity, dtype=float),
-                np.asarray(reference.acceleration, dtype=float))
+        return reference
 
     def _set_ideal(self, position: ArrayLike, velocity: ArrayLike,
                    acceleration: ArrayLike) -> None:
@@ -467,7 +481,7 @@ class SpatialWorld:
             [0.0, self.shoulder_load(float(self.servo.position[1])), 0.0])
 
     def _gap_now(self) -> float:
-        q, b = self.servo.position.tolist(), self.ball_position.tolist()
+        q, b = self.servo.q, self.b
         return paddle_gap_scalar(q[0], q[1], q[2], b[0], b[1], b[2],
                                  self.config.arm.shoulder_height)
 
@@ -495,15 +509,18 @@ class SpatialWorld:
         h = c.arm.shoulder_height
         s = self.servo
         # plain floats on this path (once per servo period); numpy only around an impact
-        q0, v0, a0 = s.position.tolist(), s.velocity.tolist(), s.acceleration.tolist()
-        p0, w0 = self.ball_position.tolist(), self.ball_velocity.tolist()
+        q0, v0 = s.q, s.qd
+        (yaw, shoulder, roll), (yaw_rate, shoulder_rate, roll_rate), (
+            yaw_acc, shoulder_acc, roll_acc) = q0, v0, s.qdd
+        p0, w0 = self.b, self.bd
         gravity = c.gravity
 
         def gap(t: float) -> float:
-            q = [q + v * t + 0.5 * a * t * t for q, v, a in zip(q0, v0, a0, strict=True)]
             z = p0[2] + w0[2] * t - 0.5 * gravity * t * t
-            return paddle_gap_scalar(q[0], q[1], q[2], p0[0] + w0[0] * t, p0[1] + w0[1] * t,
-                                     z, h)
+            return paddle_gap_scalar(yaw + yaw_rate * t + 0.5 * yaw_acc * t * t,
+                                     shoulder + shoulder_rate * t + 0.5 * shoulder_acc * t * t,
+                                     roll + roll_rate * t + 0.5 * roll_acc * t * t,
+                                     p0[0] + w0[0] * t, p0[1] + w0[1] * t, z, h)
 
         start = gap(0.0)
         time0 = self.time
@@ -522,9 +539,9 @@ class SpatialWorld:
                 self.ball_position, self.ball_velocity, dt - contact, gravity)
         else:
             # (3) in floats, the operations of juggler_core.ballistics.flight
-            self.ball_position = np.array([p0[0] + w0[0] * dt + 0.0, p0[1] + w0[1] * dt + 0.0,
-                                           p0[2] + w0[2] * dt + 0.5 * -gravity * dt * dt])
-            self.ball_velocity = np.array([w0[0] + 0.0, w0[1] + 0.0, w0[2] + -gravity * dt])
+            self.b = [p0[0] + w0[0] * dt + 0.0, p0[1] + w0[1] * dt + 0.0,
+                      p0[2] + w0[2] * dt + 0.5 * -gravity * dt * dt]
+            self.bd = [w0[0] + 0.0, w0[1] + 0.0, w0[2] + -gravity * dt]
 
     def _approaching(self, joint_position: FloatArray, joint_velocity: FloatArray) -> bool:
         """Whether the ball moves towards the paddle's face at its current position."""
@@ -562,16 +579,16 @@ class SpatialWorld:
 
     def _check_bounds(self) -> None:
         c = self.config
-        b = self.ball_position.tolist()
-        q = self.servo.position.tolist()
-        if not all(low <= x <= high for x, low, high in zip(q, c.arm.joint_lower_limit,
-                                                              c.arm.joint_upper_limit,
-                                                              strict=True)):
-            self._lose(f"robot hit a limit ({self._limit_name(self.servo.position)})")
+        b = self.b
+        for x, low, high in zip(self.servo.q, c.arm.joint_lower_limit, c.arm.joint_upper_limit,
+                                strict=True):
+            if not low <= x <= high:
+                self._lose(f"robot hit a limit ({self._limit_name(self.servo.position)})")
+                break
         if b[2] <= 0.0:
             self._lose("ball fell to the floor")
-            self.ball_position[2] = 0.0
-            self.ball_velocity[:] = 0.0
+            self.b = [b[0], b[1], 0.0]
+            self.bd = [0.0, 0.0, 0.0]
         elif math.hypot(b[0], b[1]) > c.workspace_radius or b[2] > c.workspace_height:
             self._lose("ball left the workspace")
 
