@@ -101,12 +101,12 @@ def _sim_part() -> Callable[[int], object]:
     encoder = JointStateCdr(list(system.joint_names))
     hold = world.joint_state.position.tolist()
 
-    def tick(i: int) -> object:
+    def tick(i: int) -> object:  # as sim_node's _tick: the servo's state in plain floats
         now = 10**9 + i * 1_000_000
-        state = world.joint_state
-        data = encoder.encode(now, state.position, state.velocity, state.effort)
+        servo = world.servo
+        data = encoder.encode(now, servo.q, servo.qd, servo.tau)
         reference_input.update(now, hold, [0.0] * len(hold), now_ns=now)
-        world.step(reference_input.at(now, state.position))
+        world.step(reference_input.at(now, servo.q))
         return data
 
     return tick

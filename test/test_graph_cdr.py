@@ -105,6 +105,33 @@ def test_read_joint_state_refuses_what_is_not_a_joint_state(damage) -> None:
         cdr.read_joint_state(bad)
 
 
+def test_the_joint_state_reader_reads_what_read_joint_state_reads() -> None:
+    """One layout after another (the cached one read by one unpack), damaged bytes between."""
+    rng = np.random.default_rng(5)
+    reader = cdr.JointStateReader()
+    layouts = [(("yaw", "shoulder", "roll"), "", False), (("yaw", "shoulder", "roll"), "", True),
+               (("roll", "yaw", "shoulder"), "", False), (("shaft",), "world", False),
+               ((), "", True), (("a", "bb"), "odom", True)]
+    good = cdr.JointStateCdr(*layouts[0]).encode(5, [1, 2, 3], [4, 5, 6])
+    damaged = [good[:60], b"\x00\x00" + good[2:], good[:20] + b"\xff\xff\xff\x7f" + good[24:],
+               good[:28] + b"\x09" + good[29:], good + b"\x00" * 8, bytes(range(256)) * 2]
+    for _ in range(3):
+        for names, frame, with_effort in layouts:
+            encoder = cdr.JointStateCdr(names, frame, with_effort=with_effort)
+            for stamp in rng.integers(0, 2**31 * 10**9, 4).tolist():
+                p, v, e = rng.normal(size=(3, len(names)))
+                data = encoder.encode(stamp, p, v, e)
+                assert reader.read(data) == cdr.read_joint_state(data)
+            for bad in damaged:
+                try:
+                    expected = cdr.read_joint_state(bad)
+                except cdr.CdrError:
+                    with pytest.raises(cdr.CdrError):
+                        reader.read(bad)
+                else:
+                    assert reader.read(bad) == expected
+
+
 @pytest.mark.parametrize("frame, source", [("", "ball/state"), ("world", ""), ("ab", "xyz")])
 def test_time_reference_cdr_is_rclpys_serialisation(frame, source) -> None:
     message = TimeReference()

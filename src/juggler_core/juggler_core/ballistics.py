@@ -116,8 +116,9 @@ def collide(
 
 def ball_surface_crossing_times(
     relative_height: float, relative_velocity: float, relative_acceleration: float
-) -> FloatArray:
-    """Real roots t of the gap polynomial g(t) = g0 + g1 t + ½ g2 t², sorted ascending.
+) -> tuple[float, ...]:
+    """Real roots t of the gap polynomial g(t) = g0 + g1 t + ½ g2 t², sorted ascending (zero
+    to two plain floats [s]: the line world solves one per servo period).
 
     Used wherever both the ball and the surface move with constant acceleration over an
     interval (a servo step, or a flight against a resting surface), so the crossing is
@@ -126,12 +127,13 @@ def ball_surface_crossing_times(
     """
     g0, g1, g2 = relative_height, relative_velocity, 0.5 * relative_acceleration
     if g2 == 0.0:
-        return np.array([] if g1 == 0.0 else [-g0 / g1])
+        return () if g1 == 0.0 else (-g0 / g1,)
     discriminant = g1 * g1 - 4.0 * g2 * g0
     if discriminant < 0.0:
-        return np.array([])
-    root = np.sqrt(discriminant)
-    q = -0.5 * (g1 + np.copysign(root, g1))
+        return ()
+    root = math.sqrt(discriminant)
+    q = -0.5 * (g1 + math.copysign(root, g1))
     if q == 0.0:
-        return np.array([0.0, 0.0])
-    return np.sort(np.array([q / g2, g0 / q]))
+        return (0.0, 0.0)
+    first, second = q / g2, g0 / q
+    return (second, first) if second < first else (first, second)

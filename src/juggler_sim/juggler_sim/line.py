@@ -356,13 +356,13 @@ class LineWorld:
         config = self.config
         gravity = config.gravity
         load = -config.robot_mass * gravity
-        robot_acc = float(self.servo.command(reference.position, reference.velocity,
-                                             reference.acceleration, load)[0])
+        servo = self.servo
+        robot_acc = servo.command(reference.position, reference.velocity,
+                                  reference.acceleration, load)[0]
         remaining = config.period
         new: list[Impact] = []
         while True:
-            robot = float(self.servo.position[0])
-            robot_rate = float(self.servo.velocity[0])
+            robot, robot_rate = servo.q[0], servo.qd[0]
             wait = _first_contact(self._height - robot, self._rate - robot_rate,
                                   -gravity - robot_acc, remaining)
             span = remaining if wait is None else wait

@@ -246,11 +246,11 @@ class PlanarWorld:
 
     def step(self, reference: JointReference) -> list[Impact]:
         """Hold the servo's effort for one period; move ball and bar; return the new impacts."""
-        acceleration = float(self.servo.command(
-            reference.position, reference.velocity, reference.acceleration)[0])
-        new = self.ball_period(float(self.servo.position[0]), float(self.servo.velocity[0]),
-                               acceleration)
-        self.servo.advance(self.period)
+        servo = self.servo
+        acceleration = servo.command(reference.position, reference.velocity,
+                                     reference.acceleration)[0]
+        new = self.ball_period(servo.q[0], servo.qd[0], acceleration)
+        servo.advance(self.period)
         self.time += self.period
         if new:
             self.record(new)
@@ -365,7 +365,7 @@ class PlanarWorld:
 
     def _check_bounds(self) -> None:
         c = self.config
-        if abs(float(self.servo.position[0])) > c.joint_limit:
+        if abs(self.servo.q[0]) > c.joint_limit:
             self._lose("bar hit its joint limit")
         elif self.ball_position[1] < -1.01 * c.bar_length:
             self._lose("ball fell past the bar")

@@ -168,8 +168,9 @@ class JointServo:
     def advance(self, elapsed: float) -> None:
         """Move the joints ``elapsed`` seconds (at most one period) with the held effort."""
         t = float(elapsed)
+        t_squared = t**2
         # the same operations as state_after's, per joint in plain floats
-        self.q = [q + w * t + 0.5 * a * t**2 for q, w, a in
+        self.q = [q + w * t + 0.5 * a * t_squared for q, w, a in
                   zip(self.q, self.qd, self.qdd, strict=True)]
         self.qd = [w + a * t for w, a in zip(self.qd, self.qdd, strict=True)]
 

@@ -50,7 +50,7 @@ from geometry_msgs.msg import PointStamped
 from juggler_core.errors import ParameterError
 from juggler_core.params import ParamSpec
 from juggler_core.ros import diagnostics, qos, stamps
-from juggler_core.ros.cdr import CdrError, JointStateCdr, OdometryCdr, read_joint_state
+from juggler_core.ros.cdr import CdrError, JointStateCdr, JointStateReader, OdometryCdr
 from juggler_core.ros.messages import MarkerSet, fill_odometry, name_order, odometry, xyz
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import PacedLoop
@@ -133,9 +133,11 @@ class SimNode(Node):
         self._world = self._system.make_world(values, "servo")
         self._world_values = values
         self._joint_names = list(self._system.joint_names)
+        self._identity = tuple(range(len(self._joint_names)))
         lower, upper = self._world.joint_limits
         self._reference = ReferenceInput(lower, upper, int(values["reference_timeout"] * 1e9))
-        self._name_maps: dict[tuple[str, ...], np.ndarray | None] = {}
+        self._name_maps: dict[tuple[str, ...], tuple[int, ...] | None] = {}
+        self._reference_reader = JointStateReader()
         self._ignored = 0
         self._impacts = 0
         self._balls_lost = 0
@@ -213,13 +215,12 @@ class SimNode(Node):
         periods = 1 if self._last_tick_ns < 0 else max(1, round(
             (now - self._last_tick_ns) / self._period_ns))
         self._last_tick_ns = now
-        state = self._world.joint_state
+        servo = self._world.servo  # its state in plain floats (juggler_sim.servo.JointServo)
         # the state at now, sent after the trigger below (hand-built CDR: the servo path)
-        joint_states = (self._joint_cdr.encode(now, state.position, state.velocity,
-                                               state.effort) if self._due("joint_states")
-                        else None)
+        joint_states = (self._joint_cdr.encode(now, servo.q, servo.qd, servo.tau)
+                        if self._due("joint_states") else None)
         self._take_references(now)
-        reference = self._reference.at(now, state.position)
+        reference = self._reference.at(now, servo.q)
         for period in range(periods):
             start = self._world.time
             start_ns = now + period * self._period_ns
@@ -312,19 +313,22 @@ class SimNode(Node):
         if taken is None:
             return
         try:
-            stamp, names, position, velocity, _ = read_joint_state(taken[0])
+            stamp, names, position, velocity, _ = self._reference_reader.read(taken[0])
         except CdrError:
             self._ignored += 1
             return
         order = self._name_maps.get(names, False)
         if order is False:
-            order = name_order(names, self._joint_names)
+            indices = name_order(names, self._joint_names)
+            order = None if indices is None else tuple(indices.tolist())
             self._name_maps[names] = order
         if order is None or len(position) != len(names) or len(velocity) != len(names):
             self._ignored += 1
             return
-        self._reference.update(stamp, [position[i] for i in order],
-                               [velocity[i] for i in order], now_ns=now)
+        if order != self._identity:  # the names in another order than the node's
+            position = [position[i] for i in order]
+            velocity = [velocity[i] for i in order]
+        self._reference.update(stamp, position, velocity, now_ns=now)
 
     def _publish_impact(self, impact: Any, stamp_ns: int) -> None:
         stamp = stamps.to_msg(stamp_ns)

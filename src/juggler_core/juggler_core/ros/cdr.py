@@ -171,6 +171,14 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ..
 
     Raises CdrError for bytes that are not a little-endian CDR sensor_msgs/JointState.
     """
+    stamp, names, arrays, _ = _parse_joint_state(data)
+    return stamp, names, arrays[0], arrays[1], arrays[2]
+
+
+def _parse_joint_state(data: bytes) -> tuple[int, tuple[str, ...], list[tuple[float, ...]],
+                                             list[int]]:
+    """:func:`read_joint_state`'s parse: (stamp, names, the three arrays, the offset in
+    ``data`` of each array's first double)."""
     try:
         if data[:2] != ENCAPSULATION[:2]:
             raise CdrError("not little-endian CDR")
@@ -190,7 +198,7 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ..
                 raise CdrError("a name runs past the end")
             names.append(bytes(data[start:start + length - 1]).decode())
             offset += 4 + length
-        arrays = []
+        arrays, starts = [], []
         for _ in range(3):
             offset += -offset % 4
             (size,) = struct.unpack_from("<I", data, 4 + offset)
@@ -200,10 +208,56 @@ def read_joint_state(data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ..
             if size > 1024 or 4 + offset + 8 * size > len(data):
                 raise CdrError(f"an array of {size} doubles runs past the end")
             arrays.append(struct.unpack_from(f"<{size}d", data, 4 + offset))
+            starts.append(4 + offset)
             offset += 8 * size
     except (struct.error, UnicodeDecodeError) as error:
         raise CdrError(f"not a sensor_msgs/JointState ({len(data)} bytes: {error})") from None
-    return sec * 1_000_000_000 + nanosec, tuple(names), arrays[0], arrays[1], arrays[2]
+    return sec * 1_000_000_000 + nanosec, tuple(names), arrays, starts
+
+
+class JointStateReader:
+    """:func:`read_joint_state` for a stream of messages of one layout (the servo path).
+
+    A message is its stamp and its doubles between bytes that fix everything else (the
+    encapsulation, frame id, names, array sizes). The reader keeps those bytes of the last
+    message parsed; a message of the same length with the same bytes there is read by one
+    unpack (and gives the same ``names`` tuple back), any other is parsed anew.
+    """
+
+    def __init__(self) -> None:
+        self._message: struct.Struct | None = None
+        self._constants: tuple[bytes, ...] = ()
+        self._names: tuple[str, ...] = ()
+        self._between = (0, 0)  # where the constant bytes after the position, velocity are
+
+    def read(self, data: bytes) -> tuple[int, tuple[str, ...], tuple[float, ...],
+                                         tuple[float, ...], tuple[float, ...]]:
+        """As :func:`read_joint_state` (CdrError for bytes that are not a JointState)."""
+        message = self._message
+        if message is not None and len(data) == message.size:
+            kind, sec, nanosec, *fields = message.unpack(data)
+            first, second = self._between
+            constants = self._constants
+            if (kind == constants[0] and fields[0] == constants[1]
+                    and fields[first] == constants[2] and fields[second] == constants[3]
+                    and fields[-1] == constants[4]):
+                return (sec * 1_000_000_000 + nanosec, self._names, tuple(fields[1:first]),
+                        tuple(fields[first + 1:second]), tuple(fields[second + 1:-1]))
+        stamp, names, arrays, starts = _parse_joint_state(data)
+        # the layout of this message: the bytes around the stamp and the three arrays
+        sizes = tuple(len(array) for array in arrays)
+        bounds = [12, *(x for start, size in zip(starts, sizes, strict=True)
+                        for x in (start, start + 8 * size)), len(data)]
+        pieces = [bytes(data[low:high]) for low, high in zip(bounds[::2], bounds[1::2],
+                                                             strict=True)]
+        self._message = struct.Struct(
+            "<2s2xiI" + "".join(f"{len(piece)}s{size}d"
+                                for piece, size in zip(pieces, sizes, strict=False))
+            + f"{len(pieces[-1])}s")
+        self._constants = (bytes(data[:2]), *pieces)
+        self._names = names
+        self._between = (1 + sizes[0], 2 + sizes[0] + sizes[1])
+        return stamp, names, arrays[0], arrays[1], arrays[2]
 
 
 def time_reference_cdr(stamp_ns: int, time_ref_ns: int, source: str,
