@@ -49,6 +49,18 @@ def flight(
     return new_position, new_velocity
 
 
+def flight_floats(position: list[float], velocity: list[float], duration: float,
+                  gravity: float) -> tuple[list[float], list[float]]:
+    """:func:`flight` for one state ``(d,)`` in plain floats, with the same operations (the
+    servo path: once per period, where numpy's fixed cost is most of the work)."""
+    t = duration
+    acceleration = [0.0] * (len(position) - 1) + [-gravity]
+    # (3), as flight: b + ḃ t + ½ a t t and ḃ + a t, a = -γ e_z
+    return ([p + v * t + 0.5 * a * t * t
+             for p, v, a in zip(position, velocity, acceleration, strict=True)],
+            [v + a * t for v, a in zip(velocity, acceleration, strict=True)])
+
+
 def time_to_apex(vertical_velocity: ArrayLike, gravity: float) -> FloatArray:
     """t_a(w) = ḃ_z / γ (17): time from now to the apex (negative once past it) [s]."""
     return np.asarray(vertical_velocity, dtype=float) / gravity

@@ -251,6 +251,11 @@ class LineWorld:
         self.reason = ""
         self._powers: np.ndarray | None = None
 
+    def ball_state(self) -> tuple[tuple[float], tuple[float]]:
+        """The ball's height [m] and rate [m/s] as plain floats, ``(1,)`` each (the servo
+        path)."""
+        return (self._height,), (self._rate,)
+
     @property
     def ball_position(self) -> np.ndarray:
         return np.array([self._height])

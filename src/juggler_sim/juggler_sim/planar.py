@@ -40,7 +40,7 @@ from juggler_core.planar_kinematics import (
 from juggler_core.records import Impact
 
 from juggler_core import ballistics
-from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig
+from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig, plain_floats
 
 if TYPE_CHECKING:
     from juggler_control.planar_law import PlanarMirrorLaw
@@ -207,7 +207,8 @@ def run_ideal(config: PlanarWorldConfig, law: PlanarMirrorLaw, position: Any, ve
 class PlanarWorld:
     """Ball + servoed bar; :meth:`step` advances one servo period, resolving impacts exactly.
 
-    State: ``ball_position``, ``ball_velocity`` (shape ``(2,)``), ``joint_state``, ``time``;
+    State: ``ball_position``, ``ball_velocity`` (shape ``(2,)``; array copies of ``b``,
+    ``bd``, lists of plain floats, the servo path's), ``joint_state``, ``time``;
     ``impacts`` (every impact so far), ``dropped`` and ``reason`` once the ball is lost
     (besides the bounds: an apex below ``min_apex_height``, or SHORT_FLIGHTS_TO_REST flights
     in a row shorter than MIN_FLIGHT_TIME, the ball at rest on the bar).
@@ -216,8 +217,8 @@ class PlanarWorld:
     def __init__(self, config: PlanarWorldConfig, ball_position: Any, ball_velocity: Any,
                  bar_angle: float = 0.0, bar_rate: float = 0.0) -> None:
         self.config = config
-        self.ball_position = np.array(ball_position, dtype=float)
-        self.ball_velocity = np.array(ball_velocity, dtype=float)
+        self.b = np.array(ball_position, dtype=float).tolist()
+        self.bd = np.array(ball_velocity, dtype=float).tolist()
         self.servo = JointServo(config.servo, [bar_angle], [bar_rate])
         self.time = 0.0
         self.impacts: list[Impact] = []
@@ -233,9 +234,30 @@ class PlanarWorld:
     def joint_state(self) -> JointState:
         return self.servo.joint_state()
 
+    def ball_state(self) -> tuple[list[float], list[float]]:
+        """The ball's position [m] and velocity [m/s], ``(x, z)``, as plain floats (the state
+        itself: read it, do not mutate it; the servo path)."""
+        return self.b, self.bd
+
+    @property
+    def ball_position(self) -> np.ndarray:
+        return np.array(self.b)
+
+    @ball_position.setter
+    def ball_position(self, value: Any) -> None:
+        self.b = plain_floats(value)
+
+    @property
+    def ball_velocity(self) -> np.ndarray:
+        return np.array(self.bd)
+
+    @ball_velocity.setter
+    def ball_velocity(self, value: Any) -> None:
+        self.bd = plain_floats(value)
+
     def _may_cross(self, angle: float, rate: float, acceleration: float, span: float) -> bool:
         """False when the ball provably stays on one side of the bar's line for ``span`` s."""
-        p, v = self.ball_position, self.ball_velocity
+        p, v = self.b, self.bd
         speed = math.hypot(v[0], v[1]) + self.config.gravity * span
         nearest = math.hypot(p[0], p[1]) - speed * span
         if nearest <= 0.0:
@@ -271,7 +293,7 @@ class PlanarWorld:
             crossing: Crossing | None = None
             if self._may_cross(angle, rate, acceleration, span):
                 crossing = first_descending_crossing(
-                    self.ball_position, self.ball_velocity, c.gravity,
+                    self.b, self.bd, c.gravity,
                     (angle, rate, 0.5 * acceleration), start, span, c.bar_length)
             if crossing is None:
                 break
@@ -332,14 +354,13 @@ class PlanarWorld:
         """Periods (1 to ``most``) worth planning at once: until the ball has fallen to
         10 cm above the pivot's level (a ball rising from an impact counts from its return
         there; at least MIN_PLANNED_PERIODS)."""
-        descent = ballistics.descent_time(float(self.ball_position[1]) - 0.1,
-                                          float(self.ball_velocity[1]), self.config.gravity)
+        descent = ballistics.descent_time(self.b[1] - 0.1, self.bd[1], self.config.gravity)
         return max(1, min(most, max(MIN_PLANNED_PERIODS, int(descent / self.period))))
 
     def place_ball(self, ball_position: Any, ball_velocity: Any) -> None:
         """A new ball there (x, z), the bar as it is."""
-        self.ball_position = np.array(ball_position, dtype=float)
-        self.ball_velocity = np.array(ball_velocity, dtype=float)
+        self.b = np.array(ball_position, dtype=float).tolist()
+        self.bd = np.array(ball_velocity, dtype=float).tolist()
         self.dropped, self.reason, self._short_flights = False, "", 0
 
     def kick(self, velocity: Any) -> None:
@@ -356,8 +377,7 @@ class PlanarWorld:
                 self._lose(reason)
 
     def _fly(self, span: float) -> None:
-        self.ball_position, self.ball_velocity = ballistics.flight(
-            self.ball_position, self.ball_velocity, span, self.config.gravity)
+        self.b, self.bd = ballistics.flight_floats(self.b, self.bd, span, self.config.gravity)
 
     def _lose(self, reason: str) -> None:
         if not self.dropped:
@@ -367,9 +387,9 @@ class PlanarWorld:
         c = self.config
         if abs(self.servo.q[0]) > c.joint_limit:
             self._lose("bar hit its joint limit")
-        elif self.ball_position[1] < -1.01 * c.bar_length:
+        elif self.b[1] < -1.01 * c.bar_length:
             self._lose("ball fell past the bar")
-        elif abs(self.ball_position[0]) > 10.0 * c.bar_length + 10.0:
+        elif abs(self.b[0]) > 10.0 * c.bar_length + 10.0:
             self._lose("ball left the workspace")
 
 

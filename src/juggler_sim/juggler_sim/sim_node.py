@@ -254,7 +254,8 @@ class SimNode(Node):
         lists of them in identity order."""
         axes, world = self._system.axes, self._world
         if self._balls == 1:
-            return xyz(axes, world.ball_position), xyz(axes, world.ball_velocity)
+            position, velocity = world.ball_state()  # plain floats
+            return xyz(axes, position), xyz(axes, velocity)
         return ([xyz(axes, p) for p in world.ball_positions],
                 [xyz(axes, v) for v in world.ball_velocities])
 

@@ -218,6 +218,11 @@ class SpatialWorld:
         if self._gap <= 0.0:
             raise ParameterError("initial_position", "the ball starts on or below the paddle")
 
+    def ball_state(self) -> tuple[list[float], list[float]]:
+        """The ball's position [m] and velocity [m/s] as plain floats (the state itself: read
+        it, do not mutate it; the servo path)."""
+        return self.b, self.bd
+
     @property
     def ball_position(self) -> FloatArray:
         return np.array(self.b)
@@ -538,10 +543,7 @@ class SpatialWorld:
             self.ball_position, self.ball_velocity = ballistics.flight(
                 self.ball_position, self.ball_velocity, dt - contact, gravity)
         else:
-            # (3) in floats, the operations of juggler_core.ballistics.flight
-            self.b = [p0[0] + w0[0] * dt + 0.0, p0[1] + w0[1] * dt + 0.0,
-                      p0[2] + w0[2] * dt + 0.5 * -gravity * dt * dt]
-            self.bd = [w0[0] + 0.0, w0[1] + 0.0, w0[2] + -gravity * dt]
+            self.b, self.bd = ballistics.flight_floats(p0, w0, dt, gravity)
 
     def _approaching(self, joint_position: FloatArray, joint_velocity: FloatArray) -> bool:
         """Whether the ball moves towards the paddle's face at its current position."""
