@@ -326,7 +326,7 @@ class SimNode(Node):
         if order is None or len(position) != len(names) or len(velocity) != len(names):
             self._ignored += 1
             return
-        if order != self._identity:  # the names in another order than the node's
+        if len(order) != len(names) or order != self._identity:  # other names, or order
             position = [position[i] for i in order]
             velocity = [velocity[i] for i in order]
         self._reference.update(stamp, position, velocity, now_ns=now)
