@@ -40,7 +40,12 @@ from juggler_core.planar_kinematics import (
 from juggler_core.records import Impact
 
 from juggler_core import ballistics
-from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig, plain_floats
+from juggler_sim.servo import (
+    MIN_PLANNED_PERIODS,
+    FloatsAsArray,
+    JointServo,
+    ServoConfig,
+)
 
 if TYPE_CHECKING:
     from juggler_control.planar_law import PlanarMirrorLaw
@@ -239,21 +244,8 @@ class PlanarWorld:
         itself: read it, do not mutate it; the servo path)."""
         return self.b, self.bd
 
-    @property
-    def ball_position(self) -> np.ndarray:
-        return np.array(self.b)
-
-    @ball_position.setter
-    def ball_position(self, value: Any) -> None:
-        self.b = plain_floats(value)
-
-    @property
-    def ball_velocity(self) -> np.ndarray:
-        return np.array(self.bd)
-
-    @ball_velocity.setter
-    def ball_velocity(self, value: Any) -> None:
-        self.bd = plain_floats(value)
+    ball_position = FloatsAsArray("b")  # array views (copies) of the float state
+    ball_velocity = FloatsAsArray("bd")
 
     def _may_cross(self, angle: float, rate: float, acceleration: float, span: float) -> bool:
         """False when the ball provably stays on one side of the bar's line for ``span`` s."""

@@ -59,6 +59,23 @@ class ServoConfig:
         return 1.0 / self.rate
 
 
+class FloatsAsArray:
+    """An attribute that reads as a numpy copy of a list-of-floats attribute ``name`` of
+    the instance and, assigned an array-like, sets that list (:func:`plain_floats`): the
+    servo path keeps plain floats, other callers get and give arrays."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __get__(self, instance: object, owner: type | None = None) -> FloatArray:
+        if instance is None:
+            return self  # type: ignore[return-value]
+        return np.array(getattr(instance, self.name))
+
+    def __set__(self, instance: object, value: ArrayLike) -> None:
+        setattr(instance, self.name, plain_floats(value))
+
+
 class JointServo:
     """The joints and their servo.
 
@@ -68,6 +85,12 @@ class JointServo:
     ``position``, ``velocity``, ``acceleration`` and ``effort`` are the same as arrays
     ``(n,)`` (copies; assigning one sets the state).
     """
+
+    # array views (copies) of the float state; assigning one sets the state
+    position = FloatsAsArray("q")
+    velocity = FloatsAsArray("qd")
+    acceleration = FloatsAsArray("qdd")
+    effort = FloatsAsArray("tau")
 
     def __init__(self, config: ServoConfig, position: ArrayLike, velocity: ArrayLike) -> None:
         self.config = config
@@ -85,38 +108,6 @@ class JointServo:
         self.qdd = [0.0] * len(self.q)
         self.tau = [0.0] * len(self.q)
         self.saturated = False
-
-    @property
-    def position(self) -> FloatArray:
-        return np.array(self.q)
-
-    @position.setter
-    def position(self, value: ArrayLike) -> None:
-        self.q = plain_floats(value)
-
-    @property
-    def velocity(self) -> FloatArray:
-        return np.array(self.qd)
-
-    @velocity.setter
-    def velocity(self, value: ArrayLike) -> None:
-        self.qd = plain_floats(value)
-
-    @property
-    def acceleration(self) -> FloatArray:
-        return np.array(self.qdd)
-
-    @acceleration.setter
-    def acceleration(self, value: ArrayLike) -> None:
-        self.qdd = plain_floats(value)
-
-    @property
-    def effort(self) -> FloatArray:
-        return np.array(self.tau)
-
-    @effort.setter
-    def effort(self, value: ArrayLike) -> None:
-        self.tau = plain_floats(value)
 
     def command(
         self,

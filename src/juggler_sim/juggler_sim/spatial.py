@@ -59,7 +59,12 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import brentq
 
 from juggler_core import ballistics
-from juggler_sim.servo import MIN_PLANNED_PERIODS, JointServo, ServoConfig, plain_floats
+from juggler_sim.servo import (
+    MIN_PLANNED_PERIODS,
+    FloatsAsArray,
+    JointServo,
+    ServoConfig,
+)
 from juggler_sim.spatial_servo import servo_periods
 
 if TYPE_CHECKING:
@@ -223,21 +228,8 @@ class SpatialWorld:
         it, do not mutate it; the servo path)."""
         return self.b, self.bd
 
-    @property
-    def ball_position(self) -> FloatArray:
-        return np.array(self.b)
-
-    @ball_position.setter
-    def ball_position(self, value: ArrayLike) -> None:
-        self.b = plain_floats(value)
-
-    @property
-    def ball_velocity(self) -> FloatArray:
-        return np.array(self.bd)
-
-    @ball_velocity.setter
-    def ball_velocity(self, value: ArrayLike) -> None:
-        self.bd = plain_floats(value)
+    ball_position = FloatsAsArray("b")  # array views (copies) of the float state
+    ball_velocity = FloatsAsArray("bd")
 
     @property
     def joint_state(self) -> JointState:
