@@ -90,11 +90,14 @@ class Processes:
             process.wait(timeout=timeout)
         except subprocess.TimeoutExpired:
             process.kill()
-            process.wait(timeout=5.0)
+            _reap(process)
             return float("inf")
         return time.monotonic() - started
 
     def close(self) -> None:
+        """SIGINT to every child, SIGKILL to those left after 3 s, then wait for all of them:
+        one child slow to go (a killed process needs the CPU to exit, and on one busy core it
+        waits behind the real-time threads) never leaves the others running."""
         for process in self.children.values():
             if process.poll() is None:
                 process.send_signal(signal.SIGINT)
@@ -104,9 +107,21 @@ class Processes:
                 process.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 process.kill()
-                process.wait(timeout=5.0)
+        for process in self.children.values():
+            _reap(process)
         for log in self._logs:
             log.close()
+
+
+def _reap(process: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Wait for a killed ``process`` to be gone (SIGKILL again each second meanwhile)."""
+    deadline = time.monotonic() + timeout_s
+    while process.poll() is None and time.monotonic() < deadline:
+        process.kill()
+        try:
+            process.wait(timeout=1.0)
+        except subprocess.TimeoutExpired:
+            continue
 
 
 def pid_alive(pid: int) -> bool:

@@ -44,7 +44,6 @@ from juggler_core.ros import qos
 from juggler_bringup import launcher
 
 JUGGLE_S = 30.0
-ATTEMPTS = 2
 TARGET_APEX_M = 0.8  # config/spatial.yaml apex_height
 SETTLE_IMPACTS = 8  # per ball: the apexes and the phase converge over the first bounces
 APEX_MEAN_TOLERANCE_M = 0.015
@@ -60,8 +59,10 @@ PHASE_P95_TOLERANCE = 0.08
 #: Left out of the bag (the recorder's load on the graph's two cores): the bag keeps what the
 #: recheck reads (ball_<i>/state, joint_references, estimate_used) and the events.
 NOT_RECORDED = r"/camera/.*|.*/ground_truth|.*/detection|/joint_states|/markers|/sim/.*"
-#: The juggle's quality is asserted with two cores or more (see the module docstring).
+#: The juggle's quality is asserted with two cores or more (see the module docstring); on one
+#: core one window is run, whatever it loses.
 JUGGLE_QUALITY = len(os.sched_getaffinity(0)) >= 2
+ATTEMPTS = 2 if JUGGLE_QUALITY else 1
 
 
 class _Hit:
