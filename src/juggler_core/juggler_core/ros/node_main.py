@@ -11,11 +11,10 @@ What it does:
   instead (and a second signal ends the process at once);
 - builds the node (a :class:`~juggler_core.errors.JugglerError` while building, such as a bad
   parameter in a params file, is logged as one line and the exit code is 2);
-- spins the executor in a daemon thread (``spin_once`` in a loop that checks the stop flag;
-  woken at stop, so its timeout can be long: every timeout rebuilds rclpy's wait set, 0.8 %
-  of a core per node at 20 Hz, 0.06 % at 1 Hz), while the main thread waits for the flag: a
-  stuck executor can never keep the process from reacting to a signal (rclpy 7.1.6's
-  executors were seen to ignore SIGINT/SIGTERM, see ../shared/ros2-notes.md);
+- spins the executor in a daemon thread (``spin_once`` with a short timeout in a loop that
+  checks the stop flag), while the main thread waits for the flag: a stuck executor can
+  never keep the process from reacting to a signal (rclpy 7.1.6's executors were seen to
+  ignore SIGINT/SIGTERM, see ../shared/ros2-notes.md);
 - the collector sees only what is allocated after start (``gc.freeze``, higher thresholds);
   with ``node.thread_priority`` > 0 every thread of the process runs SCHED_FIFO (see
   :func:`_raise_priority`), and the GIL switch interval is 0.1 ms;
@@ -51,8 +50,7 @@ from juggler_core.ros.shm import remove_stale_files
 SHUTDOWN_DEADLINE_S = 1.5
 """After a stop signal, the process is gone within this time whatever rclpy does."""
 
-SPIN_TIMEOUT_S = 1.0
-"""[s] The executor thread's longest wait (a stop wakes it at once)."""
+SPIN_TIMEOUT_S = 0.05
 
 
 class _StopFlag:
@@ -155,7 +153,6 @@ def run_node(
         stop.restore()
         return 2
     node: Node | None = None
-    executor: SingleThreadedExecutor | None = None
     spinner: threading.Thread | None = None
     errors: list[BaseException] = []
     code = 0
@@ -197,8 +194,6 @@ def run_node(
     finally:
         stop.event.set()
         faulthandler.dump_traceback_later(SHUTDOWN_DEADLINE_S, exit=True)
-        if executor is not None:
-            executor.wake()  # out of its wait, to see the flag
         if node is not None:
             close = getattr(node, "close", None)
             if callable(close):
