@@ -53,7 +53,9 @@ def _assert_all_gone(pids: dict[str, int], output: str) -> None:
 
 @pytest.mark.timeout(90)
 def test_launch_for_a_duration_prints_a_summary_and_leaves_no_process(tmp_path):
-    process = _launch(domain(20), "line", "--duration", "8", "--json",
+    # long enough for six processes to import on one core (8 s was not, once: the nodes were
+    # stopped while still importing scipy)
+    process = _launch(domain(20), "line", "--duration", "20", "--json",
                       "--record", str(tmp_path / "run.mcap"))
     output = _finish(process, 60)
     pids = _started_pids(output)
