@@ -104,8 +104,10 @@ def test_a_hole_in_the_bag_is_skipped_not_taken_for_a_changed_law(recorded, tmp_
     values = recheck.mirror_law_values("spatial", "original")
     whole = recheck.recheck(recorded, values)
     result = recheck.recheck(holed, values)
-    # the whole bag: at most a few gaps near its ends, where no tick count brackets them
-    assert whole.ticks_skipped < 0.01 * whole.ticks, whole
+    # the whole bag: few skipped ticks (gaps near its ends, where no tick count brackets them;
+    # on one core a recorder that really lost messages: 1.5 % of the ticks, still bit for bit)
+    assert whole.ticks_skipped < 0.05 * whole.ticks, whole
+    assert whole.max_position_difference == whole.max_velocity_difference == 0, whole
     assert result.holes > whole.holes and result.ticks_skipped > whole.ticks_skipped, result
     assert result.max_position_difference == result.max_velocity_difference == 0, result
     assert result.ticks + result.ticks_skipped > whole.ticks - 400, (result, whole)
