@@ -11,6 +11,7 @@ is found at once.
 
 from __future__ import annotations
 
+import bisect
 import json
 import os
 import subprocess
@@ -19,6 +20,7 @@ import sys
 import pytest
 from juggler_bag.reader import BagReader
 from juggler_bag.writer import BagWriter
+from juggler_core.ros.cdr import read_joint_state, read_time_reference
 
 from juggler_bringup import recheck
 
@@ -73,21 +75,37 @@ def test_a_missing_or_damaged_bag_is_one_line_and_exit_2(tmp_path, content):
     assert len(done.stderr.strip().splitlines()) == 1 and "recheck" in done.stderr, done.stderr
 
 
+def _stamp_of(message) -> int:
+    """The tick [ns] of one of the mirror-law node's references or events."""
+    if message.topic == recheck.REFERENCES:
+        return read_joint_state(message.data)[0]
+    return read_time_reference(message.data)[0]
+
+
 def _copy_with_a_hole(source: str, target, start_s: float, length_s: float) -> int:
     """``source`` copied to ``target`` without the mirror-law node's references and events of
-    ``length_s`` from ``start_s`` after its first reference (a recorder starved that long);
-    returns how many messages were left out."""
+    the ticks from ``start_s`` after its first reference for at least ``length_s`` (a recorder
+    starved that long); returns how many messages were left out.
+
+    The hole ends before a tick that announced no estimate: where the node announced one at the
+    first tick after the hole, the estimate in effect there is known again and the recheck
+    rightly finds no hole (in a quarter of the offsets tried on one bag, as events cluster at
+    the ticks that take a frame)."""
     node_topics = (recheck.REFERENCES, recheck.ESTIMATE_USED)
+    with BagReader(source) as bag:
+        ticks = sorted(_stamp_of(m) for m in bag.messages([recheck.REFERENCES]))
+        announced = {_stamp_of(m) for m in bag.messages([recheck.ESTIMATE_USED])}
+    start = ticks[0] + round(start_s * 1e9)
+    after = bisect.bisect_left(ticks, start + round(length_s * 1e9))
+    while ticks[after] in announced:
+        after += 1
+    end = ticks[after]
     left_out = 0
     with BagReader(source) as bag, BagWriter(target) as copy:
         for name, topic in bag.topics.items():
             copy.add_topic(name, topic.type, topic.offered_qos)
-        first = None
         for message in bag.messages():
-            if message.topic == recheck.REFERENCES and first is None:
-                first = message.log_time
-            if (first is not None and message.topic in node_topics
-                    and 0 <= message.log_time - first - start_s * 1e9 < length_s * 1e9):
+            if message.topic in node_topics and start <= _stamp_of(message) < end:
                 left_out += 1
                 continue
             copy.write(message.topic, message.data, message.log_time, message.publish_time)
