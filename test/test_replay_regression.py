@@ -17,47 +17,39 @@ mirror-law nodes (no sim), and compare the references they produce with the reco
    then each replayed reference (by header stamp = the tick's ROS time, here bag time)
    against the recorded reference interpolated linearly at that stamp (recorded ticks are
    1 ms apart; a replayed tick with no recorded tick within ``MATCH_NS`` is not compared),
-   over the window where both sides track the flying ball: from the first impact, and at least
-   ``WARMUP_S`` after the replayed filter's first estimate, to the last replayed frame, at the
-   ticks whose newest frame is the same in both runs with an estimate that agrees
-   (:func:`comparable`). The figure is, per tick, the largest position difference over the
-   three joints [rad].
+   from the first impact, and at least ``WARMUP_S`` after the replayed filter's first
+   estimate, to the last replayed frame, at the ticks where both nodes propagated the same
+   estimate, by their own ``/mirror_law_node/estimate_used`` events, and that estimate agrees
+   in both runs (:func:`comparable`). The figure is, per tick, the largest position
+   difference over the three joints [rad].
 
-Why the references are not bit-identical (and why the median nearly is). The law is a pure
-function of (estimate, tick time) -- the node propagates the newest estimate ballistically to
-the tick -- and the vision node's filter is a pure function of the frame sequence, so a tick
-that uses the same estimate in both runs gives the same reference up to float rounding and the
-interpolation of the recorded reference (~1e-7 rad). Differences come from:
+What this proves, and why it holds on one core. The law is a pure function of (estimate,
+tick time) while it tracks, and the vision node's filter is a pure function of the frame
+sequence. What DDS and the scheduler change between the run and the replay is *when* each
+estimate reaches the node relative to its ticks: around each frame's arrival one side may
+still propagate the previous estimate for a tick or several, which right after an impact is
+tens of mrad at the paddle (p95 up to 57 mrad on one core, when the comparison still used the
+frames' exposure stamps). The node says which estimate each tick used, so those ticks are
+left out by what the nodes did, not by a timing tolerance; what is compared differs only by
+the linear interpolation between recorded ticks (at most ``MAX_BRACKET_NS`` apart), about
+1 µrad. Also left out: replayed ticks at an event's stamp (the replayed ticks carry the
+newest /clock, which advances once per two ticks at half speed, so ticks before the one that
+took the estimate share its stamp), and ticks after a frame either side lost (best effort:
+an estimate that does not agree) until the filters agree again. At the default 640x480 the
+sim's participant loses a third to a half of the *left* images to every best-effort reader
+(see docs/hardware.md), so the run here uses 320x240 images (``SMALL_IMAGES``).
 
-- **estimate arrival relative to servo ticks**: DDS delivery and the vision node's processing
-  time differ between the run and the replay (scheduler, load), so around each frame's arrival
-  one side may still propagate the previous estimate for a tick or two. During flight the
-  filter has converged and consecutive estimates propagated to the same instant agree to a few
-  µrad; right after an impact (the filter re-opens its velocity, ``impact_velocity_sigma``) they
-  differ by cm/s, tens of mrad at the paddle for one or two ticks: the tail (p99) is there;
-- **DDS timing of the clock**: the replay's time is bag time (``log_time`` = the recorder's
-  reception time, 0.1-1 ms after the stamps), published at 1 kHz from the player's wall-clock
-  pacing; a replayed tick is stamped with the newest /clock, so replayed stamps are irregular
-  (repeats and gaps), and the replayed estimates arrive slightly later in bag time than the
-  originals did in wall time;
-- **filter start-up**: the replayed filter starts on the bag's first frame, the original one
-  on whatever frame it saw first; they agree once the start is forgotten (``WARMUP_S``, and the
-  window opens at the first impact);
-- **lost frames**: a best-effort image the recorder or the replayed vision node did not get
-  changes the filter's update sequence, so its estimates differ until the filter has
-  forgotten it. The replay bag holds only the frames the recorded vision node used, and ticks
-  after a frame one side lost (until an agreeing common frame) are not compared. At the
-  default 640x480 the sim's participant loses a third to a half of the *left* images and
-  CameraInfos to every best-effort reader (recorder and vision node) on this machine (see
-  docs/hardware.md), so the run here uses 320x240 images (``SMALL_IMAGES``): no frame lost
-  while recording at normal load.
-
-Measured on 2 shared cores (load 3-6): estimates identical (median 0 mm, max 0.003 mm) for
-99 % of the frames; references: median 0.0002 mrad, p95 2.5-7.4 mrad, p99 20-66 mrad (the
-tail right after impacts). Asserted: half of the estimates agree and their median difference
-<= ``ESTIMATE_TOLERANCE``; reference median <= ``MEDIAN_TOLERANCE`` (1 mrad) and p95 <=
-``P95_TOLERANCE`` (15 mrad): a wrong law, gain, rig pose, joint order or stamp gives medians of
-tens of mrad; enough ticks compared (half the window).
+So the test proves that the images, through the vision node's DDS path and filter, give the
+recorded estimates (same frames, same numbers), and that the mirror-law node's DDS path
+(its clock, stamps, joint order, estimate handling) gives the recorded references from them;
+``test_replay_offline`` proves the tick code bit for bit. Measured on 2 cores: 687 of 687
+estimates agree (0 mm), 86 % of the matched ticks compared, median 0.0002 mrad, max
+0.001 mrad; pinned to one core (two runs): 586 of 586 and 643 of 654 agree, 68 and 63 % of
+the ticks compared, p99 0.0015 and 0.0078 mrad, max 0.003 and 0.013 mrad. Asserted: half
+of the estimates agree and their median difference <=
+``ESTIMATE_TOLERANCE``; reference median <= ``MEDIAN_TOLERANCE`` (0.01 mrad) and p99 <=
+``P99_TOLERANCE`` (1 mrad); a wrong law, gain, rig pose, joint order or stamp gives tens of
+mrad; enough ticks compared (half the window).
 """
 
 from __future__ import annotations
@@ -74,11 +66,12 @@ from geometry_msgs.msg import PointStamped
 from graph_harness import Processes, domain
 from juggler_bag.reader import BagReader
 from juggler_bag.writer import BagWriter
+from juggler_core.ros.cdr import read_time_reference
 from nav_msgs.msg import Odometry
 from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image, JointState
 
-from juggler_bringup import launcher
+from juggler_bringup import launcher, recheck
 
 pytestmark = pytest.mark.ros
 
@@ -91,11 +84,13 @@ REPLAY_RATE = 0.5  # half speed: the vision node keeps up on 2 shared cores (bag
 WARMUP_S = 1.0
 MATCH_NS = 1_500_000
 MIN_IMPACTS = 8
+ESTIMATE_USED = recheck.ESTIMATE_USED  # the node's events: which estimate each tick used
 MAX_ESTIMATE_AGE_NS = 100_000_000  # a tick whose newest estimate is older (either side): skipped
 ESTIMATE_TOLERANCE = 1e-4  # m, median over the matched estimates
 ESTIMATE_AGREEMENT = 1e-4  # m and m/s: an estimate "agrees" when every component is this close
-MEDIAN_TOLERANCE = 1e-3  # rad
-P95_TOLERANCE = 15e-3  # rad
+MAX_BRACKET_NS = 2_000_000  # recorded ticks around a compared one at most this far apart
+MEDIAN_TOLERANCE = 1e-5  # rad
+P99_TOLERANCE = 1e-3  # rad
 
 
 def _stamp(header) -> int:
@@ -193,10 +188,11 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
         processes.start(spec.name, spec.command())
     processes.start("replay_recorder", [
         sys.executable, "-m", "juggler_bag.recorder_node", "/joint_references",
-        "/ball/state", "/diagnostics", "-o", str(out), "--ros-args", "-r",
+        "/ball/state", "/diagnostics", ESTIMATE_USED, "-o", str(out), "--ros-args", "-r",
         "__node:=replay_recorder"])
     assert _wait_for_log(processes, "replay_recorder",
-                         ("subscribed to /joint_references", "subscribed to /ball/state"), 30.0), (
+                         ("subscribed to /joint_references", "subscribed to /ball/state",
+                          f"subscribed to {ESTIMATE_USED}"), 30.0), (
         processes.log("replay_recorder") + processes.log("vision_node"))
     with BagReader(bag) as reader:
         duration_s = (reader.end_time - reader.start_time) * 1e-9
@@ -215,22 +211,42 @@ def replay_run(bag: Path, params: Path, out: Path, processes: Processes) -> str:
     return processes.log("player")
 
 
-def newest_frame(ticks: np.ndarray, estimates: np.ndarray) -> np.ndarray:
-    """At each tick, the stamp of the newest estimate (exposure) at or before it; -1 if none."""
-    newest = np.searchsorted(estimates, ticks, side="right") - 1
+def read_in_effect(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(ticks [ns], estimate stamps [ns]) of the mirror-law node's estimate-used events, by
+    tick: from each tick on, the node propagated that estimate."""
+    with BagReader(path) as bag:
+        events = sorted(read_time_reference(m.data)[:2] for m in bag.messages([ESTIMATE_USED]))
+    return (np.asarray([tick for tick, _ in events], dtype=np.int64),
+            np.asarray([estimate for _, estimate in events], dtype=np.int64))
+
+
+def in_effect_at(ticks: np.ndarray, events: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """At each tick, the stamp of the estimate the node had in effect (its newest event at or
+    before the tick); -1 if none."""
+    event_ticks, estimates = events
+    newest = np.searchsorted(event_ticks, ticks, side="right") - 1
     return np.where(newest >= 0, estimates[np.maximum(newest, 0)], -1)
 
 
-def comparable(ticks: np.ndarray, recorded: np.ndarray, replayed: np.ndarray,
-               agreeing: np.ndarray) -> np.ndarray:
-    """Ticks at which both runs track (newest estimate at most MAX_ESTIMATE_AGE_NS old) from
-    the same newest frame, whose estimate agrees in both runs (``agreeing``: those stamps). A
-    frame one side lost (best effort) excludes the ticks up to the next common frame, and the
-    filter states it changed until they agree again, so that what remains differs only in
-    when each estimate arrived relative to the ticks."""
-    frame = newest_frame(ticks, recorded)
-    return ((frame >= 0) & (frame == newest_frame(ticks, replayed))
-            & (ticks - frame <= MAX_ESTIMATE_AGE_NS) & np.isin(frame, agreeing))
+def comparable(ticks: np.ndarray, recorded_ticks: np.ndarray, recorded: tuple[np.ndarray,
+               np.ndarray], replayed: tuple[np.ndarray, np.ndarray], agreeing: np.ndarray
+               ) -> np.ndarray:
+    """Replayed ticks whose estimate in effect (the replayed node's events) was in effect at
+    both recorded ticks around them (the recorded node's events) and agrees in both runs
+    (``agreeing``: those stamps), at most MAX_ESTIMATE_AGE_NS old. The node's reference is a
+    function of (estimate, tick time), so what remains differs only by the interpolation
+    between the recorded ticks: when each estimate arrived, which depends on the machine's
+    load, no longer counts."""
+    used = in_effect_at(ticks, replayed)
+    right = np.clip(np.searchsorted(recorded_ticks, ticks), 1, len(recorded_ticks) - 1)
+    before = in_effect_at(recorded_ticks[right - 1], recorded)
+    after = in_effect_at(recorded_ticks[right], recorded)
+    # replayed ticks share stamps (the newest /clock; two ticks a clock step at half speed):
+    # at an event's stamp, the ticks before the one that took the estimate had the previous one
+    announcing = np.isin(ticks, replayed[0])
+    bracketed = recorded_ticks[right] - recorded_ticks[right - 1] <= MAX_BRACKET_NS
+    return ((used >= 0) & (used == before) & (used == after) & ~announcing & bracketed
+            & (ticks - used <= MAX_ESTIMATE_AGE_NS) & np.isin(used, agreeing))
 
 
 def _estimates(path: Path) -> dict[int, np.ndarray]:
@@ -264,7 +280,6 @@ def test_replayed_cameras_reproduce_the_recorded_references(tmp_path, recorded_s
     names, rec_stamps, rec_positions = read_references(run_bag)
     replay_names, stamps, positions = read_references(replay_bag)
     assert replay_names == names
-    recorded_estimates = np.asarray(sorted(_estimates(run_bag)), dtype=np.int64)
     replayed = _estimates(replay_bag)
     estimates = np.asarray(sorted(replayed), dtype=np.int64)
     assert len(estimates) > 100, f"replayed vision gave {len(estimates)} estimates"
@@ -287,18 +302,15 @@ def test_replayed_cameras_reproduce_the_recorded_references(tmp_path, recorded_s
     end = min(int(estimates[-1]), int(rec_stamps[-1]))  # the last replayed frame
     at, difference = compare_references((rec_stamps, rec_positions), (stamps, positions),
                                         start, end)
-    tracking = comparable(at, recorded_estimates, estimates, agreeing)
+    tracking = comparable(at, rec_stamps, read_in_effect(run_bag), read_in_effect(replay_bag),
+                          agreeing)
     at, difference = at[tracking], difference[tracking]
     window_ticks = (end - start) * 1e-6
     median, p95, p99 = (float(np.percentile(difference, q)) for q in (50, 95, 99))
-    # The tail sits just after the impacts (the filter re-converging): shown, not asserted.
-    after_impact = np.min(np.abs(at[:, None] - impacts[None, :]), axis=1) < 100_000_000
-    away = float(np.percentile(difference[~after_impact], 99)) if np.any(~after_impact) else 0.0
     report = (f"{len(difference)} ticks compared over {window_ticks / 1e3:.1f} s "
               f"({100 * tracking.mean():.1f} % of the matched ones): median "
-              f"{median * 1e3:.4f} mrad, p95 {p95 * 1e3:.3f} mrad, p99 {p99 * 1e3:.2f} mrad, max "
-              f"{difference.max() * 1e3:.1f} mrad; p99 farther than 0.1 s from an impact "
-              f"{away * 1e3:.2f} mrad")
+              f"{median * 1e3:.5f} mrad, p95 {p95 * 1e3:.4f} mrad, p99 {p99 * 1e3:.4f} mrad, max "
+              f"{difference.max() * 1e3:.3f} mrad")
     print(report)
     assert len(difference) >= 0.5 * window_ticks, report
     in_window = (rec_stamps >= start) & (rec_stamps <= end)
@@ -306,4 +318,4 @@ def test_replayed_cameras_reproduce_the_recorded_references(tmp_path, recorded_s
     assert motion > 0.05, f"the arm hardly moved ({motion:.4f} rad): not tracking"
     assert np.median(estimate_error) <= ESTIMATE_TOLERANCE, estimate_error
     assert median <= MEDIAN_TOLERANCE, report
-    assert p95 <= P95_TOLERANCE, report
+    assert p99 <= P99_TOLERANCE, report
