@@ -52,6 +52,42 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
+def thread_ticks(pids: list[int]) -> dict[tuple[int, int], tuple[int, bool]]:
+    """Per thread of ``pids``: (utime + stime [clock ticks], whether it runs SCHED_FIFO/RR)."""
+    threads = {}
+    for pid in pids:
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                fields = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            # fields from the state on: utime 11, stime 12, policy 38 (proc(5), 14/15/41)
+            threads[(pid, int(tid))] = (int(fields[11]) + int(fields[12]),
+                                        int(fields[38]) in (os.SCHED_FIFO, os.SCHED_RR))
+    return threads
+
+
+def realtime_shares(pids: list[int], seconds: float) -> list[float]:
+    """For each second of ``seconds``: the CPU [cores] that the real-time threads of ``pids``
+    used. The kernel lets them have 950 ms of a second per core (sched_rt_runtime_us): on one
+    core, seconds near 0.95 are where the servo loops miss periods in bursts."""
+    shares = []
+    previous = thread_ticks(pids)
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        time.sleep(1.0)
+        current = thread_ticks(pids)
+        used = sum(ticks - previous.get(key, (ticks, False))[0]
+                   for key, (ticks, realtime) in current.items() if realtime)
+        shares.append(used / TICKS_PER_S)
+        previous = current
+    return shares
+
+
 def recorder_lost(log: str) -> int:
     """Messages the recorder said it lost (its queue-full warnings and closing summary) and
     missed (never taken from DDS: its closing summary)."""
@@ -104,7 +140,8 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
         pids = dict(STARTED.findall("".join(lines)))
         before = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
         started = time.monotonic()
-        time.sleep(max(1.0, duration - WARM_UP_S - 1.0))
+        shares = realtime_shares([int(pid) for pid in pids.values()],
+                                 max(1.0, duration - WARM_UP_S - 1.0))
         after = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
         wall = time.monotonic() - started
         try:
@@ -124,6 +161,10 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
         figures[f"{name}_cpu_cores"] = round(share, 4)
         total += share
     figures["graph_cpu_cores"] = round(total, 4)
+    if shares:  # per second; on one core past 0.9 the kernel's real-time budget is near
+        figures["realtime_cpu_cores_p50"] = round(sorted(shares)[len(shares) // 2], 3)
+        figures["realtime_cpu_cores_max"] = round(max(shares), 3)
+        figures["seconds_realtime_over_0_9"] = sum(share > 0.9 for share in shares)
     summary = {}
     for line in reversed(text.splitlines()):
         if line.startswith("{"):
