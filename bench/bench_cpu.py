@@ -13,7 +13,11 @@ without it, as its code had none). Measured:
   ≤ 100 µs, mirror-law tick ≤ 60 µs; the code before this change did not measure it);
 - the real-time figures from the launcher's summary: servo periods delivered (≥ 99.5 %), p99
   period jitter (≤ 0.5 ms), exposure → first reference p99 (≤ 3 ms), balls lost (0), apex mean
-  and spread, and the messages the recorder reported lost (0).
+  and spread, and the messages the recorder reported lost (0);
+- from the bag's /diagnostics, each loop's periods missed by its first count (its first 1-2 s,
+  where Fast DDS's start-up stall falls) and delivered after it, to tell the stall from the
+  steady state (the figure to meet is still the whole run's);
+- the graph's real-time CPU per second (:func:`realtime_shares`).
 
 The same runs are made with the code of ``BASELINE`` (the last commit before the real-time
 work, extracted with ``git archive``; its launcher and nodes run from that tree), so "before"
@@ -88,6 +92,39 @@ def realtime_shares(pids: list[int], seconds: float) -> list[float]:
     return shares
 
 
+def loop_counts(bag: Path) -> dict[str, list[tuple[int, int]]]:
+    """Per servo loop of the bag's /diagnostics (``sim_node``, ``mirror_law_node``): its
+    (ticks, missed) counts in the order published, about once a second."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from juggler_bag.reader import BagReader
+    from rclpy.serialization import deserialize_message
+
+    counts: dict[str, list[tuple[int, int]]] = {}
+    with BagReader(bag) as reader:
+        for message in reader.messages(["/diagnostics"]):
+            for status in deserialize_message(message.data, DiagnosticArray).status:
+                node, _, part = status.name.partition(": ")
+                if part == "servo loop":
+                    values = {value.key: value.value for value in status.values}
+                    counts.setdefault(node, []).append((int(values["ticks"]),
+                                                        int(values["missed"])))
+    return counts
+
+
+def start_and_steady(counts: dict[str, list[tuple[int, int]]]) -> dict:
+    """Per loop: the periods missed by its first count (its first 1-2 s: Fast DDS's start-up
+    stall, docs/interfaces.md "Timing") and the periods delivered after it [%]."""
+    figures = {}
+    for node, series in counts.items():
+        (ticks_0, missed_0), (ticks_1, missed_1) = series[0], series[-1]
+        periods = (ticks_1 - ticks_0) + (missed_1 - missed_0)
+        figures[f"{node}_missed_by_first_diagnostics"] = missed_0
+        if periods > 0:
+            figures[f"{node}_delivered_after_first_diagnostics_pct"] = round(
+                100.0 * (ticks_1 - ticks_0) / periods, 3)
+    return figures
+
+
 def recorder_lost(log: str) -> int:
     """Messages the recorder said it lost (its queue-full warnings and closing summary) and
     missed (never taken from DDS: its closing summary)."""
@@ -150,6 +187,11 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
             process.kill()
             process.wait()
         reader.join(timeout=5)
+        bag = Path(folder) / "graph.mcap"
+        try:
+            counts = loop_counts(bag) if record and bag.exists() else {}
+        except Exception as error:  # a bag the run left unreadable: reported, not fatal
+            counts = {"error": str(error)}
     text = "".join(lines)
     figures: dict = {"system": system, "balls": balls,
                      "cores": 1 if one_core else len(os.sched_getaffinity(0)),
@@ -179,6 +221,10 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
             figures[key] = value
     if record:
         figures["recorder_lost_messages"] = recorder_lost(text)
+        if "error" in counts:
+            figures["diagnostics_error"] = counts["error"]
+        else:
+            figures.update(start_and_steady(counts))
     if not summary:
         figures["launch_output_tail"] = text[-1500:]
     return figures
