@@ -149,6 +149,8 @@ def test_graph_juggles_two_balls_for_30_s_at_the_set_phase(two_ball_run):
     world = run.world
     for name in ("sim_node", "mirror_law_node", "vision_node", "camera_node", "recorder"):
         assert run.alive[name], f"{name} died\n{run.logs}"
+    for ball in (0, 1):
+        assert int(world.get(f"ball_{ball}_impacts", 0)) > SETTLE_IMPACTS, (world, run.logs)
     assert world.get("ball_0_state") == world.get("ball_1_state") == "flying", world
     assert run.watchdog.get("state") == "tracking", run.watchdog
     hits = []

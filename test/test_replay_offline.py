@@ -92,9 +92,14 @@ def _copy_with_a_hole(source: str, target, start_s: float, length_s: float) -> i
     rightly finds no hole (in a quarter of the offsets tried on one bag, as events cluster at
     the ticks that take a frame)."""
     node_topics = (recheck.REFERENCES, recheck.ESTIMATE_USED)
+    ticks, announced = [], set()
     with BagReader(source) as bag:
-        ticks = sorted(_stamp_of(m) for m in bag.messages([recheck.REFERENCES]))
-        announced = {_stamp_of(m) for m in bag.messages([recheck.ESTIMATE_USED])}
+        for message in bag.messages(list(node_topics)):
+            if message.topic == recheck.REFERENCES:
+                ticks.append(_stamp_of(message))
+            else:
+                announced.add(_stamp_of(message))
+    ticks.sort()
     start = ticks[0] + round(start_s * 1e9)
     after = bisect.bisect_left(ticks, start + round(length_s * 1e9))
     while ticks[after] in announced:

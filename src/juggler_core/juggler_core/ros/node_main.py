@@ -51,6 +51,7 @@ SHUTDOWN_DEADLINE_S = 1.5
 """After a stop signal, the process is gone within this time whatever rclpy does."""
 
 SPIN_TIMEOUT_S = 0.05
+"""[s] The executor thread's longest wait: how soon it sees the stop flag."""
 
 
 class _StopFlag:
