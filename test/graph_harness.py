@@ -181,6 +181,17 @@ class Probe:
                             "message": item.message}
         return {}
 
+    def servo_loops(self, since: float = 0.0) -> str:
+        """One line per servo loop seen on /diagnostics since ``since``: its periods delivered
+        and missed, overruns and CPU per tick, for a failure message that says whether the
+        loops kept time."""
+        keys = ("delivered_ratio", "missed", "overruns", "tick_duration_p99_ms",
+                "tick_cpu_p50_us", "realtime")
+        names = sorted({item.name for array in self.messages("/diagnostics", since=since)
+                        for item in array.status if item.name.endswith(": servo loop")})
+        return "\n".join(f"{name}: " + ", ".join(f"{key} {self.status(name, since).get(key)}"
+                                                  for key in keys) for name in names)
+
     def wait_for(self, condition: Callable[[], bool], timeout: float, period: float = 0.05
                  ) -> bool:
         deadline = time.monotonic() + timeout

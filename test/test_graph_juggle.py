@@ -61,7 +61,8 @@ def test_graph_juggles_for_30_s_then_goes_safe_without_vision(tmp_path, system):
         settled = apexes[SETTLE_IMPACTS:]
         error = abs(settled.mean() - target) / target
         assert error < 0.05, (f"mean apex {settled.mean():.4f} m vs {target} m: {100 * error:.1f} %"
-                              f"\n{np.round(apexes, 3)}")
+                              f"\n{np.round(apexes, 3)}\n{probe.servo_loops()}"
+                              f"\n{probe.status('vision_node: tracker')}")
         assert probe.status("mirror_law_node: watchdog").get("state") == "tracking"
 
         killed = time.monotonic()

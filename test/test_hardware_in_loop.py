@@ -108,6 +108,7 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
                      keep=lambda m: (_stamp(m.header), m.pose.pose.position.z))
         probe.record(JointState, "joint_references", qos.SERVO_LATEST,
                      keep=lambda m: np.array(m.position))
+        probe.record(JointState, "joint_states", qos.SERVO_LATEST, keep=lambda m: None)
         probe.record(DiagnosticArray, "/diagnostics", qos.DIAGNOSTICS)
         processes.start("cameras", cameras.command())  # the rig stays; the arm dies
         processes.start("hardware", hardware.command())
@@ -155,7 +156,11 @@ def test_graph_goes_safe_when_the_hardware_dies_and_resumes_when_it_returns(tmp_
         processes.start("hardware_restarted", hardware.command())
         restarted = time.monotonic()
         assert probe.wait_for(lambda: probe.status("sim_node: world", restarted)
-                              .get("ball") == "flying", 30.0), logs()
+                              .get("ball") == "flying", 30.0), (
+            f"{len(probe.messages('joint_states', since=restarted))} joint states and "
+            f"{len(probe.messages('joint_references', since=restarted))} references since the "
+            f"restart; watchdog {probe.status('mirror_law_node: watchdog', restarted)}\n"
+            f"{probe.servo_loops(restarted)}\n{logs()}")
         assert probe.wait_for(
             lambda: len(probe.messages("impacts", since=restarted)) >= RESUMED_IMPACTS, 20.0), (
             f"{len(probe.messages('impacts', since=restarted))} impacts after the restart"

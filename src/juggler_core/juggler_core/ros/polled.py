@@ -15,7 +15,7 @@ from typing import Any
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.node import Node
-from rclpy.qos import QoSProfile
+from rclpy.qos import HistoryPolicy, QoSProfile
 
 
 class NeverExecutedGroup(CallbackGroup):
@@ -37,7 +37,10 @@ class PolledSubscription:
     ``take()`` returns ``(message, received_ns)`` for the next message in the subscription's
     queue, or None; ``received_ns`` is the middleware's receive time (system clock, ns) and
     ``source_ns`` of the last taken message the publisher's source time.
-    ``take_latest()`` drains the queue and returns the newest. With ``raw`` the message is
+    ``take_latest()`` drains the queue and returns the newest (one take when the QoS keeps
+    only the last sample: the reader's history cannot hold a second one, and the empty take
+    that would find that out costs ~10 µs of a 1 kHz tick's CPU, ``bench_tick_parts``:
+    ``rclpy_take_empty_cold_us``). With ``raw`` the message is
     its serialized CDR bytes (no deserialisation: for a reader that only needs to know that
     messages arrive, or parses them itself).
     """
@@ -51,6 +54,7 @@ class PolledSubscription:
         )
         self._handle = self.subscription.handle
         self._type = msg_type
+        self._keeps_one = qos.history == HistoryPolicy.KEEP_LAST and qos.depth == 1
         self.source_ns = 0
         self.taken = 0
 
@@ -69,6 +73,8 @@ class PolledSubscription:
         return message, int(info.get("received_timestamp", 0))
 
     def take_latest(self) -> tuple[Any, int] | None:
+        if self._keeps_one:
+            return self.take()
         latest = None
         while True:
             taken = self.take()
