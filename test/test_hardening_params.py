@@ -14,11 +14,14 @@ import math
 
 import pytest
 import rclpy
+from graph_harness import domain
 from juggler_core.params import ParamSpec
 from juggler_core.ros.parameters import NodeParameters
 
 from juggler_bringup import graph_params, systems
 from juggler_core import registry
+
+DOMAIN_INDEX = 18  # graph_harness.domain(18): no other test uses it
 
 
 def _tables() -> dict[str, tuple[ParamSpec, ...]]:
@@ -73,7 +76,9 @@ def test_overrides_are_read_by_rclpy_as_the_declared_types():
     for name, value in given.items():
         arguments += ["-p", f"probe:{name}:={graph_params.ros_value_text(by_name[name], value)}"]
     context = rclpy.Context()
-    rclpy.init(args=arguments, context=context,
+    # its own domain: this test runs beside the graph tests (it is not marked ``ros``), and the
+    # session's own domain is graph_harness.domain(62)'s
+    rclpy.init(args=arguments, context=context, domain_id=domain(DOMAIN_INDEX),
                signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     try:
         node = rclpy.create_node("probe", context=context)
