@@ -10,7 +10,8 @@ mirror-law nodes (no sim), and compare the references they produce with the reco
    into a replay bag (:func:`replay_input`); new ``vision_node`` and ``mirror_law_node``
    processes (the launcher's own commands, ``graph_plan(sim=False)``, with
    ``use_sim_time:=true``) get them from ``juggler play --clock 1000 --rate 0.5`` (half speed
-   so that the vision node keeps up on 2 shared cores; the nodes' time is bag time from
+   so that the vision node keeps up on 2 shared cores, a quarter on one: ``REPLAY_RATE``;
+   the nodes' time is bag time from
    /clock, so the rate does not change what they compute); a second recorder keeps the
    ``/joint_references``, ``/ball/state`` and ``/diagnostics`` they publish.
 3. **Compare**: the estimates, matched by exposure stamp (same frames in, same filter out);
@@ -54,6 +55,7 @@ mrad; enough ticks compared (half the window).
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -80,7 +82,10 @@ CAMERA_TOPICS = ("/camera/left/image_raw", "/camera/right/image_raw",
                  "/camera/left/camera_info", "/camera/right/camera_info")
 REPLAYED = (*CAMERA_TOPICS, "/joint_states")
 CLOCK_HZ = "1000"  # /clock per wall second
-REPLAY_RATE = 0.5  # half speed: the vision node keeps up on 2 shared cores (bag time is /clock)
+# Bag time is /clock. Half speed on 2 cores, where the vision node keeps up; a quarter on one,
+# where the player (normal scheduling) gets only what the real-time vision, mirror-law and
+# recorder threads leave: at half speed it fell 10-33 s behind and did not finish (2026-12-22).
+REPLAY_RATE = 0.5 if len(os.sched_getaffinity(0)) >= 2 else 0.25
 WARMUP_S = 1.0
 MATCH_NS = 1_500_000
 MIN_IMPACTS = 8
@@ -258,7 +263,7 @@ def _estimates(path: Path) -> dict[int, np.ndarray]:
             for s in states}
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(200)
 def test_replayed_cameras_reproduce_the_recorded_references(tmp_path, recorded_spatial_run):
     domain_id = domain(DOMAIN_INDEX)
     run_bag, params = recorded_spatial_run.bag, recorded_spatial_run.params
