@@ -34,3 +34,35 @@ def test_only_unused_old_fastdds_files_are_removed(tmp_path) -> None:
     assert not stale.exists() and not stale_lock.exists()
     assert fresh.exists() and mapped.exists() and held_open.exists() and other.exists()
     assert shm.remove_stale_files(tmp_path / "missing") == 0
+
+
+def test_a_port_and_its_companions_go_together_or_not_at_all(tmp_path) -> None:
+    # a port whose listener was killed: its writers still map it, and its lock file and
+    # named mutex (open by no one between Fast DDS's opens) are what Fast DDS needs
+    live = [_file(tmp_path / "fastrtps_port7021", age_s=60),
+            _file(tmp_path / "fastrtps_port7021_el", age_s=60),
+            _file(tmp_path / "sem.fastrtps_port7021_mutex", age_s=60)]
+    # a segment whose lock file was just created: the whole segment is being created
+    young = [_file(tmp_path / "fastrtps_fedcba9876543210", age_s=60),
+             _file(tmp_path / "fastrtps_fedcba9876543210_el")]
+    dead = [_file(tmp_path / "fastrtps_port7023", age_s=60),
+            _file(tmp_path / "fastrtps_port7023_el", age_s=60),
+            _file(tmp_path / "fastrtps_port7023_sl", age_s=60),
+            _file(tmp_path / "sem.fastrtps_port7023_mutex", age_s=60)]
+    with open(live[0], "r+b") as stream:
+        view = mmap.mmap(stream.fileno(), 0)
+        try:
+            assert shm.stale_files(tmp_path, min_age_s=10.0) == sorted(dead)
+            assert shm.remove_stale_files(tmp_path, min_age_s=10.0) == len(dead)
+        finally:
+            view.close()
+    assert all(path.exists() for path in live + young)
+    assert not any(path.exists() for path in dead)
+
+
+def test_every_companion_names_its_resource() -> None:
+    names = ("fastrtps_port7011", "fastrtps_port7011_el", "fastrtps_port7011_sl",
+             "sem.fastrtps_port7011_mutex")
+    assert {shm.resource_of(name) for name in names} == {"fastrtps_port7011"}
+    assert shm.resource_of("fastrtps_port_3_7011_el") == "fastrtps_port_3_7011"
+    assert shm.resource_of("fastrtps_0123456789abcdef") == "fastrtps_0123456789abcdef"

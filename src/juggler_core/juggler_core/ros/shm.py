@@ -9,9 +9,16 @@ waits about a third of a second holding the participant's send lock: every publi
 process stalls, and a 1 kHz servo loop misses ~350 periods (measured: sim_node missed
 351-356 periods in 4 of 8 runs with ~470 stale files present, 0 in 8 runs without them).
 
-:func:`remove_stale_files` does what ``fastdds shm clean`` does, in Python: it removes the
-files of the calling user that no live process has mapped or open and that are older than
-``min_age_s`` (so a participant that is being created right now is never touched).
+:func:`remove_stale_files` does what ``fastdds shm clean`` does, in Python, one resource at a
+time: a segment or port and its companions (its ``_el``/``_sl`` lock files and its named mutex
+``sem.<name>_mutex``) go together, and only when every one of them belongs to the calling user,
+is older than ``min_age_s`` (so a participant that is being created right now is never
+touched) and is neither mapped nor open by a live process. A companion on its own is never
+removed: a live port's named mutex is not held between Fast DDS's opens of the port, and a
+port whose listener died is still mapped by its writers. Removing those would let two
+processes open the port under two different mutexes, and would take from Fast DDS the lock
+file by which it tells a dead listener's port from a live one (the listener of a restarted
+node then failed to open its port, ``open_and_lock_file failed``).
 """
 
 from __future__ import annotations
@@ -22,6 +29,7 @@ from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
 PREFIXES = ("fastrtps_", "sem.fastrtps_")
+COMPANION_SUFFIXES = ("_el", "_sl", "_mutex")
 
 
 def _in_use(directory: Path) -> set[str]:
@@ -46,27 +54,44 @@ def _in_use(directory: Path) -> set[str]:
     return used
 
 
+def resource_of(name: str) -> str:
+    """The segment or port a Fast DDS file belongs to: ``fastrtps_port7011`` for
+    ``fastrtps_port7011``, ``fastrtps_port7011_el``, ``fastrtps_port7011_sl`` and
+    ``sem.fastrtps_port7011_mutex``."""
+    if name.startswith("sem."):
+        name = name[len("sem."):]
+    for suffix in COMPANION_SUFFIXES:
+        if name.endswith(suffix):
+            return name[:-len(suffix)]
+    return name
+
+
 def stale_files(directory: Path = SHM_DIR, min_age_s: float = 10.0) -> list[Path]:
-    """The calling user's Fast DDS files in ``directory`` that no live process uses and that
-    were last modified more than ``min_age_s`` ago."""
+    """The Fast DDS files in ``directory`` of the resources (:func:`resource_of`) whose every
+    file belongs to the calling user, was last modified more than ``min_age_s`` ago and is
+    used by no live process."""
     if not directory.is_dir():
         return []
     uid = os.getuid()
     now = time.time()
-    candidates = []
+    resources: dict[str, list[Path]] = {}
+    kept: set[str] = set()
     for path in directory.iterdir():
         if not path.name.startswith(PREFIXES):
             continue
+        resource = resource_of(path.name)
         try:
             status = path.stat()
         except OSError:
             continue
-        if status.st_uid == uid and now - status.st_mtime > min_age_s:
-            candidates.append(path)
-    if not candidates:
+        resources.setdefault(resource, []).append(path)
+        if status.st_uid != uid or now - status.st_mtime <= min_age_s:
+            kept.add(resource)
+    if len(kept) == len(resources):
         return []
-    used = _in_use(directory)
-    return [path for path in candidates if path.name not in used]
+    kept.update(resource_of(name) for name in _in_use(directory))
+    return sorted(path for resource, paths in resources.items() if resource not in kept
+                  for path in paths)
 
 
 def remove_stale_files(directory: Path = SHM_DIR, min_age_s: float = 10.0) -> int:
