@@ -37,27 +37,30 @@ def test_only_unused_old_fastdds_files_are_removed(tmp_path) -> None:
 
 
 def test_a_port_and_its_companions_go_together_or_not_at_all(tmp_path) -> None:
-    # a port whose listener was killed: its writers still map it, and its lock file and
-    # named mutex (open by no one between Fast DDS's opens) are what Fast DDS needs
+    # a live port: its listener holds the lock file open; its named mutex is open by no one
+    # between Fast DDS's opens of the port, and must stay all the same
     live = [_file(tmp_path / "fastrtps_port7021", age_s=60),
             _file(tmp_path / "fastrtps_port7021_el", age_s=60),
             _file(tmp_path / "sem.fastrtps_port7021_mutex", age_s=60)]
     # a segment whose lock file was just created: the whole segment is being created
     young = [_file(tmp_path / "fastrtps_fedcba9876543210", age_s=60),
              _file(tmp_path / "fastrtps_fedcba9876543210_el")]
-    dead = [_file(tmp_path / "fastrtps_port7023", age_s=60),
-            _file(tmp_path / "fastrtps_port7023_el", age_s=60),
-            _file(tmp_path / "fastrtps_port7023_sl", age_s=60),
-            _file(tmp_path / "sem.fastrtps_port7023_mutex", age_s=60)]
-    with open(live[0], "r+b") as stream:
+    # a port whose listener died: its writers still map it, its lock file is held by no one
+    zombie = [_file(tmp_path / "fastrtps_port7023", age_s=60),
+              _file(tmp_path / "fastrtps_port7023_el", age_s=60),
+              _file(tmp_path / "sem.fastrtps_port7023_mutex", age_s=60)]
+    dead = [_file(tmp_path / "fastrtps_port7025", age_s=60),
+            _file(tmp_path / "fastrtps_port7025_sl", age_s=60),
+            _file(tmp_path / "sem.fastrtps_port7025_mutex", age_s=60)]
+    with open(live[1], "rb"), open(zombie[0], "r+b") as stream:
         view = mmap.mmap(stream.fileno(), 0)
         try:
-            assert shm.stale_files(tmp_path, min_age_s=10.0) == sorted(dead)
-            assert shm.remove_stale_files(tmp_path, min_age_s=10.0) == len(dead)
+            assert shm.stale_files(tmp_path, min_age_s=10.0) == sorted(zombie + dead)
+            assert shm.remove_stale_files(tmp_path, min_age_s=10.0) == len(zombie + dead)
         finally:
             view.close()
     assert all(path.exists() for path in live + young)
-    assert not any(path.exists() for path in dead)
+    assert not any(path.exists() for path in zombie + dead)
 
 
 def test_every_companion_names_its_resource() -> None:

@@ -10,15 +10,23 @@ process stalls, and a 1 kHz servo loop misses ~350 periods (measured: sim_node m
 351-356 periods in 4 of 8 runs with ~470 stale files present, 0 in 8 runs without them).
 
 :func:`remove_stale_files` does what ``fastdds shm clean`` does, in Python, one resource at a
-time: a segment or port and its companions (its ``_el``/``_sl`` lock files and its named mutex
-``sem.<name>_mutex``) go together, and only when every one of them belongs to the calling user,
+time: a segment or port goes with its companions (its ``_el``/``_sl`` lock files and its named
+mutex ``sem.<name>_mutex``), and only when every one of them belongs to the calling user and
 is older than ``min_age_s`` (so a participant that is being created right now is never
-touched) and is neither mapped nor open by a live process. A companion on its own is never
-removed: a live port's named mutex is not held between Fast DDS's opens of the port, and a
-port whose listener died is still mapped by its writers. Removing those would let two
-processes open the port under two different mutexes, and would take from Fast DDS the lock
-file by which it tells a dead listener's port from a live one (the listener of a restarted
-node then failed to open its port, ``open_and_lock_file failed``).
+touched). A resource with lock files is dead when no live process holds one of them open (the
+listener's flock is on an open file): then it goes whole, even while writers still map the
+segment of a dead listener's port, as ``fastdds shm clean`` removes it (measured: a sim
+restarted against a running graph missed 679-687 periods in 2 of 3 restarts when that port was
+left with its lock file, 0-1 in 3 when the lock file and mutex went and the segment stayed).
+A resource without lock files is dead when none of its files is mapped or open. A live
+resource keeps every file: its named mutex is open by no one between Fast DDS's opens of the
+port, and removed while another process opened the port it would let two processes into the
+port at once (the earlier rule, file by file, removed them). That has a price when a node
+restarts on a port number its dead predecessor used while the others still write to it:
+their writers take that port's mutex over and over to check it, and the restarted node waits
+for it (a sim restarted against a running spatial graph missed 285-687 periods at start in 6
+of 15 restarts, 0-15 in the others; 85 at most in 13 restarts while the mutexes were removed;
+the sim releases its ball seconds later, so it juggles either way).
 """
 
 from __future__ import annotations
@@ -29,7 +37,8 @@ from pathlib import Path
 
 SHM_DIR = Path("/dev/shm")
 PREFIXES = ("fastrtps_", "sem.fastrtps_")
-COMPANION_SUFFIXES = ("_el", "_sl", "_mutex")
+LOCK_SUFFIXES = ("_el", "_sl")
+COMPANION_SUFFIXES = (*LOCK_SUFFIXES, "_mutex")
 
 
 def _in_use(directory: Path) -> set[str]:
@@ -67,9 +76,9 @@ def resource_of(name: str) -> str:
 
 
 def stale_files(directory: Path = SHM_DIR, min_age_s: float = 10.0) -> list[Path]:
-    """The Fast DDS files in ``directory`` of the resources (:func:`resource_of`) whose every
-    file belongs to the calling user, was last modified more than ``min_age_s`` ago and is
-    used by no live process."""
+    """The Fast DDS files in ``directory`` of the dead resources (:func:`resource_of`; the
+    module docstring) whose every file belongs to the calling user and was last modified more
+    than ``min_age_s`` ago."""
     if not directory.is_dir():
         return []
     uid = os.getuid()
@@ -89,9 +98,13 @@ def stale_files(directory: Path = SHM_DIR, min_age_s: float = 10.0) -> list[Path
             kept.add(resource)
     if len(kept) == len(resources):
         return []
-    kept.update(resource_of(name) for name in _in_use(directory))
-    return sorted(path for resource, paths in resources.items() if resource not in kept
-                  for path in paths)
+    used = _in_use(directory)
+    stale = []
+    for resource, paths in resources.items():
+        locks = [path for path in paths if path.name.endswith(LOCK_SUFFIXES)]
+        if resource not in kept and not any(path.name in used for path in locks or paths):
+            stale.extend(paths)
+    return sorted(stale)
 
 
 def remove_stale_files(directory: Path = SHM_DIR, min_age_s: float = 10.0) -> int:
