@@ -12,12 +12,16 @@ is found at once.
 from __future__ import annotations
 
 import bisect
+import contextlib
 import json
 import os
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
+from graph_harness import SMALL_IMAGES, Processes, domain
 from juggler_bag.reader import BagReader
 from juggler_bag.writer import BagWriter
 from juggler_core.ros.cdr import read_joint_state, read_time_reference
@@ -134,3 +138,62 @@ def test_a_hole_in_the_bag_is_skipped_not_taken_for_a_changed_law(recorded, tmp_
     assert result.holes > whole.holes and result.ticks_skipped > whole.ticks_skipped, result
     assert result.max_position_difference == result.max_velocity_difference == 0, result
     assert result.ticks + result.ticks_skipped > whole.ticks - 400, (result, whole)
+
+
+GAP_DOMAIN_INDEX = 24  # graph_harness.domain(24): no other test uses it
+STOPPED_S = 0.6  # the sim frozen this long: longer than joint_state_timeout (0.2 s)
+
+
+def _copy_without(source: str, target, topic: str) -> int:
+    """``source`` copied to ``target`` with ``topic`` kept but none of its messages; how many
+    were left out."""
+    left_out = 0
+    with BagReader(source) as bag, BagWriter(target) as copy:
+        for name, recorded_topic in bag.topics.items():
+            copy.add_topic(name, recorded_topic.type, recorded_topic.offered_qos)
+        for message in bag.messages():
+            if message.topic == topic:
+                left_out += 1
+                continue
+            copy.write(message.topic, message.data, message.log_time, message.publish_time)
+    return left_out
+
+
+@pytest.mark.timeout(150)
+def test_a_stretch_without_joint_states_is_rechecked_bit_for_bit(tmp_path):
+    """The sim frozen (SIGSTOP) for longer than the joint-state timeout in a recorded line
+    run: the mirror-law node's watchdog sends the arm towards its safe pose before the
+    estimates are stale, and announces the gap on ~/joint_states_gap; the recheck runs those
+    ticks as the node did. Without the gap's events it would not."""
+    params = tmp_path / "small_images.yaml"
+    params.write_text(SMALL_IMAGES)
+    bag = tmp_path / "run.mcap"
+    processes = Processes(domain(GAP_DOMAIN_INDEX), tmp_path)
+    sim_pid = None
+    try:
+        processes.start("launch", [*JUGGLER, "launch", "line", "--duration", "16", "--params",
+                                   str(params), "--record", str(bag)])
+        deadline = time.monotonic() + 60.0
+        while "ball released" not in processes.log("launch") and time.monotonic() < deadline:
+            time.sleep(0.1)
+        log = processes.log("launch")
+        assert "ball released" in log, log[-3000:]
+        sim_pid = int(log.split("started sim_node (pid ")[1].split(")")[0])
+        time.sleep(3.0)  # juggling
+        os.kill(sim_pid, signal.SIGSTOP)
+        time.sleep(STOPPED_S)
+        os.kill(sim_pid, signal.SIGCONT)
+        assert processes.children["launch"].wait(timeout=60) == 0, processes.log("launch")
+    finally:
+        if sim_pid is not None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(sim_pid, signal.SIGCONT)
+        processes.close()
+    values = recheck.mirror_law_values("line", "original", params=(params,))
+    result = recheck.recheck(bag, values)
+    assert result.joint_state_gaps >= 1 and result.ticks > 5000, result
+    assert result.max_position_difference == result.max_velocity_difference == 0, result
+    blind = tmp_path / "without_gaps.mcap"
+    assert _copy_without(str(bag), blind, recheck.JOINT_STATES_GAP) >= 1
+    unaware = recheck.recheck(blind, values)
+    assert unaware.joint_state_gaps == 0 and unaware.max_position_difference > 1e-6, unaware

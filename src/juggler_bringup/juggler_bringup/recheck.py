@@ -13,10 +13,17 @@ ball i's newest event at or before t. Same code, same inputs, same outputs: the 
 must agree to round-off (1e-9), whatever the timing of the run was. A difference means the
 law, its parameters or the tick code changed.
 
+The watchdog's other input, whether joint states arrive, is the node's
+``/mirror_law_node/joint_states_gap`` events (every stretch without joint states that outlasted
+``joint_state_timeout``: the tick at which they were last seen, and the one at which they were
+seen again, or none while it lasted): every tick of a stretch is run with joint states last
+seen at its start, every other tick with joint states seen at that tick, which is what the
+watchdog saw. A bag recorded without that topic (before the node announced gaps) is rechecked
+as if joint states had arrived throughout.
+
 What the recheck assumes (docs/hardware.md, "Replaying a run"): the node's parameters are the
-ones given (by default those the launcher passes for the system: ``config/*.yaml``); joint
-states arrived throughout (the joint-state watchdog never fired); parameters were not changed
-during the run.
+ones given (by default those the launcher passes for the system: ``config/*.yaml``) and were
+not changed during the run.
 
 **Holes in the bag.** A recorder starved of CPU can lose a stretch of the node's messages
 (references and events alike; a reliable writer keeps only its history's depth for a reader
@@ -58,6 +65,9 @@ from juggler_core import registry
 ESTIMATES = "/ball/state"
 REFERENCES = "/joint_references"
 ESTIMATE_USED = f"/{control_node.NODE_NAME}/estimate_used"
+JOINT_STATES_GAP = f"/{control_node.NODE_NAME}/joint_states_gap"
+#: A gap still open at the bag's end: later than any tick [ns].
+_OPEN_NS = 2**63 - 1
 DIAGNOSTICS = "/diagnostics"
 LOOP_STATUS = f"{control_node.NODE_NAME}: servo loop"
 #: Ticks a count on /diagnostics may be ahead of the references published by then.
@@ -76,7 +86,8 @@ class Recheck:
     """The outcome: ticks compared, the largest differences of position [rad or m] and
     velocity [rad/s or m/s] between recorded and rechecked references, and the tick [ns] of the
     largest position difference (-1 when none was compared); the holes found in the bag and
-    the ticks after them that were not compared (see the module docstring)."""
+    the ticks after them that were not compared, and the joint-states gaps the node announced
+    (see the module docstring; -1: the bag does not say)."""
 
     ticks: int
     estimates_used: int
@@ -86,6 +97,7 @@ class Recheck:
     balls: int = 1
     holes: int = 0
     ticks_skipped: int = 0
+    joint_state_gaps: int = -1
 
 
 def balls_of_topics(topics: Mapping[str, Any] | list[str]) -> int:
@@ -157,6 +169,9 @@ class _Recorded:
     references: list[tuple[int, tuple[str, ...], tuple, tuple]]
     published: list[dict[int, int]]
     tick_counts: list[tuple[int, int]]  # (stamp [ns], ticks run) of the node's loop status
+    # (last seen, seen again or _OPEN_NS) [ns] of each joint-states gap, sorted; None: the
+    # bag has no JOINT_STATES_GAP topic
+    joint_gaps: list[tuple[int, int]] | None = None
 
 
 def _read(path: Path, balls: int) -> _Recorded:
@@ -166,13 +181,16 @@ def _read(path: Path, balls: int) -> _Recorded:
     # always ball/state, so a one-ball bag's events are taken as ball 0's whatever they say
     ball_of_source = {topic[1:]: index for topic, index in ball_of_topic.items()}
     recorded = _Recorded([{} for _ in range(balls)], [], [], [{} for _ in range(balls)], [])
+    gap_ends: dict[int, int] = {}
     with _open(path) as bag:
         if balls > 1 and not set(topics) <= set(bag.topics):
             found = balls_of_topics(list(bag.topics))
             raise BagError(f"{path}: holds no {', '.join(sorted(set(topics) - set(bag.topics)))}"
                            f" (a run of {found} ball{'s' if found > 1 else ''}, not {balls})")
         try:
-            for message in bag.messages([*topics, REFERENCES, ESTIMATE_USED, DIAGNOSTICS]):
+            has_gaps = JOINT_STATES_GAP in bag.topics
+            for message in bag.messages([*topics, REFERENCES, ESTIMATE_USED, DIAGNOSTICS,
+                                         *([JOINT_STATES_GAP] if has_gaps else [])]):
                 if message.topic == DIAGNOSTICS:
                     count = _tick_count(message.data)
                     if count is not None:
@@ -185,6 +203,12 @@ def _read(path: Path, balls: int) -> _Recorded:
                 elif message.topic == REFERENCES:
                     stamp, names, position, velocity, _ = read_joint_state(message.data)
                     recorded.references.append((stamp, names, position, velocity))
+                elif message.topic == JOINT_STATES_GAP:
+                    seen, last_seen, source = read_time_reference(message.data)
+                    if source == control_node.GAP_SEEN:
+                        gap_ends[last_seen] = seen
+                    else:  # open until a "seen" event of the same gap says otherwise
+                        gap_ends.setdefault(last_seen, _OPEN_NS)
                 else:
                     tick, estimate, source = read_time_reference(message.data)
                     ball = 0 if balls == 1 else ball_of_source.get(source)
@@ -198,7 +222,21 @@ def _read(path: Path, balls: int) -> _Recorded:
     recorded.used.sort()
     recorded.references.sort()
     recorded.tick_counts.sort()
+    if has_gaps:
+        recorded.joint_gaps = sorted(gap_ends.items())
     return recorded
+
+
+def _joint_states_seen(gaps: list[tuple[int, int]], index: int, tick_ns: int
+                       ) -> tuple[int, int]:
+    """When the node had last seen joint states at the tick ``tick_ns`` [ns], as the watchdog
+    needs it: the start of the gap (``gaps``, sorted) it falls in, else the tick itself; and
+    the index of the first gap not over by then (the ticks come in order)."""
+    while index < len(gaps) and gaps[index][1] < tick_ns:
+        index += 1
+    if index < len(gaps) and gaps[index][0] < tick_ns < gaps[index][1]:
+        return gaps[index][0], index
+    return tick_ns, index
 
 
 def _tick_count(data: bytes) -> tuple[int, int] | None:
@@ -256,8 +294,11 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
     system = registry.get(str(values["system"]), balls)
     controller = system.make_controller(values, str(values["law"]))
     period = 1.0 / float(values["servo_rate"])
-    # joint states are taken to have arrived throughout (see the module docstring)
-    settings = replace(TickSettings.from_params(values, period), joint_state_timeout_ns=0)
+    settings = TickSettings.from_params(values, period)
+    gaps = recorded.joint_gaps
+    gap_count = -1 if gaps is None else len(gaps)
+    if gaps is None:  # joint states are taken to have arrived throughout (module docstring)
+        settings = replace(settings, joint_state_timeout_ns=0)
     if balls == 1:
         tick: ControllerTick = ControllerTick(controller, settings)
     else:
@@ -270,7 +311,7 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
                                                       strict=True)]
     complete = _complete_stretches(recorded.tick_counts, [row[0] for row in references])
     order: dict[tuple[str, ...], list[int]] = {}
-    event, in_effect = 0, [-1] * balls
+    event, gap, in_effect = 0, 0, [-1] * balls
     ticked = [-1] * balls  # the estimate each ball's last tick.estimate gave
     announced = [-1] * balls  # the tick of each ball's newest event
     waiting: dict[int, int] = {}  # uncertain ball -> the tick after the hole
@@ -307,6 +348,9 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
                 else:
                     tick.estimate(ball, stamp_in, p[axes], v[axes], stamp_in)
                 ticked[ball] = stamp_in
+        if gaps is not None:
+            seen, gap = _joint_states_seen(gaps, gap, stamp)
+            tick.joint_states(seen)
         reference = tick.tick(stamp)
         if not in_sync:  # after a hole: every uncertain ball announced again, a tracking tick
             waiting = {ball: since for ball, since in waiting.items() if announced[ball] < since}
@@ -321,7 +365,7 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
         recorded_rows.append(([position[i] for i in index], [velocity[i] for i in index]))
         stamps.append(stamp)
     if not stamps:
-        return Recheck(0, len(used), 0.0, 0.0, -1, balls, holes, skipped)
+        return Recheck(0, len(used), 0.0, 0.0, -1, balls, holes, skipped, gap_count)
     # (m, n) differences, compared once at the end (the ticks in order, as the node ran them)
     position_differences = np.max(np.abs(np.array([p for p, _ in rechecked])
                                           - np.array([p for p, _ in recorded_rows])), axis=1)
@@ -330,7 +374,7 @@ def recheck(path: str | Path, values: Mapping[str, Any]) -> Recheck:
     worst = int(np.argmax(position_differences))
     largest = float(position_differences[worst])
     return Recheck(len(stamps), len(used), largest, float(np.max(velocity_differences)),
-                   stamps[worst] if largest > 0 else -1, balls, holes, skipped)
+                   stamps[worst] if largest > 0 else -1, balls, holes, skipped, gap_count)
 
 
 def _newer_published(stamps: list[int], published: list[int], in_effect: int,

@@ -5,8 +5,12 @@ time it is for) and ``joint_states`` (sensor_msgs/JointState, from the arm); pub
 ``joint_references`` (sensor_msgs/JointState: name, position, velocity; stamp = the tick) and
 ``/diagnostics``, and ``~/estimate_used`` (sensor_msgs/TimeReference: header.stamp = the first
 tick whose reference uses an estimate, time_ref = that estimate's stamp; one event per
-estimate, what ``juggler recheck`` needs to run the recorded ticks again). Topic names are
-relative: remap them with ``--ros-args -r``.
+estimate, what ``juggler recheck`` needs to run the recorded ticks again) and
+``~/joint_states_gap`` (sensor_msgs/TimeReference: a stretch without joint states longer than
+``joint_state_timeout``, the watchdog's other input; time_ref = the tick at which joint states
+were last seen before it (0: never), header.stamp = the tick at which they were seen again,
+source ``seen``, or, while the stretch lasts, the first look past the timeout, source
+``stale``). Topic names are relative: remap them with ``--ros-args -r``.
 
 Every tick (a :class:`~juggler_core.ros.paced_loop.PacedLoop` at ``servo_rate`` in its own
 thread, taking the subscriptions' newest samples itself) runs the controller tick of
@@ -86,6 +90,8 @@ READ_ONLY = ("system", "balls", "servo_rate", "servo_priority", "early_update")
 JOINT_STATE_CHECK_TICKS = 10
 #: ``source`` of the ``~/estimate_used`` events.
 ESTIMATE_SOURCE = "ball/state"
+#: ``source`` of the ``~/joint_states_gap`` events: seen again after the gap, or the gap open.
+GAP_SEEN, GAP_STALE = "seen", "stale"
 
 
 def parameter_table(system: registry.System) -> tuple[ParamSpec, ...]:
@@ -168,6 +174,9 @@ class MirrorLawNode(Node):
                                                 qos.SERVO_LATEST, raw=True)
         self._joint_check = JOINT_STATE_CHECK_TICKS  # look at the first tick
         self._joint_look_ns = round(JOINT_STATE_CHECK_TICKS * self._period_s * 1e9)
+        self._gap_open = False  # a "stale" joint-states gap announced, not yet seen again
+        self._joint_gaps = self.create_publisher(TimeReference, "~/joint_states_gap",
+                                                 qos.EVENTS)
         self._publisher = self.create_publisher(JointState, "joint_references",
                                                 qos.SERVO_PUBLISH)
         self._estimate_used = self.create_publisher(TimeReference, "~/estimate_used",
@@ -285,14 +294,27 @@ class MirrorLawNode(Node):
         """The watchdog needs to know only that joint states arrive (its timeout is hundreds of
         ticks): look every JOINT_STATE_CHECK_TICKS ticks (the queue keeps the newest), and at
         once when the last look is older than that, so that a stall of this node's own thread
-        is never taken for an arm gone quiet."""
+        is never taken for an arm gone quiet.
+
+        A stretch without joint states that outlasts the watchdog's timeout is announced on
+        ``~/joint_states_gap`` (module docstring), so that ``juggler recheck`` gives its
+        ticks the watchdog's input as this node had it."""
         self._joint_check += 1
         last = self._core.joint_state_received_ns
         if (self._joint_check >= JOINT_STATE_CHECK_TICKS
                 or now - last > self._joint_look_ns):
             self._joint_check = 0
+            timeout = self._core.settings.joint_state_timeout_ns
             if self._joint_states.take_latest() is not None:
+                if timeout > 0 and now - last > timeout:
+                    self._announce_gap(now, last, GAP_SEEN)
                 self._core.joint_states(now)
+            elif timeout > 0 and not self._gap_open and now - last > timeout:
+                self._announce_gap(now, last, GAP_STALE)
+
+    def _announce_gap(self, now: int, last_seen: int, source: str) -> None:
+        self._gap_open = source == GAP_STALE
+        self._joint_gaps.publish(time_reference_cdr(now, max(last_seen, 0), source))
 
     def _estimate_arrived(self, timeout_ns: int) -> bool:
         """The paced loop's waiter: block at most ``timeout_ns`` for a new ball estimate, if

@@ -52,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
                "max_position_difference": result.max_position_difference,
                "max_velocity_difference": result.max_velocity_difference,
                "worst_tick_ns": result.worst_tick_ns, "agree": agree, "tolerance": TOLERANCE,
-               "holes": result.holes, "ticks_skipped": result.ticks_skipped}
+               "holes": result.holes, "ticks_skipped": result.ticks_skipped,
+               "joint_state_gaps": result.joint_state_gaps}
     if args.json:
         options.write_json(figures)
     else:
