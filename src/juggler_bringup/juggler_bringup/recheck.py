@@ -19,7 +19,8 @@ The watchdog's other input, whether joint states arrive, is the node's
 seen again, or none while it lasted): every tick of a stretch is run with joint states last
 seen at its start, every other tick with joint states seen at that tick, which is what the
 watchdog saw. A bag recorded without that topic (before the node announced gaps) is rechecked
-as if joint states had arrived throughout.
+as if joint states had arrived throughout; a gap's event lost in a hole of the bag (below) is
+not made up for, and shows as a difference.
 
 What the recheck assumes (docs/hardware.md, "Replaying a run"): the node's parameters are the
 ones given (by default those the launcher passes for the system: ``config/*.yaml``) and were
