@@ -103,3 +103,25 @@ def test_launcher_gives_every_node_the_transport(tmp_path):
         launcher.with_transport(plan.nodes, "tcp-tls", {}, tmp_path)
     with pytest.raises(ParameterError, match="foxglove"):
         launcher.graph_plan("spatial", foxglove="host:port")
+
+
+def test_every_process_gets_the_graph_profile_unless_it_has_one(tmp_path, monkeypatch):
+    """juggler_core.ros.qos: the profile every node loads (node_main) has the large segment and
+    the short shared-memory health check; a profiles file the user set is kept."""
+    import os
+
+    from juggler_core.ros import qos
+
+    monkeypatch.delenv(qos.PROFILE_ENV, raising=False)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+    path = Path(qos.use_large_data_transport())
+    assert path.parent == tmp_path and os.environ[qos.PROFILE_ENV] == str(path)
+    shm = ET.parse(path).getroot().find(".//f:transport_descriptor", NS)
+    assert shm.find("f:type", NS).text == "SHM"
+    assert int(shm.find("f:segment_size", NS).text) == qos.SHM_SEGMENT_BYTES
+    timeout = int(shm.find("f:healthy_check_timeout_ms", NS).text)
+    assert timeout == qos.SHM_HEALTHY_CHECK_TIMEOUT_MS < 1000  # Fast DDS's default: 333 ms waits
+    mine = tmp_path / "mine.xml"
+    mine.write_text("<profiles/>")
+    monkeypatch.setenv(qos.PROFILE_ENV, str(mine))
+    assert qos.use_large_data_transport() == str(mine)

@@ -7,8 +7,9 @@
 ``juggler launch --transport shm|udp|tcp-tls|FILE.xml`` points Fast DDS at a profile through
 ``FASTRTPS_DEFAULT_PROFILES_FILE`` for every node:
 
-- ``shm`` (default): nothing is set; the nodes that move images load the large shared-memory
-  profile of :mod:`juggler_core.ros.qos`, the others Fast DDS's defaults (SHM + UDPv4).
+- ``shm`` (default): nothing is set; every node loads the shared-memory profile of
+  :mod:`juggler_core.ros.qos` (its segment, queues and health-check timeout; rmw_fastrtps adds
+  SHM + UDPv4).
 - ``udp``: ``config/fastdds/udp.xml``, UDPv4 only (no shared memory), 4 MiB socket buffers.
 - ``tcp-tls``: one profile per node, rendered by :func:`tcp_tls_profile`: TCPv4 with TLS only
   (no UDP, no shared memory), mutual certificate verification (``VERIFY_PEER`` +

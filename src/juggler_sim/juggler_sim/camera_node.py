@@ -306,7 +306,6 @@ def _percentile(values: np.ndarray, q: float) -> float:
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``camera_node``: spin until SIGINT/SIGTERM (juggler_core.ros.node_main)."""
-    qos.use_large_data_transport()  # before rclpy.init: images need a larger SHM segment
     return run_node(CameraNode, args)
 
 

@@ -538,7 +538,6 @@ def _unused(_message: Any) -> None:  # the executor never runs the camera subscr
 
 def main(args: list[str] | None = None) -> int:
     """Entry point ``vision_node``: spin until SIGINT/SIGTERM (juggler_core.ros.node_main)."""
-    qos.use_large_data_transport()  # before rclpy.init: see juggler_core.ros.qos
     return run_node(VisionNode, args)
 
 

@@ -6,7 +6,9 @@
 What it does:
 
 - stale Fast DDS shared-memory files of dead processes are removed first
-  (:mod:`juggler_core.ros.shm`: they stall every publisher of a process for ~0.35 s);
+  (:mod:`juggler_core.ros.shm`: they stall every publisher of a process for ~0.35 s), and the
+  process is pointed at the graph's Fast DDS profile
+  (:func:`juggler_core.ros.qos.use_large_data_transport`);
 - ``rclpy.init`` **without** rclpy's own signal handlers; SIGINT and SIGTERM set a stop flag
   instead (and a second signal ends the process at once);
 - builds the node (a :class:`~juggler_core.errors.JugglerError` while building, such as a bad
@@ -45,6 +47,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from juggler_core.errors import JugglerError
+from juggler_core.ros.qos import use_large_data_transport
 from juggler_core.ros.shm import remove_stale_files
 
 SHUTDOWN_DEADLINE_S = 1.5
@@ -143,6 +146,7 @@ def run_node(
     """
     argv = list(sys.argv if args is None else args)
     stale = remove_stale_files()  # before rclpy.init: see juggler_core.ros.shm
+    use_large_data_transport()  # before rclpy.init: juggler_core.ros.qos, every node's profile
     stop = _StopFlag()
     stop.install()
     sys.setswitchinterval(switch_interval_s)

@@ -119,6 +119,16 @@ SHM_PORT_QUEUE_CAPACITY = 4096
 """Descriptors a shared-memory listening port queues (Fast DDS default 512: 0.2 s of the
 graph's ~2,300 msg/s for a recorder)."""
 
+SHM_HEALTHY_CHECK_TIMEOUT_MS = 100
+"""[ms] How long a process that opens another's shared-memory port for the first time waits
+for the port's listeners to show they are alive (Fast DDS default 1000). A listener with no
+traffic shows it every third of this (the port's creator's value), and the opener's participant
+holds its send lock meanwhile: with the default, every publisher of the sim stalled 333 ms at
+start-up in about one launch in four (docs/interfaces.md, "Timing"); with 100, 0 of 10 launches
+(measured 2026-12-22). A listener starved for longer (a stopped process) has its port taken for
+dead and replaced; it joins the new one when it runs again (measured: a listener stopped 5 s while
+a new writer opened its port received from both writers afterwards, as with the default)."""
+
 FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 <profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
   <transport_descriptors>
@@ -127,6 +137,7 @@ FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
       <type>SHM</type>
       <segment_size>{SHM_SEGMENT_BYTES}</segment_size>
       <port_queue_capacity>{SHM_PORT_QUEUE_CAPACITY}</port_queue_capacity>
+      <healthy_check_timeout_ms>{SHM_HEALTHY_CHECK_TIMEOUT_MS}</healthy_check_timeout_ms>
     </transport_descriptor>
   </transport_descriptors>
   <participant profile_name="juggler_large_data" is_default_profile="true">
@@ -142,7 +153,7 @@ FASTDDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
 """Fast DDS XML profile: a large shared-memory transport first. rmw_fastrtps appends its own
 transports after it (with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST: the default SHM and a UDPv4
 transport, multicast off, 127.0.0.1 as the initial peer), so discovery is unchanged and only
-the segment and queue sizes differ."""
+the segment and queue sizes and the health check's timeout differ."""
 
 PROFILE_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 
@@ -151,8 +162,10 @@ def use_large_data_transport() -> str | None:
     """Point Fast DDS at :data:`FASTDDS_PROFILE` for this process, unless the user chose a
     profiles file already (``FASTRTPS_DEFAULT_PROFILES_FILE``); call before ``rclpy.init``.
 
-    For the processes that move images: the image publisher (the sim, a camera driver) and
-    their readers (vision node, recorder). Returns the file in use (None when not writable).
+    For every process of the graph (:func:`juggler_core.ros.node_main.run_node` calls it, and
+    the recorder and the Foxglove bridge): the image publisher and its readers need the segment
+    and queue, and every process the shorter health check (:data:`SHM_HEALTHY_CHECK_TIMEOUT_MS`:
+    a port's timeout is its creator's). Returns the file in use (None when not writable).
     """
     import os
     import tempfile
