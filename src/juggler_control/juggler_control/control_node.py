@@ -304,12 +304,12 @@ class MirrorLawNode(Node):
         if (self._joint_check >= JOINT_STATE_CHECK_TICKS
                 or now - last > self._joint_look_ns):
             self._joint_check = 0
-            timeout = self._core.settings.joint_state_timeout_ns
+            stale = self._core.joint_states_stale(now)
             if self._joint_states.take_latest() is not None:
-                if timeout > 0 and now - last > timeout:
+                if stale:
                     self._announce_gap(now, last, GAP_SEEN)
                 self._core.joint_states(now)
-            elif timeout > 0 and not self._gap_open and now - last > timeout:
+            elif stale and not self._gap_open:
                 self._announce_gap(now, last, GAP_STALE)
 
     def _announce_gap(self, now: int, last_seen: int, source: str) -> None:

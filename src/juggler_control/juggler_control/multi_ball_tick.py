@@ -136,9 +136,7 @@ class MultiBallTick(ControllerTick):
         velocities = np.asarray(velocities, dtype=float)
         s = self.settings
         ages = now_ns[:, np.newaxis] - stamps_ns
-        joints_fresh = s.joint_state_timeout_ns <= 0 or (
-            self.joint_state_received_ns >= 0
-            and int(now_ns[-1]) - self.joint_state_received_ns <= s.joint_state_timeout_ns)
+        joints_fresh = not self.joint_states_stale(int(now_ns[-1]))
         valid = (np.all(np.linalg.norm(positions, axis=-1) <= s.max_ball_distance)
                  and np.all(np.linalg.norm(velocities, axis=-1) <= s.max_ball_speed))
         if not (joints_fresh and valid and np.all(stamps_ns >= 0)

@@ -230,6 +230,13 @@ class ControllerTick:
         """Whether an estimate has ever been accepted (before it, nothing is given out)."""
         return self.estimate_stamp_ns >= 0
 
+    def joint_states_stale(self, now_ns: int) -> bool:
+        """Whether the joint states are too old for a tick at ``now_ns`` (none yet, or the
+        newest older than ``joint_state_timeout``; never with the check off)."""
+        timeout = self.settings.joint_state_timeout_ns
+        return timeout > 0 and (self.joint_state_received_ns < 0
+                                or now_ns - self.joint_state_received_ns > timeout)
+
     # -- one tick ------------------------------------------------------------------------
     def watchdog(self, now_ns: int, estimate_stamp_ns: int) -> str:
         """Why a tick at ``now_ns`` may not track ("" when it may)."""
@@ -238,9 +245,7 @@ class ControllerTick:
             return NO_ESTIMATE_YET
         if now_ns - estimate_stamp_ns > s.estimate_timeout_ns:
             return NO_ESTIMATE
-        if s.joint_state_timeout_ns > 0 and (
-                self.joint_state_received_ns < 0
-                or now_ns - self.joint_state_received_ns > s.joint_state_timeout_ns):
+        if self.joint_states_stale(now_ns):
             return NO_JOINT_STATES
         return ""
 
@@ -334,9 +339,7 @@ class ControllerTick:
         stamps_ns = np.asarray(stamps_ns, dtype=np.int64)
         s = self.settings
         ages = now_ns - stamps_ns
-        joints_fresh = s.joint_state_timeout_ns <= 0 or (
-            self.joint_state_received_ns >= 0
-            and int(now_ns[-1]) - self.joint_state_received_ns <= s.joint_state_timeout_ns)
+        joints_fresh = not self.joint_states_stale(int(now_ns[-1]))
         # squared norms against squared bounds (NaN and inf fail the comparison)
         valid = (bool(np.einsum("...i,...i->...", positions, positions).max()
                       <= s.max_ball_distance ** 2)

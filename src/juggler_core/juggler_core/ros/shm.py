@@ -15,18 +15,17 @@ mutex ``sem.<name>_mutex``), and only when every one of them belongs to the call
 is older than ``min_age_s`` (so a participant that is being created right now is never
 touched). A resource with lock files is dead when no live process holds one of them open (the
 listener's flock is on an open file): then it goes whole, even while writers still map the
-segment of a dead listener's port, as ``fastdds shm clean`` removes it (measured: a sim
-restarted against a running graph missed 679-687 periods in 2 of 3 restarts when that port was
-left with its lock file, 0-1 in 3 when the lock file and mutex went and the segment stayed).
-A resource without lock files is dead when none of its files is mapped or open. A live
-resource keeps every file: its named mutex is open by no one between Fast DDS's opens of the
-port, and removed while another process opened the port it would let two processes into the
-port at once (the earlier rule, file by file, removed them). That has a price when a node
+segment of a dead listener's port, as ``fastdds shm clean`` removes it. A resource without
+lock files is dead when none of its files is mapped or open. A live resource keeps every file:
+its named mutex is open by no one between Fast DDS's opens of the port, and removed while
+another process opened the port it would let two processes into the port at once (the earlier
+rule, file by file, removed them). That has a price when a node
 restarts on a port number its dead predecessor used while the others still write to it:
 their writers take that port's mutex over and over to check it, and the restarted node waits
 for it (a sim restarted against a running spatial graph missed 285-687 periods at start in 6
 of 15 restarts, 0-15 in the others; 85 at most in 13 restarts while the mutexes were removed;
-the sim releases its ball seconds later, so it juggles either way).
+measured with Fast DDS's default health check, before juggler_core.ros.qos shortened it; the
+sim releases its ball seconds later, so it juggles either way).
 """
 
 from __future__ import annotations
