@@ -19,6 +19,8 @@ import signal
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from typing import Any
 
 import pytest
 from graph_harness import SMALL_IMAGES, Processes, domain
@@ -109,16 +111,23 @@ def _copy_with_a_hole(source: str, target, start_s: float, length_s: float) -> i
     while ticks[after] in announced:
         after += 1
     end = ticks[after]
-    left_out = 0
+    return _copy_leaving_out(source, target, lambda message: message.topic in node_topics
+                             and start <= _stamp_of(message) < end)
+
+
+def _copy_leaving_out(source: str, target, left_out: Callable[[Any], bool]) -> int:
+    """``source`` copied to ``target``, every topic kept, without the messages ``left_out``
+    says; how many were left out."""
+    count = 0
     with BagReader(source) as bag, BagWriter(target) as copy:
         for name, topic in bag.topics.items():
             copy.add_topic(name, topic.type, topic.offered_qos)
         for message in bag.messages():
-            if message.topic in node_topics and start <= _stamp_of(message) < end:
-                left_out += 1
+            if left_out(message):
+                count += 1
                 continue
             copy.write(message.topic, message.data, message.log_time, message.publish_time)
-    return left_out
+    return count
 
 
 @pytest.mark.timeout(120)
@@ -142,21 +151,6 @@ def test_a_hole_in_the_bag_is_skipped_not_taken_for_a_changed_law(recorded, tmp_
 
 GAP_DOMAIN_INDEX = 24  # graph_harness.domain(24): no other test uses it
 STOPPED_S = 0.6  # the sim frozen this long: longer than joint_state_timeout (0.2 s)
-
-
-def _copy_without(source: str, target, topic: str) -> int:
-    """``source`` copied to ``target`` with ``topic`` kept but none of its messages; how many
-    were left out."""
-    left_out = 0
-    with BagReader(source) as bag, BagWriter(target) as copy:
-        for name, recorded_topic in bag.topics.items():
-            copy.add_topic(name, recorded_topic.type, recorded_topic.offered_qos)
-        for message in bag.messages():
-            if message.topic == topic:
-                left_out += 1
-                continue
-            copy.write(message.topic, message.data, message.log_time, message.publish_time)
-    return left_out
 
 
 @pytest.mark.timeout(150)
@@ -194,6 +188,8 @@ def test_a_stretch_without_joint_states_is_rechecked_bit_for_bit(tmp_path):
     assert result.joint_state_gaps >= 1 and result.ticks > 5000, result
     assert result.max_position_difference == result.max_velocity_difference == 0, result
     blind = tmp_path / "without_gaps.mcap"
-    assert _copy_without(str(bag), blind, recheck.JOINT_STATES_GAP) >= 1
+    # the topic kept, none of its messages: a bag that says there was no gap
+    assert _copy_leaving_out(str(bag), blind,
+                             lambda message: message.topic == recheck.JOINT_STATES_GAP) >= 1
     unaware = recheck.recheck(blind, values)
     assert unaware.joint_state_gaps == 0 and unaware.max_position_difference > 1e-6, unaware
