@@ -145,3 +145,30 @@ def test_triggers_sent_ahead_are_resent_only_when_the_world_disagrees() -> None:
     np.testing.assert_allclose(exposure.ball_of(balls[0]),
                                flight((0.45, 0.0, 0.31), (0.0, 0.0, -3.0), 1e-3, 9.81)[0])
     np.testing.assert_allclose(exposure.ball_of(balls[1]), (0.45, 0.0, 0.30))  # at its instant
+
+
+def test_a_held_ball_is_triggered_where_it_is_and_never_resent() -> None:
+    """Before its release the sim holds the ball: a trigger sent ahead must not predict a fall
+    (the next tick would find the ball still there and resend every exposure of the hold, and
+    the camera node would render each of them twice); at the release it is resent once."""
+    from juggler_sim.sim_parts import ExposureTrigger
+
+    node = _Node()
+    trigger = ExposureTrigger(node, {"frame_rate": 100.0, "exposure_offset": 0.0}, 9.81)
+    held = (0.45, 0.0, 0.6)
+    for tick in range(60):
+        trigger.tick(tick * PERIOD_NS, PERIOD_NS, held, (0.0, 0.0, 0.0), lambda: None, True)
+    balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
+    assert len(balls) == 7 and trigger.corrections == 0  # the exposures at 0, 10, ..., 60 ms
+    for message in balls:
+        np.testing.assert_allclose(exposure.ball_of(message), held, atol=0.0)
+    # let go in the period after a trigger was sent ahead: that one is resent from the flight
+    node.sent.clear()
+    trigger.tick(69 * PERIOD_NS, PERIOD_NS, held, (0.0, 0.0, 0.0), lambda: None, True)
+    released, _ = flight(held, (0.0, 0.0, 0.0), 1e-3, 9.81)
+    trigger.tick(70 * PERIOD_NS, PERIOD_NS, tuple(released), (0.0, 0.0, -9.81e-3), lambda: None,
+                 False)
+    balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
+    assert [exposure.stamp_ns_of(m) for m in balls] == [70_000_000, 70_000_000]
+    assert trigger.corrections == 1
+    assert exposure.ball_of(balls[1])[2] < held[2]

@@ -235,7 +235,7 @@ class SimNode(Node):
         ball_position, ball_velocity = self._ball_state()
         if self._cameras is not None:  # first: the camera node renders while the rest goes out
             self._cameras.tick(world_ns, self._period_ns, ball_position, ball_velocity,
-                               self._paddle)
+                               self._paddle, self._held)
         if joint_states is not None:
             self._joint_pub.publish(joint_states)
             self._joint_states_published += 1

@@ -34,7 +34,9 @@ class ExposureTrigger:
     stepped world no longer agrees with it (an impact in the period just integrated), the
     trigger is sent again, with the same stamp, from the new state, and the camera node renders
     that instead (``corrections`` on /diagnostics). So the scene is always the world's state
-    at most one period before ``t_k``, propagated ballistically.
+    at most one period before ``t_k``, propagated ballistically. A ball the sim holds (before
+    its release) is not propagated: it will still be where it is, and a falling prediction of
+    it would be resent, and rendered twice, at every exposure of the hold.
 
     With ``balls`` > 1 the ball states given to :meth:`tick` are ``(n, 3)`` (world xyz, in
     identity order) and the trigger is ``sim/exposure/balls`` (PoseArray) instead.
@@ -68,27 +70,30 @@ class ExposureTrigger:
         self._pending: tuple[int, np.ndarray] | None = None  # a trigger sent ahead: (t_k, ball)
 
     def tick(self, world_ns: int, period_ns: int, position: Any, velocity: Any,
-             paddle: Callable[[], np.ndarray | None]) -> None:
+             paddle: Callable[[], np.ndarray | None], held: bool = False) -> None:
         """The ball's state (3,) each [m, m/s] (with several balls ``(n, 3)``) at ``world_ns``;
-        ``paddle()`` gives the paddle's corners now (called only when a trigger goes out)."""
+        ``paddle()`` gives the paddle's corners now (called only when a trigger goes out);
+        ``held``: the sim holds the ball(s) where they are."""
         pending, self._pending = self._pending, None
         if pending is not None and pending[0] >= world_ns:  # a prediction, instant still ahead
             exposure_ns, predicted = pending
-            ball = self._ball_at(exposure_ns, world_ns, position, velocity)
+            ball = self._ball_at(exposure_ns, world_ns, position, velocity, held)
             if float(np.max(np.abs(ball - predicted))) > PREDICTION_TOLERANCE:
                 self._send(exposure_ns, ball, paddle)
                 self.corrections += 1
         exposure_ns = self._clock.due(world_ns, 2 * period_ns)
         if exposure_ns is None:
             return
-        ball = self._ball_at(exposure_ns, world_ns, position, velocity)
+        ball = self._ball_at(exposure_ns, world_ns, position, velocity, held)
         self._send(exposure_ns, ball, paddle)
         self.sent += 1
         if exposure_ns >= world_ns + period_ns:
             self._pending = (exposure_ns, ball)
 
-    def _ball_at(self, exposure_ns: int, world_ns: int, position: Any, velocity: Any
-                 ) -> np.ndarray:
+    def _ball_at(self, exposure_ns: int, world_ns: int, position: Any, velocity: Any,
+                 held: bool) -> np.ndarray:
+        if held:
+            return np.array(position, dtype=float)
         ball, _ = ballistics.flight(np.asarray(position), np.asarray(velocity),
                                     (exposure_ns - world_ns) * 1e-9, self._gravity)
         return ball
