@@ -17,7 +17,12 @@ without it, as its code had none). Measured:
 - from the bag's /diagnostics, each loop's periods missed by its first count (its first 1-2 s,
   where Fast DDS's start-up stall falls) and delivered after it, to tell the stall from the
   steady state (the figure to meet is still the whole run's);
-- the graph's real-time CPU per second (:func:`realtime_shares`).
+- the graph's real-time CPU per second (:func:`realtime_shares`);
+- the CPU of the named threads (:data:`NAMED_THREADS`: the two servo threads and the two
+  image threads), and of the image threads per camera frame: on one core the image chain
+  from trigger to estimate runs with the core never idle (measured with ``perf sched``, docs/
+  interfaces.md "Timing"), so the render and camera threads' CPU per frame is a floor under
+  the exposure → estimate latency there.
 
 The same runs are made with the code of ``BASELINE`` (the last commit before the real-time
 work, extracted with ``git archive``; its launcher and nodes run from that tree), so "before"
@@ -73,6 +78,53 @@ def thread_ticks(pids: list[int]) -> dict[tuple[int, int], tuple[int, bool]]:
             threads[(pid, int(tid))] = (int(fields[11]) + int(fields[12]),
                                         int(fields[38]) in (os.SCHED_FIFO, os.SCHED_RR))
     return threads
+
+
+#: Threads named in the kernel whose CPU is reported on its own (PacedLoop's servo threads,
+#: the camera node's render thread, the vision node's camera thread).
+NAMED_THREADS = ("world-loop", "reference-loop", "render", "cameras")
+
+
+def named_thread_cpu_ns(pids: dict[str, int]) -> dict[str, int]:
+    """CPU time [ns] of each :data:`NAMED_THREADS` thread of the nodes ``pids`` (name → pid),
+    keyed ``<node>_<thread>`` (from /proc/PID/task/TID/schedstat: time on a CPU, ns)."""
+    found = {}
+    for node, pid in pids.items():
+        try:
+            tids = os.listdir(f"/proc/{pid}/task")
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+                if name in NAMED_THREADS:
+                    ran = Path(f"/proc/{pid}/task/{tid}/schedstat").read_text().split()[0]
+                    found[f"{node}_{name.replace('-', '_')}"] = int(ran)
+            except OSError:
+                continue
+    return found
+
+
+def camera_frame_rate(bag: Path) -> float:
+    """Frames per second the camera node published: its /diagnostics ``frames`` count over the
+    stamps of its first report with frames and its last (0 without two such reports)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from juggler_bag.reader import BagReader
+    from rclpy.serialization import deserialize_message
+
+    reports = []
+    with BagReader(bag) as reader:
+        for message in reader.messages(["/diagnostics"]):
+            array = deserialize_message(message.data, DiagnosticArray)
+            for status in array.status:
+                if status.name.startswith("camera_node"):
+                    values = {value.key: value.value for value in status.values}
+                    if int(values.get("frames", 0)) > 0:
+                        stamp = array.header.stamp.sec + 1e-9 * array.header.stamp.nanosec
+                        reports.append((stamp, int(values["frames"])))
+    if len(reports) < 2 or reports[-1][0] <= reports[0][0]:
+        return 0.0
+    return (reports[-1][1] - reports[0][1]) / (reports[-1][0] - reports[0][0])
 
 
 def realtime_shares(pids: list[int], seconds: float) -> list[float]:
@@ -176,10 +228,12 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
         time.sleep(WARM_UP_S)
         pids = dict(STARTED.findall("".join(lines)))
         before = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
+        threads_before = named_thread_cpu_ns({name: int(pid) for name, pid in pids.items()})
         started = time.monotonic()
         shares = realtime_shares([int(pid) for pid in pids.values()],
                                  max(1.0, duration - WARM_UP_S - 1.0))
         after = {name: process_cpu_s(int(pid)) for name, pid in pids.items()}
+        threads_after = named_thread_cpu_ns({name: int(pid) for name, pid in pids.items()})
         wall = time.monotonic() - started
         try:
             process.wait(timeout=duration + 60)
@@ -190,8 +244,9 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
         bag = Path(folder) / "graph.mcap"
         try:
             counts = loop_counts(bag) if record and bag.exists() else {}
+            frame_rate = camera_frame_rate(bag) if record and bag.exists() else 0.0
         except Exception as error:  # a bag the run left unreadable: reported, not fatal
-            counts = {"error": str(error)}
+            counts, frame_rate = {"error": str(error)}, 0.0
     text = "".join(lines)
     figures: dict = {"system": system, "balls": balls,
                      "cores": 1 if one_core else len(os.sched_getaffinity(0)),
@@ -203,6 +258,14 @@ def measure(system: str = "spatial", duration: float = DURATION_S, one_core: boo
         figures[f"{name}_cpu_cores"] = round(share, 4)
         total += share
     figures["graph_cpu_cores"] = round(total, 4)
+    for key, ran_ns in threads_after.items():  # the named threads, and per camera frame
+        if key in threads_before:
+            share = (ran_ns - threads_before[key]) * 1e-9 / wall
+            figures[f"{key}_thread_cpu_cores"] = round(share, 4)
+            if frame_rate > 0 and key.endswith(("_render", "_cameras")):
+                figures[f"{key}_thread_cpu_ms_per_frame"] = round(1e3 * share / frame_rate, 3)
+    if frame_rate > 0:
+        figures["camera_frame_rate_hz"] = round(frame_rate, 2)
     if shares:  # per second; on one core past 0.9 the kernel's real-time budget is near
         figures["realtime_cpu_cores_p50"] = round(sorted(shares)[len(shares) // 2], 3)
         figures["realtime_cpu_cores_max"] = round(max(shares), 3)

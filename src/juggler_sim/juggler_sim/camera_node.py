@@ -42,7 +42,7 @@ from geometry_msgs.msg import PointStamped, PolygonStamped, PoseArray
 from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
-from juggler_core.ros.paced_loop import AbsoluteSleeper, set_thread_priority
+from juggler_core.ros.paced_loop import AbsoluteSleeper, name_thread, set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import PolledSubscription, SubscriptionWaiter
 from rclpy.node import Node
@@ -52,6 +52,7 @@ from juggler_sim.camera_publisher import StereoPublisher
 from juggler_sim.cameras import RIG_PARAMS, SCENE_REACH, CameraRigConfig, StereoRig
 
 NODE_NAME = "camera_node"
+RENDER_THREAD = "render"  # the render thread's name in the kernel (top -H, perf, bench_cpu)
 WAIT_TIMEOUT_NS = 50_000_000  # the render thread checks its stop flag at least this often
 PADDLES_KEPT = 8  # paddle outlines waiting for their ball trigger
 WAIT_GUARD_NS = 100_000  # the trigger wait ends this long before the instant; a sleep does the rest
@@ -112,7 +113,7 @@ class CameraNode(Node):
         self._outlines: OrderedDict[int, np.ndarray | None] = OrderedDict()
         self._lock = threading.Lock()  # the rig and the statistics: render thread vs executor
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="renderer", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=RENDER_THREAD, daemon=True)
         self.frames = 0
         self.dropped_images = 0
         self.skipped_triggers = 0
@@ -158,6 +159,7 @@ class CameraNode(Node):
         self._publish_diagnostics()
 
     def _run(self) -> None:
+        name_thread(RENDER_THREAD)
         priority = int(self._params.values["render_priority"])
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"render thread: no real-time priority {priority}")

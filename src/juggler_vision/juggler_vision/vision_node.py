@@ -53,7 +53,7 @@ from juggler_core.params import ParamSpec, ParamValue
 from juggler_core.ros import diagnostics, qos, stamps
 from juggler_core.ros.cdr import OdometryCdr
 from juggler_core.ros.node_main import request_stop, run_node
-from juggler_core.ros.paced_loop import set_thread_priority
+from juggler_core.ros.paced_loop import name_thread, set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
 from nav_msgs.msg import Odometry
@@ -68,6 +68,7 @@ from juggler_vision.tracker import TRACKER_PARAMS, FramePairer, StereoBallTracke
 from juggler_vision.triangulation import StereoGeometry
 
 NODE_NAME = "vision_node"
+CAMERA_THREAD = "cameras"  # the camera thread's name in the kernel (top -H, perf, bench_cpu)
 UNKNOWN_ROTATION_VARIANCE = 1e6
 WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least this often
 #: An image stamped farther ahead of the node's clock than this is refused (an exposure is in
@@ -201,7 +202,7 @@ class VisionNode(Node):
         ]
         self._lock = threading.Lock()  # tracker, pairer, statistics: camera thread vs executor
         self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, name="cameras", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=CAMERA_THREAD, daemon=True)
         self.skipped_pairs = 0
         self.failure = ""
         self.thread_priority = int(values["priority"])  # node_main: SCHED_FIFO for all threads
@@ -258,6 +259,7 @@ class VisionNode(Node):
         newest complete pair. A backlog (the node was not scheduled for a while) is drained
         and paired, and only its newest pair processed: an estimate from a stale pair is
         worth less than a current one (the skipped ones are counted)."""
+        name_thread(CAMERA_THREAD)
         priority = int(self._values["processing_priority"])
         if priority > 0 and not set_thread_priority(priority):
             self.get_logger().warning(f"camera thread: no real-time priority {priority}")

@@ -63,6 +63,18 @@ def set_thread_priority(priority: int) -> bool:
     return True
 
 
+def name_thread(name: str) -> bool:
+    """Give the calling thread its name in the kernel (``/proc/PID/task/TID/comm``, top -H,
+    perf, py-spy), 15 bytes at most; True on success (Linux)."""
+    libc = _load_libc()
+    if libc is None:
+        return False
+    try:
+        return libc.prctl(_PR_SET_NAME, name.encode()[:15], 0, 0, 0) == 0
+    except (AttributeError, ctypes.ArgumentError):
+        return False
+
+
 class _Timespec(ctypes.Structure):
     _fields_ = [("tv_sec", ctypes.c_long), ("tv_nsec", ctypes.c_long)]
 
@@ -91,16 +103,6 @@ class AbsoluteSleeper:
     def exact(self) -> bool:
         """True when clock_nanosleep with TIMER_ABSTIME is used (Linux)."""
         return self._libc is not None
-
-    def name_thread(self, name: str) -> bool:
-        """Give the calling thread its name in the kernel (``/proc/PID/task/TID/comm``, top,
-        py-spy), 15 bytes at most; True on success (Linux)."""
-        if self._libc is None:
-            return False
-        try:
-            return self._libc.prctl(_PR_SET_NAME, name.encode()[:15], 0, 0, 0) == 0
-        except (AttributeError, ctypes.ArgumentError):
-            return False
 
     def reduce_timer_slack(self) -> bool:
         """Set the calling thread's timer slack to 1 ns (Linux; default 50 µs)."""
@@ -241,7 +243,7 @@ class PacedLoop:
     def run(self) -> None:
         """The loop itself (blocks until :meth:`stop` or a failing tick)."""
         self._sleeper.reduce_timer_slack()
-        self._sleeper.name_thread(self._name)
+        name_thread(self._name)
         self._try_realtime()
         period = self.period_ns
         window = self._window
