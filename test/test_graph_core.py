@@ -2,15 +2,17 @@
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
 from graph_harness import REPO_ROOT
 from juggler_core.params import ParamSpec
 from juggler_core.ros import messages, qos
-from juggler_core.ros.paced_loop import PacedLoop
+from juggler_core.ros.paced_loop import PacedLoop, name_thread
 from juggler_core.ros.parameters import descriptor_for
 from rcl_interfaces.msg import ParameterType
 
@@ -91,6 +93,26 @@ def test_paced_loop_runs_the_coming_tick_early_when_its_waiter_reports_an_event(
     assert all(start >= event for _, start, is_early, event in records if is_early)
     assert stats.ticks == len(records) and stats.periods == stats.ticks + stats.missed
     assert stats.wake_latency_p50_ms >= 0.0  # early ticks stay out of the latency figures
+
+
+def _thread_name() -> str:
+    return Path(f"/proc/self/task/{threading.get_native_id()}/comm").read_text().strip()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="prctl(PR_SET_NAME)")
+def test_a_named_thread_carries_its_name_in_the_kernel():
+    """top -H, perf and bench_cpu find the image and servo threads by these names."""
+    seen = {}
+
+    def run() -> None:
+        seen["named"] = name_thread("render-of-a-long-name")
+        seen["comm"] = _thread_name()
+
+    thread = threading.Thread(target=run)
+    thread.start()
+    thread.join(timeout=5)
+    assert seen == {"named": True, "comm": "render-of-a-lon"}  # the kernel keeps 15 bytes
+    assert _thread_name() != "render-of-a-lon"  # only the calling thread was named
 
 
 def test_paced_loop_keeps_a_failing_tick():
