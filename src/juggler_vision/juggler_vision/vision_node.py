@@ -58,6 +58,7 @@ from juggler_core.ros.parameters import NodeParameters
 from juggler_core.ros.polled import NeverExecutedGroup, SubscriptionWaiter
 from nav_msgs.msg import Odometry
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import CameraInfo, Image
 
 from juggler_core import registry
@@ -75,6 +76,8 @@ WAIT_TIMEOUT_NS = 50_000_000  # the camera thread checks its stop flag at least 
 #: the past; the margin covers clocks of two computers): the filter would take it as the
 #: newest time, and every real frame after it as out of order.
 MAX_IMAGE_LEAD_NS = 500_000_000
+#: A CameraInfo's CDR bytes up to the end of its stamp (encapsulation 4, sec 4, nanosec 4).
+INFO_STAMP_END = 12
 #: A pair whose size differs from the calibration waits this long for its CameraInfos (the
 #: camera publishes them right after the images): the node follows a rig's new image size.
 RECALIBRATION_WAIT_NS = 50_000_000
@@ -197,9 +200,10 @@ class VisionNode(Node):
         ]
         self._info_subscriptions = [
             self.create_subscription(CameraInfo, f"camera/{name}/camera_info", _unused,
-                                     qos.SENSOR_IMAGE, callback_group=self._group)
+                                     qos.SENSOR_IMAGE, callback_group=self._group, raw=True)
             for name in ("left", "right")
         ]
+        self._info_bytes: list[bytes | None] = [None, None]  # the last usable ones, unstamped
         self._lock = threading.Lock()  # tracker, pairer, statistics: camera thread vs executor
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=CAMERA_THREAD, daemon=True)
@@ -224,11 +228,20 @@ class VisionNode(Node):
         self._timer = self.create_timer(values["diagnostics_period"], self._publish_diagnostics)
         self.get_logger().info("tracker rebuilt with the new parameters (track restarted)")
 
-    def _on_info(self, side: int, message: CameraInfo) -> None:
-        info = CameraInfoData.from_message(message)
-        if not _usable_info(info):  # never a calibration from NaN or an empty image
+    def _on_info(self, side: int, data: bytes) -> None:
+        """A CameraInfo as its CDR bytes. A camera sends the same one with every frame, only its
+        stamp changes: when the bytes after the stamp are the last usable ones' there is
+        nothing to decode (decoding both took ~10 % of the camera thread's CPU, py-spy)."""
+        if data[INFO_STAMP_END:] == self._info_bytes[side]:
+            return
+        try:
+            info = CameraInfoData.from_message(deserialize_message(data, CameraInfo))
+        except RuntimeError:  # malformed bytes (rclpy: RMWError)
+            info = None
+        if info is None or not _usable_info(info):  # never a calibration from NaN or nothing
             self.refused_infos += 1
             return
+        self._info_bytes[side] = data[INFO_STAMP_END:]
         if info != self._infos[side]:
             self._infos[side] = info
             self._update_geometry()
@@ -316,7 +329,7 @@ class VisionNode(Node):
     def _take_infos(self, side: int) -> None:
         subscription = self._info_subscriptions[side]
         with subscription.handle:
-            while (taken := subscription.handle.take_message(CameraInfo, False)) is not None:
+            while (taken := subscription.handle.take_message(CameraInfo, True)) is not None:
                 self._on_info(side, taken[0])
 
     def _take_images(self, side: int, newest: tuple | None) -> tuple | None:
