@@ -169,3 +169,56 @@ def test_markers_are_the_marker_array_rclpy_would_send(corners, arm) -> None:
     assert array.markers[2].color.a == pytest.approx(1.0) and array.markers[0].type == 2
     with pytest.raises(Exception):  # noqa: B017 (rclpy raises its own error type)
         deserialize_message(data[:-1], MarkerArray)  # exactly the CDR: one byte less fails
+
+
+@pytest.mark.parametrize("frame", ["", "world", "a_longer_frame_name"])
+def test_the_trigger_readers_read_what_rclpy_writes(frame: str) -> None:
+    from geometry_msgs.msg import Point32, PointStamped, PolygonStamped, Pose, PoseArray
+
+    rng = np.random.default_rng(len(frame))
+    stamp_ns = 1_797_000_000_123_456_789
+    sec, nanosec = divmod(stamp_ns, 1_000_000_000)
+    point = PointStamped()
+    point.header.stamp.sec, point.header.stamp.nanosec, point.header.frame_id = sec, nanosec, frame
+    point.point.x, point.point.y, point.point.z = (float(c) for c in rng.normal(size=3))
+    assert cdr.read_point_stamped(serialize_message(point)) == (
+        stamp_ns, (point.point.x, point.point.y, point.point.z))
+    for vertices in (0, 1, 4, 7):
+        polygon = PolygonStamped()
+        polygon.header = point.header
+        polygon.polygon.points = [Point32(x=float(x), y=float(y), z=float(z))
+                                  for x, y, z in rng.normal(size=(vertices, 3))]
+        stamp, read = cdr.read_polygon_stamped(serialize_message(polygon), 64)
+        assert stamp == stamp_ns
+        assert read == [tuple(float(np.float32(c)) for c in (p.x, p.y, p.z))
+                        for p in polygon.polygon.points]  # Point32 travels as float32
+        poses = PoseArray()
+        poses.header = point.header
+        for position in rng.normal(size=(vertices, 3)):
+            pose = Pose()
+            pose.position.x, pose.position.y, pose.position.z = (float(c) for c in position)
+            pose.orientation.w = float(rng.normal())
+            poses.poses.append(pose)
+        stamp, read = cdr.read_pose_array_positions(serialize_message(poses), 16)
+        assert stamp == stamp_ns
+        assert read == [(p.position.x, p.position.y, p.position.z) for p in poses.poses]
+
+
+def test_the_trigger_readers_refuse_what_is_not_their_message() -> None:
+    from geometry_msgs.msg import Point32, PointStamped, PolygonStamped
+
+    polygon = PolygonStamped()
+    polygon.polygon.points = [Point32(x=1.0, y=2.0, z=3.0)] * 5
+    data = serialize_message(polygon)
+    with pytest.raises(cdr.CdrError, match="5 items"):
+        cdr.read_polygon_stamped(data, 4)  # more vertices than allowed
+    with pytest.raises(cdr.CdrError):
+        cdr.read_polygon_stamped(data[:-1], 64)  # truncated
+    with pytest.raises(cdr.CdrError):
+        cdr.read_pose_array_positions(data, 16)  # five 12-byte points are not five poses
+    with pytest.raises(cdr.CdrError):
+        cdr.read_point_stamped(serialize_message(PointStamped())[:20])
+    with pytest.raises(cdr.CdrError, match="little-endian"):
+        cdr.read_point_stamped(b"\x00\x00" + serialize_message(PointStamped())[2:])
+    with pytest.raises(cdr.CdrError):
+        cdr.read_polygon_stamped(b"", 64)

@@ -40,7 +40,7 @@ from collections import OrderedDict, deque
 import numpy as np
 from geometry_msgs.msg import PointStamped, PolygonStamped, PoseArray
 from juggler_core.params import ParamSpec, ParamValue
-from juggler_core.ros import diagnostics, qos, stamps
+from juggler_core.ros import cdr, diagnostics, qos, stamps
 from juggler_core.ros.node_main import request_stop, run_node
 from juggler_core.ros.paced_loop import AbsoluteSleeper, name_thread, set_thread_priority
 from juggler_core.ros.parameters import NodeParameters
@@ -101,12 +101,13 @@ class CameraNode(Node):
         self._sleeper = AbsoluteSleeper()
         self._rig = StereoRig(self._params.built, seed=self._seed)
         self._publisher = StereoPublisher(self, self._rig, qos.SENSOR_IMAGE)
+        # the triggers are taken as their CDR bytes and read by hand (juggler_core.ros.cdr)
         self._balls = PolledSubscription(self, PointStamped, exposure.TOPICS["ball"],
-                                         qos.EXPOSURE)
+                                         qos.EXPOSURE, raw=True)
         self._ball_sets = PolledSubscription(self, PoseArray, exposure.TOPICS["balls"],
-                                             qos.EXPOSURE)
+                                             qos.EXPOSURE, raw=True)
         self._paddles = PolledSubscription(self, PolygonStamped, exposure.TOPICS["paddle"],
-                                           qos.EXPOSURE)
+                                           qos.EXPOSURE, raw=True)
         self._waiter = SubscriptionWaiter(
             self, [self._paddles.subscription, self._balls.subscription,
                    self._ball_sets.subscription])
@@ -179,14 +180,19 @@ class CameraNode(Node):
             request_stop()
 
     def _take_paddles(self) -> None:
+        """The paddle outlines waiting (fewer than 3 vertices: no paddle in the scene); one with
+        more than :data:`MAX_OUTLINE_VERTICES`, outside the scene or not a PolygonStamped is
+        refused and counted."""
         while (taken := self._paddles.take()) is not None:
-            outline = taken[0]
-            polygon = exposure.polygon_of(outline)
-            if polygon is not None and not (len(polygon) <= MAX_OUTLINE_VERTICES
-                                            and _in_scene(polygon)):
+            try:
+                stamp_ns, vertices = cdr.read_polygon_stamped(taken[0], MAX_OUTLINE_VERTICES)
+            except cdr.CdrError:
                 self.refused_triggers += 1
                 continue
-            self._outlines[exposure.stamp_ns_of(outline)] = polygon
+            if len(vertices) >= 3 and not _in_scene(vertices):
+                self.refused_triggers += 1
+                continue
+            self._outlines[stamp_ns] = np.array(vertices) if len(vertices) >= 3 else None
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 
@@ -197,16 +203,20 @@ class CameraNode(Node):
         than :data:`MAX_TRIGGER_LEAD_NS` ahead."""
         triggers = []
         horizon = self.get_clock().now().nanoseconds + MAX_TRIGGER_LEAD_NS
-        for subscription, centres in ((self._balls, exposure.ball_of),
-                                      (self._ball_sets, exposure.balls_of)):
+        for subscription, several in ((self._balls, False), (self._ball_sets, True)):
             while (taken := subscription.take()) is not None:
-                trigger = taken[0]
-                stamp_ns, balls = exposure.stamp_ns_of(trigger), centres(trigger)
-                if stamp_ns > horizon or not _in_scene(balls) or not (
-                        balls.ndim == 1 or 0 < len(balls) <= MAX_BALLS):
+                try:
+                    if several:
+                        stamp_ns, centres = cdr.read_pose_array_positions(taken[0], MAX_BALLS)
+                    else:
+                        stamp_ns, point = cdr.read_point_stamped(taken[0])
+                        centres = [point]
+                except cdr.CdrError:
+                    centres = []
+                if not centres or stamp_ns > horizon or not _in_scene(centres):
                     self.refused_triggers += 1
                     continue
-                triggers.append((stamp_ns, balls))
+                triggers.append((stamp_ns, np.array(centres if several else centres[0])))
         return triggers
 
     def _take_balls(self) -> None:
@@ -297,9 +307,10 @@ class CameraNode(Node):
         self._diagnostics.publish(diagnostics.diagnostic_array(stamps.to_msg(now_ns), [status]))
 
 
-def _in_scene(points: np.ndarray) -> bool:
-    """Finite, and within SCENE_REACH of the world's origin (every coordinate) [m]."""
-    return bool(np.all(np.isfinite(points)) and np.all(np.abs(points) <= SCENE_REACH))
+def _in_scene(points: list[tuple[float, ...]]) -> bool:
+    """Finite, and within SCENE_REACH of the world's origin (every coordinate) [m]: plain
+    floats (a NaN or an infinity fails the comparison)."""
+    return all(abs(coordinate) <= SCENE_REACH for point in points for coordinate in point)
 
 
 def _percentile(values: np.ndarray, q: float) -> float:

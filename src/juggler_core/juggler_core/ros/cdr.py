@@ -1,4 +1,5 @@
-"""nav_msgs/Odometry as CDR bytes, written and read by hand, for the ball estimate's hot path.
+"""Messages as CDR bytes, written and read by hand, for the hot paths (Odometry, JointState,
+TimeReference written and read; PointStamped, PolygonStamped and PoseArray read).
 
 The estimate crosses two processes 60 times a second on the exposure → reference path; rclpy's
 Python ↔ C conversion of an Odometry (two 36-element covariances) costs more than the rest of
@@ -12,7 +13,9 @@ encapsulation header ``00 01 00 00``; alignment counted from after it) of
 
 (a string is uint32 length including the NUL, the bytes, the NUL). ``publisher.publish(bytes)``
 sends them as they are; a raw subscription (``raw=True``) delivers them. Tested against
-rclpy's own serialisation both ways.
+rclpy's own serialisation both ways. The camera node reads the sim's exposure triggers
+(PointStamped, PolygonStamped, PoseArray) with the readers at the end: their rclpy conversion
+and the checks on numpy arrays cost its render thread ~0.3 ms a frame on one core.
 """
 
 from __future__ import annotations
@@ -292,3 +295,72 @@ def read_time_reference(data: bytes) -> tuple[int, int, str]:
     except (struct.error, UnicodeDecodeError) as error:
         raise CdrError(f"not a sensor_msgs/TimeReference ({len(data)} bytes: {error})") from None
     return (sec * 1_000_000_000 + nanosec, ref_sec * 1_000_000_000 + ref_nanosec, source)
+
+
+def _stamped(data: bytes, what: str) -> tuple[int, int]:
+    """(header stamp [ns], payload offset after header.frame_id) of CDR bytes that begin
+    with a std_msgs/Header; CdrError when they are not little-endian CDR."""
+    if data[:2] != ENCAPSULATION[:2]:
+        raise CdrError(f"not a little-endian CDR {what} ({len(data)} bytes)")
+    sec, nanosec = struct.unpack_from("<iI", data, 4)
+    return sec * 1_000_000_000 + nanosec, _skip_string(data, 8)
+
+
+def _sequence(data: bytes, offset: int, item_bytes: int, item_alignment: int, limit: int,
+              what: str) -> tuple[int, int]:
+    """(items, bytes offset of the first) of the CDR sequence at payload ``offset``; CdrError
+    for more than ``limit`` items or a sequence that runs past the end."""
+    offset += -offset % 4
+    (count,) = struct.unpack_from("<I", data, 4 + offset)
+    offset += 4
+    offset += -offset % item_alignment if count else 0
+    if count > limit or 4 + offset + count * item_bytes > len(data):
+        raise CdrError(f"{what}: {count} items in {len(data)} bytes")
+    return count, 4 + offset
+
+
+def read_point_stamped(data: bytes) -> tuple[int, tuple[float, float, float]]:
+    """(header stamp [ns], point x, y, z) of geometry_msgs/PointStamped CDR bytes.
+
+    Raises CdrError for bytes that are not a little-endian CDR PointStamped.
+    """
+    try:
+        stamp_ns, offset = _stamped(data, "geometry_msgs/PointStamped")
+        offset += -offset % 8
+        return stamp_ns, struct.unpack_from("<3d", data, 4 + offset)
+    except struct.error as error:
+        raise CdrError(f"not a geometry_msgs/PointStamped ({len(data)} bytes: {error})") from None
+
+
+def read_polygon_stamped(data: bytes, limit: int) -> tuple[int, list[tuple[float, ...]]]:
+    """(header stamp [ns], the vertices x, y, z) of geometry_msgs/PolygonStamped CDR bytes
+    (Point32: float32).
+
+    Raises CdrError for bytes that are not a little-endian CDR PolygonStamped, or one of
+    more than ``limit`` vertices.
+    """
+    what = "geometry_msgs/PolygonStamped"
+    try:
+        stamp_ns, offset = _stamped(data, what)
+        count, start = _sequence(data, offset, 12, 4, limit, what)
+        values = struct.unpack_from(f"<{3 * count}f", data, start)
+    except struct.error as error:
+        raise CdrError(f"not a {what} ({len(data)} bytes: {error})") from None
+    return stamp_ns, [values[i:i + 3] for i in range(0, 3 * count, 3)]
+
+
+def read_pose_array_positions(data: bytes, limit: int) -> tuple[int, list[tuple[float, ...]]]:
+    """(header stamp [ns], each pose's position x, y, z) of geometry_msgs/PoseArray CDR bytes
+    (the orientations are skipped).
+
+    Raises CdrError for bytes that are not a little-endian CDR PoseArray, or one of more than
+    ``limit`` poses.
+    """
+    what = "geometry_msgs/PoseArray"
+    try:
+        stamp_ns, offset = _stamped(data, what)
+        count, start = _sequence(data, offset, 56, 8, limit, what)
+        values = struct.unpack_from(f"<{7 * count}d", data, start)
+    except struct.error as error:
+        raise CdrError(f"not a {what} ({len(data)} bytes: {error})") from None
+    return stamp_ns, [values[i:i + 3] for i in range(0, 7 * count, 7)]
