@@ -222,3 +222,37 @@ def test_vision_node_tracks_two_balls_on_their_own_topics() -> None:
     assert values["balls"] == "2" and int(values["births"]) >= 2, values
     assert {values["ball_0_track_state"], values["ball_1_track_state"]} <= {"tracking",
                                                                            "tentative"}
+
+
+def test_an_estimate_becomes_the_odometry_rclpy_would_send() -> None:
+    """odometry_floats + the hand-built CDR: the position and velocity blocks of the filter's
+    covariance, rotations unknown; a non-finite estimate gives nothing to publish."""
+    from juggler_core.ros.cdr import OdometryCdr
+    from juggler_vision.estimator import BallEstimate, TrackState
+    from juggler_vision.vision_node import UNKNOWN_ROTATION_VARIANCE, odometry_floats
+    from rclpy.serialization import deserialize_message
+
+    rng = np.random.default_rng(3)
+    root = rng.normal(size=(6, 6))
+    estimate = BallEstimate(1.0, rng.normal(size=3), rng.normal(size=3), root @ root.T,
+                            TrackState.TRACKING)
+    expected = Odometry()
+    expected.header.stamp.sec, expected.header.stamp.nanosec = 12, 345
+    expected.header.frame_id, expected.child_frame_id = "world", "ball"
+    p, v = expected.pose.pose.position, expected.twist.twist.linear
+    p.x, p.y, p.z = estimate.position.tolist()
+    v.x, v.y, v.z = estimate.velocity.tolist()
+    expected.pose.pose.orientation.w = 1.0
+    pose, twist = np.zeros((6, 6)), np.zeros((6, 6))
+    pose[:3, :3], twist[:3, :3] = estimate.covariance[:3, :3], estimate.covariance[3:, 3:]
+    pose[3:, 3:] = twist[3:, 3:] = UNKNOWN_ROTATION_VARIANCE * np.eye(3)
+    expected.pose.covariance, expected.twist.covariance = pose.reshape(36), twist.reshape(36)
+    floats = odometry_floats(estimate)
+    assert floats is not None
+    data = OdometryCdr("world", "ball").encode(12_000_000_345, *floats)
+    assert deserialize_message(data, Odometry) == expected  # rclpy's padding is uninitialised
+    for field in ("position", "velocity", "covariance"):
+        broken = getattr(estimate, field).copy()
+        broken.flat[-1] = np.nan
+        damaged = BallEstimate(**{**estimate.__dict__, field: broken})
+        assert odometry_floats(damaged) is None, field

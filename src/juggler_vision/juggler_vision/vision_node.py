@@ -39,6 +39,8 @@ wrong encoding or size is logged (throttled) and counted, never a crash.
 
 from __future__ import annotations
 
+import itertools
+import math
 import threading
 import time
 from collections import deque
@@ -143,12 +145,22 @@ def make_tracker(config: TrackerConfig | MultiTrackerConfig) -> Any:
     return StereoBallTracker(config)
 
 
-def _row_major_6x6(position_block: np.ndarray, linear_rotation: bool) -> np.ndarray:
-    covariance = np.zeros((6, 6))
-    covariance[:3, :3] = position_block
-    if linear_rotation:
-        covariance[3:, 3:] = UNKNOWN_ROTATION_VARIANCE * np.eye(3)
-    return covariance
+def odometry_floats(estimate: Any) -> tuple[list[float], ...] | None:
+    """An estimate as the floats of its Odometry: position (3) [m], velocity (3) [m/s], and the
+    row-major 6×6 pose and twist covariances (36 each: the position and the velocity blocks,
+    the rotational variances :data:`UNKNOWN_ROTATION_VARIANCE`); None when any of the
+    estimate is not finite. Plain floats: this runs between the estimate and its publication,
+    on the controller's critical path."""
+    position, velocity = estimate.position.tolist(), estimate.velocity.tolist()
+    rows = estimate.covariance.tolist()
+    if not all(map(math.isfinite, itertools.chain(position, velocity, *rows))):
+        return None
+    pose, twist = [0.0] * 36, [0.0] * 36
+    for i in range(3):
+        pose[6 * i:6 * i + 3] = rows[i][:3]
+        twist[6 * i:6 * i + 3] = rows[3 + i][3:]
+        pose[7 * (i + 3)] = twist[7 * (i + 3)] = UNKNOWN_ROTATION_VARIANCE
+    return position, velocity, pose, twist
 
 
 class VisionNode(Node):
@@ -390,8 +402,10 @@ class VisionNode(Node):
         horizon = float(self._values["prediction_horizon"])
         estimate = self._tracker.estimate(exposure + horizon)
         if estimate is not None:  # the estimate first: the controller is waiting for it
-            if _finite_estimate(estimate):
-                self._publish_state(stamp_ns + round(horizon * 1e9), estimate)
+            floats = odometry_floats(estimate)
+            if floats is not None:
+                self._state_pub.publish(self._state_cdr.encode(
+                    stamp_ns + round(horizon * 1e9), *floats))
             else:
                 self.refused_estimates += 1
         if result.measurement is not None and result.measurement.finite:
@@ -413,11 +427,13 @@ class VisionNode(Node):
         stamp = stamp_ns + round(horizon * 1e9)
         for identity in range(self._balls):
             estimate = self._tracker.estimate(identity, exposure + horizon)
-            if estimate is not None:
-                self._state_pubs[identity].publish(self._state_cdrs[identity].encode(
-                    stamp, estimate.position.tolist(), estimate.velocity.tolist(),
-                    _row_major_6x6(estimate.covariance[:3, :3], True),
-                    _row_major_6x6(estimate.covariance[3:, 3:], True)))
+            if estimate is None:
+                continue
+            floats = odometry_floats(estimate)
+            if floats is None:  # never a NaN on a ball's topic
+                self.refused_estimates += 1
+                continue
+            self._state_pubs[identity].publish(self._state_cdrs[identity].encode(stamp, *floats))
         for track in result.tracks:
             if track.measurement is not None and track.measurement.finite:
                 self._publish_detection(stamp_ns, track.measurement.position,
@@ -431,14 +447,6 @@ class VisionNode(Node):
         message.header.frame_id = "world"
         message.point.x, message.point.y, message.point.z = (float(c) for c in position)
         (self._detection_pub if publisher is None else publisher).publish(message)
-
-    def _publish_state(self, stamp_ns: int, estimate: Any) -> None:
-        """/ball/state as its exact CDR bytes (juggler_core.ros.cdr: the Python message
-        conversion cost more than the rest of the publish, on the controller's critical path)."""
-        self._state_pub.publish(self._state_cdr.encode(
-            stamp_ns, estimate.position.tolist(), estimate.velocity.tolist(),
-            _row_major_6x6(estimate.covariance[:3, :3], True),
-            _row_major_6x6(estimate.covariance[3:, 3:], True)))
 
     def _publish_diagnostics(self) -> None:
         with self._lock:
@@ -540,11 +548,6 @@ def _usable_info(info: CameraInfoData) -> bool:
     """Finite intrinsics, rectification and projection, and a non-empty image."""
     return (0 < info.width <= MAX_IMAGE_SIDE and 0 < info.height <= MAX_IMAGE_SIDE
             and bool(np.all(np.isfinite(info.k + info.r + info.p))))
-
-
-def _finite_estimate(estimate: Any) -> bool:
-    return bool(np.all(np.isfinite(estimate.position)) and np.all(np.isfinite(
-        estimate.velocity)) and np.all(np.isfinite(estimate.covariance)))
 
 
 def _unused(_message: Any) -> None:  # the executor never runs the camera subscriptions

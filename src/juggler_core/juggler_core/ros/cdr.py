@@ -66,13 +66,18 @@ class OdometryCdr:
         data = bytearray(self._template)
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         struct.pack_into("<iI", data, 4, sec, nanosec)
-        pose = self._covariance if pose_covariance is None else \
-            np.asarray(pose_covariance, dtype=float).reshape(36).tolist()
-        twist = self._covariance if twist_covariance is None else \
-            np.asarray(twist_covariance, dtype=float).reshape(36).tolist()
+        pose = self._covariance if pose_covariance is None else _floats_36(pose_covariance)
+        twist = self._covariance if twist_covariance is None else _floats_36(twist_covariance)
         struct.pack_into(f"<{_DOUBLES}d", data, self._doubles_at, *position, *orientation, *pose,
                          *velocity, *angular, *twist)
         return bytes(data)
+
+
+def _floats_36(covariance: ArrayLike) -> list[float]:
+    """A 6×6 covariance as its 36 row-major values (a list of 36 is taken as it is)."""
+    if type(covariance) is list and len(covariance) == 36:
+        return covariance
+    return np.asarray(covariance, dtype=float).reshape(36).tolist()
 
 
 def odometry_cdr(stamp_ns: int, frame_id: str, child_frame_id: str, position: ArrayLike,
