@@ -91,6 +91,8 @@ def test_a_non_finite_estimate_is_never_published():
         velocity = np.zeros(3)
         covariance = np.eye(6)
 
-    assert vision_node._finite_estimate(Estimate())
+    assert vision_node.odometry_floats(Estimate()) is not None
     Estimate.covariance = np.full((6, 6), math.nan)
-    assert not vision_node._finite_estimate(Estimate())
+    assert vision_node.odometry_floats(Estimate()) is None
+    Estimate.covariance, Estimate.velocity = np.eye(6), np.array([0.0, math.inf, 0.0])
+    assert vision_node.odometry_floats(Estimate()) is None
