@@ -197,6 +197,30 @@ def test_far_jump_is_an_outlier_not_an_impact() -> None:
     assert filt.counters.impacts == 0
 
 
+def test_a_centroid_lifted_just_before_an_impact_is_not_taken_for_the_bounce() -> None:
+    """The frame before a bounce, the paddle hides the bottom of the ball and lifts its
+    centroid by a few mm: an outlier (the falling velocity is kept), and the bounce is found at
+    the next frame. Before ``min_bounce_jump`` the filter took the lifted centroid for the
+    bounce, a frame early, and its velocity estimate was off by ~0.3 m/s at the impact."""
+    p0, v0 = np.array([0.4, 0.0, 0.6]), np.array([0.0, 0.0, 0.0])
+    t_impact = 20.35 * FRAME  # between frames 20 and 21
+    for jump, early_impact in ((0.006, False), (0.015, True)):
+        filt = BallFilter(EstimatorConfig())
+        for k in range(1, 20):
+            filt.update(k * FRAME, flight(p0, v0, k * FRAME, GRAVITY)[0], R)
+        falling = filt.estimate(20 * FRAME).velocity
+        lifted = flight(p0, v0, 20 * FRAME, GRAVITY)[0] + [0.0, 0.0, jump]
+        outcome = filt.update(20 * FRAME, lifted, R)
+        assert (outcome == Outcome.IMPACT) is early_impact, (jump, outcome)
+        if early_impact:
+            continue
+        assert outcome == Outcome.REJECTED and filt.counters.impacts == 0
+        np.testing.assert_allclose(filt.estimate(20 * FRAME).velocity, falling, atol=1e-9)
+        at_impact, v_in = flight(p0, v0, t_impact, GRAVITY)
+        after = flight(at_impact, -0.9 * v_in, 21 * FRAME - t_impact, GRAVITY)[0]
+        assert filt.update(21 * FRAME, after, R) == Outcome.IMPACT  # the real one, at its frame
+
+
 def test_mahalanobis_closed_form_matches_a_solve() -> None:
     rng = np.random.default_rng(7)
     for _ in range(2000):

@@ -20,8 +20,14 @@ Non-finite measurements and measurements that fail the gate are counted and not 
 Impacts break the ballistic model. An impact is assumed when either
 - the caller's paddle hint says the predicted flight crossed the paddle's plane, or
 - a gated-out measurement looks like a bounce: the predicted ball was falling, the measurement
-  is above the prediction and not farther from it than ``max_velocity_change`` times the time
-  since the last accepted update, plus 2 cm (an innovation jump; farther is an outlier).
+  is above the prediction by at least ``min_bounce_jump`` and not farther from it than
+  ``max_velocity_change`` times the time since the last accepted update, plus 2 cm (an
+  innovation jump; farther is an outlier). Less far above is an outlier too: the frame just
+  before an impact, where the paddle hides the bottom of the ball and lifts its centroid by a
+  few mm, would otherwise be taken for the bounce, its velocity thrown away a frame before the
+  real one (measured in a graph run: 0.29 m/s off 5.6 ms before the impact, and the mirror law
+  hit the ball to 0.82 m instead of 0.50); a real bounce that close to the exposure is found
+  at the next frame.
 The measurement is then gated against a prediction whose previous velocity covariance was
 inflated by ``impact_velocity_sigma``² (the bounce as an unknown velocity kick), fused, and the
 velocity re-initialised as unknown (covariance ``impact_velocity_sigma``² I, uncorrelated with
@@ -73,6 +79,9 @@ ESTIMATOR_PARAMS: tuple[ParamSpec, ...] = (
               "largest velocity change of a bounce: an innovation beyond this times the time "
               "since the last accepted update (+ 2 cm) is an outlier, not a bounce", "m/s",
               0.0, 100.0),
+    ParamSpec("min_bounce_jump", "float", 0.01,
+              "smallest upward innovation taken for a bounce (less: an outlier, e.g. a centroid "
+              "lifted by the paddle hiding the ball's bottom)", "m", 0.0, 1.0),
     ParamSpec("confirm_updates", "int", 3, "accepted updates that confirm a tentative track",
               "", 1, 1000),
     ParamSpec("max_rejections", "int", 4,
@@ -141,6 +150,7 @@ class EstimatorConfig:
     initial_velocity_sigma: float
     impact_velocity_sigma: float
     max_velocity_change: float
+    min_bounce_jump: float
     confirm_updates: int
     max_rejections: int
     min_impact_interval: float
@@ -524,11 +534,14 @@ class BallFilter:
         return self.config.max_velocity_change * (time - self._last_accepted) + 0.02
 
     def _looks_like_bounce(self, time: float, x_prior: FloatArray, innovation: FloatArray) -> bool:
-        """Innovation jump of a bounce: the ball was predicted falling, it is seen above the
-        prediction, and not farther from it than a bounce can put it."""
+        """Innovation jump of a bounce: the ball was predicted falling, it is seen at least
+        ``min_bounce_jump`` above the prediction, and not farther from it than a bounce can put
+        it."""
         falling = self._posterior.x[5] < 0.0 or x_prior[5] < 0.0
         return bool(
-            falling and innovation[2] > 0.0 and np.linalg.norm(innovation) <= self._max_jump(time)
+            falling
+            and innovation[2] >= self.config.min_bounce_jump
+            and np.linalg.norm(innovation) <= self._max_jump(time)
         )
 
     def _crosses(self, time: float, paddle: PaddleHint) -> bool:
