@@ -61,21 +61,25 @@ def process_cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
+def tasks(pid: int) -> list[Path]:
+    """The /proc folders of the threads of process ``pid`` (none when it is gone)."""
+    try:
+        return [Path(f"/proc/{pid}/task/{tid}") for tid in os.listdir(f"/proc/{pid}/task")]
+    except OSError:
+        return []
+
+
 def thread_ticks(pids: list[int]) -> dict[tuple[int, int], tuple[int, bool]]:
     """Per thread of ``pids``: (utime + stime [clock ticks], whether it runs SCHED_FIFO/RR)."""
     threads = {}
     for pid in pids:
-        try:
-            tids = os.listdir(f"/proc/{pid}/task")
-        except OSError:
-            continue
-        for tid in tids:
+        for task in tasks(pid):
             try:
-                fields = Path(f"/proc/{pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+                fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
             except OSError:
                 continue
             # fields from the state on: utime 11, stime 12, policy 38 (proc(5), 14/15/41)
-            threads[(pid, int(tid))] = (int(fields[11]) + int(fields[12]),
+            threads[(pid, int(task.name))] = (int(fields[11]) + int(fields[12]),
                                         int(fields[38]) in (os.SCHED_FIFO, os.SCHED_RR))
     return threads
 
@@ -90,15 +94,11 @@ def named_thread_cpu_ns(pids: dict[str, int]) -> dict[str, int]:
     keyed ``<node>_<thread>`` (from /proc/PID/task/TID/schedstat: time on a CPU, ns)."""
     found = {}
     for node, pid in pids.items():
-        try:
-            tids = os.listdir(f"/proc/{pid}/task")
-        except OSError:
-            continue
-        for tid in tids:
+        for task in tasks(pid):
             try:
-                name = Path(f"/proc/{pid}/task/{tid}/comm").read_text().strip()
+                name = (task / "comm").read_text().strip()
                 if name in NAMED_THREADS:
-                    ran = Path(f"/proc/{pid}/task/{tid}/schedstat").read_text().split()[0]
+                    ran = (task / "schedstat").read_text().split()[0]
                     found[f"{node}_{name.replace('-', '_')}"] = int(ran)
             except OSError:
                 continue

@@ -344,14 +344,7 @@ def read_polygon_stamped(data: bytes, limit: int) -> tuple[int, list[tuple[float
     Raises CdrError for bytes that are not a little-endian CDR PolygonStamped, or one of
     more than ``limit`` vertices.
     """
-    what = "geometry_msgs/PolygonStamped"
-    try:
-        stamp_ns, offset = _stamped(data, what)
-        count, start = _sequence(data, offset, 12, 4, limit, what)
-        values = struct.unpack_from(f"<{3 * count}f", data, start)
-    except struct.error as error:
-        raise CdrError(f"not a {what} ({len(data)} bytes: {error})") from None
-    return stamp_ns, [values[i:i + 3] for i in range(0, 3 * count, 3)]
+    return _stamped_points(data, "geometry_msgs/PolygonStamped", limit, 3, "f")
 
 
 def read_pose_array_positions(data: bytes, limit: int) -> tuple[int, list[tuple[float, ...]]]:
@@ -361,11 +354,18 @@ def read_pose_array_positions(data: bytes, limit: int) -> tuple[int, list[tuple[
     Raises CdrError for bytes that are not a little-endian CDR PoseArray, or one of more than
     ``limit`` poses.
     """
-    what = "geometry_msgs/PoseArray"
+    return _stamped_points(data, "geometry_msgs/PoseArray", limit, 7, "d")
+
+
+def _stamped_points(data: bytes, what: str, limit: int, numbers: int, kind: str
+                    ) -> tuple[int, list[tuple[float, ...]]]:
+    """(header stamp [ns], the first three numbers of each item) of a message of a Header and
+    one sequence whose items are ``numbers`` numbers of struct ``kind`` (``f``, ``d``)."""
+    size = struct.calcsize(kind)
     try:
         stamp_ns, offset = _stamped(data, what)
-        count, start = _sequence(data, offset, 56, 8, limit, what)
-        values = struct.unpack_from(f"<{7 * count}d", data, start)
+        count, start = _sequence(data, offset, numbers * size, size, limit, what)
+        values = struct.unpack_from(f"<{numbers * count}{kind}", data, start)
     except struct.error as error:
         raise CdrError(f"not a {what} ({len(data)} bytes: {error})") from None
-    return stamp_ns, [values[i:i + 3] for i in range(0, 7 * count, 7)]
+    return stamp_ns, [values[i:i + 3] for i in range(0, numbers * count, numbers)]
