@@ -278,16 +278,18 @@ def test_held_balls_are_let_go_so_that_their_flights_are_the_starts():
 
 
 def test_several_ball_exposure_and_markers_carry_every_ball():
+    from juggler_core.ros import cdr
     from juggler_core.ros.messages import MarkerSet
-    from rclpy.serialization import deserialize_message
+    from rclpy.serialization import deserialize_message, serialize_message
     from visualization_msgs.msg import MarkerArray
 
     from juggler_sim import exposure
 
     centres = np.array([[0.48, -0.12, 0.8], [0.48, 0.12, 0.6]])
     message = exposure.balls_message(1_500_000_000, centres)
-    assert exposure.stamp_ns_of(message) == 1_500_000_000
-    assert np.array_equal(exposure.balls_of(message), centres)
+    stamp, positions = cdr.read_pose_array_positions(serialize_message(message), 16)
+    assert stamp == 1_500_000_000
+    assert np.array_equal(np.array(positions), centres)
     markers = MarkerSet(paddle_corners=4, arm_points=3, balls=2)
     data = markers.encode(7, centres, np.zeros((4, 3)), np.zeros((3, 3)))
     array = deserialize_message(data, MarkerArray)

@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from juggler_core.ballistics import flight
+from juggler_core.ros import cdr
 from juggler_sim.cameras import CameraRigConfig, StereoRig
+from rclpy.serialization import serialize_message
 
 from juggler_sim import cameras, exposure
 
@@ -35,17 +37,29 @@ def test_exposures_slept_through_are_skipped_and_counted() -> None:
         exposure.ExposureClock(0.0, 0.0)
 
 
+def _stamp(message) -> int:
+    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
+
+
+def _ball(message) -> np.ndarray:
+    """A ball trigger's centre as the camera node reads it (its CDR bytes)."""
+    return np.array(cdr.read_point_stamped(serialize_message(message))[1])
+
+
 def test_trigger_messages_round_trip() -> None:
     ball = np.array([0.41, -0.02, 0.83])
     paddle = np.array([[0.3, -0.1, 0.5], [0.6, -0.1, 0.5], [0.6, 0.1, 0.52], [0.3, 0.1, 0.52]])
     point = exposure.ball_message(12_345_678_901, ball)
     polygon = exposure.paddle_message(12_345_678_901, paddle)
-    assert exposure.stamp_ns_of(point) == exposure.stamp_ns_of(polygon) == 12_345_678_901
+    assert _stamp(point) == _stamp(polygon) == 12_345_678_901
     assert point.header.frame_id == polygon.header.frame_id == "world"
-    np.testing.assert_array_equal(exposure.ball_of(point), ball)
-    np.testing.assert_allclose(exposure.polygon_of(polygon), paddle, atol=1e-7)  # float32
+    np.testing.assert_array_equal(_ball(point), ball)
+    stamp, vertices = cdr.read_polygon_stamped(serialize_message(polygon), 64)
+    assert stamp == 12_345_678_901
+    np.testing.assert_allclose(exposure.paddle_outline(vertices), paddle, atol=1e-7)  # float32
     polygon.polygon.points = polygon.polygon.points[:2]
-    assert exposure.polygon_of(polygon) is None
+    _, vertices = cdr.read_polygon_stamped(serialize_message(polygon), 64)
+    assert exposure.paddle_outline(vertices) is None
 
 
 def test_the_paddle_overlap_shortcut_never_skips_an_occluding_paddle() -> None:
@@ -127,24 +141,24 @@ def test_triggers_sent_ahead_are_resent_only_when_the_world_disagrees() -> None:
         p, v = flight(position, velocity, world_ns * 1e-9, 9.81)
         trigger.tick(world_ns, PERIOD_NS, tuple(p), tuple(v), paddle)
     balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
-    stamps = [exposure.stamp_ns_of(m) for m in balls]
+    stamps = [_stamp(m) for m in balls]
     assert stamps == sorted(set(stamps)) and trigger.corrections == 0
     assert len(asked) == len(balls) < 60
     assert stamps[:6] == [0, 10_000_000, 20_000_000, 30_000_000, 40_000_000, 50_000_000]
     for message in balls:  # each is the flight at its instant
-        expected, _ = flight(position, velocity, exposure.stamp_ns_of(message) * 1e-9, 9.81)
-        np.testing.assert_allclose(exposure.ball_of(message), expected, atol=1e-12)
+        expected, _ = flight(position, velocity, _stamp(message) * 1e-9, 9.81)
+        np.testing.assert_allclose(_ball(message), expected, atol=1e-12)
     # an "impact" in the period after a trigger was sent ahead: it is resent, same stamp
     node.sent.clear()
     world_ns = 69 * PERIOD_NS  # the exposure at 70 ms is more than a period ahead: a prediction
     trigger.tick(world_ns, PERIOD_NS, (0.45, 0.0, 0.31), (0.0, 0.0, -3.0), paddle)
     trigger.tick(world_ns + PERIOD_NS, PERIOD_NS, (0.45, 0.0, 0.30), (0.0, 0.0, 3.0), paddle)
     balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
-    assert [exposure.stamp_ns_of(m) for m in balls] == [70_000_000, 70_000_000]
+    assert [_stamp(m) for m in balls] == [70_000_000, 70_000_000]
     assert trigger.corrections == 1
-    np.testing.assert_allclose(exposure.ball_of(balls[0]),
+    np.testing.assert_allclose(_ball(balls[0]),
                                flight((0.45, 0.0, 0.31), (0.0, 0.0, -3.0), 1e-3, 9.81)[0])
-    np.testing.assert_allclose(exposure.ball_of(balls[1]), (0.45, 0.0, 0.30))  # at its instant
+    np.testing.assert_allclose(_ball(balls[1]), (0.45, 0.0, 0.30))  # at its instant
 
 
 def test_a_held_ball_is_triggered_where_it_is_and_never_resent() -> None:
@@ -161,7 +175,7 @@ def test_a_held_ball_is_triggered_where_it_is_and_never_resent() -> None:
     balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
     assert len(balls) == 7 and trigger.corrections == 0  # the exposures at 0, 10, ..., 60 ms
     for message in balls:
-        np.testing.assert_allclose(exposure.ball_of(message), held, atol=0.0)
+        np.testing.assert_allclose(_ball(message), held, atol=0.0)
     # let go in the period after a trigger was sent ahead: that one is resent from the flight
     node.sent.clear()
     trigger.tick(69 * PERIOD_NS, PERIOD_NS, held, (0.0, 0.0, 0.0), lambda: None, True)
@@ -169,6 +183,6 @@ def test_a_held_ball_is_triggered_where_it_is_and_never_resent() -> None:
     trigger.tick(70 * PERIOD_NS, PERIOD_NS, tuple(released), (0.0, 0.0, -9.81e-3), lambda: None,
                  False)
     balls = [m for topic, m in node.sent if topic == exposure.TOPICS["ball"]]
-    assert [exposure.stamp_ns_of(m) for m in balls] == [70_000_000, 70_000_000]
+    assert [_stamp(m) for m in balls] == [70_000_000, 70_000_000]
     assert trigger.corrections == 1
-    assert exposure.ball_of(balls[1])[2] < held[2]
+    assert _ball(balls[1])[2] < held[2]

@@ -189,10 +189,11 @@ class CameraNode(Node):
             except cdr.CdrError:
                 self.refused_triggers += 1
                 continue
-            if len(vertices) >= 3 and not _in_scene(vertices):
+            outline = exposure.paddle_outline(vertices)
+            if outline is not None and not _in_scene(vertices):
                 self.refused_triggers += 1
                 continue
-            self._outlines[stamp_ns] = np.array(vertices) if len(vertices) >= 3 else None
+            self._outlines[stamp_ns] = outline
             while len(self._outlines) > PADDLES_KEPT:
                 self._outlines.popitem(last=False)
 

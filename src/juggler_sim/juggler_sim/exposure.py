@@ -24,8 +24,6 @@ Rendering in the camera node's own process keeps the image work off the servo pr
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from geometry_msgs.msg import Point32, PointStamped, PolygonStamped, Pose, PoseArray
 from numpy.typing import NDArray
@@ -105,25 +103,8 @@ def paddle_message(stamp_ns: int, polygon: NDArray[np.float64]) -> PolygonStampe
     return message
 
 
-def stamp_ns_of(message: Any) -> int:
-    """The header stamp of a message [ns]."""
-    return message.header.stamp.sec * 1_000_000_000 + message.header.stamp.nanosec
-
-
-def ball_of(message: PointStamped) -> NDArray[np.float64]:
-    """The ball's centre (3,) [m] of a trigger."""
-    return np.array((message.point.x, message.point.y, message.point.z))
-
-
-def balls_of(message: PoseArray) -> NDArray[np.float64]:
-    """The balls' centres (n, 3) [m] of a several-ball trigger."""
-    return np.array([(p.position.x, p.position.y, p.position.z) for p in message.poses],
-                    dtype=float).reshape(-1, 3)
-
-
-def polygon_of(message: PolygonStamped) -> NDArray[np.float64] | None:
-    """The outline (n, 3) [m] of a paddle message, or None for fewer than 3 vertices."""
-    points = message.polygon.points
-    if len(points) < 3:
-        return None
-    return np.array([(p.x, p.y, p.z) for p in points], dtype=float)
+def paddle_outline(vertices: list[tuple[float, ...]]) -> NDArray[np.float64] | None:
+    """A paddle message's vertices (x, y, z) [m] as the outline (n, 3) to render, or None (no
+    paddle in the scene) for fewer than 3 vertices. The camera node reads the triggers' CDR
+    bytes itself (:mod:`juggler_core.ros.cdr`)."""
+    return np.array(vertices, dtype=float) if len(vertices) >= 3 else None

@@ -244,7 +244,8 @@ class VisionNode(Node):
         """A CameraInfo as its CDR bytes. A camera sends the same one with every frame, only its
         stamp changes: when the bytes after the stamp are the last usable ones' there is
         nothing to decode (decoding both took ~10 % of the camera thread's CPU, py-spy)."""
-        if data[INFO_STAMP_END:] == self._info_bytes[side]:
+        unstamped = data[INFO_STAMP_END:]
+        if unstamped == self._info_bytes[side]:
             return
         try:
             info = CameraInfoData.from_message(deserialize_message(data, CameraInfo))
@@ -253,7 +254,7 @@ class VisionNode(Node):
         if info is None or not _usable_info(info):  # never a calibration from NaN or nothing
             self.refused_infos += 1
             return
-        self._info_bytes[side] = data[INFO_STAMP_END:]
+        self._info_bytes[side] = unstamped
         if info != self._infos[side]:
             self._infos[side] = info
             self._update_geometry()
